@@ -1,0 +1,59 @@
+"""The ``rtctl`` command line: parse, call, print. Each subcommand lives in ``rtctl/commands/``.
+
+Every command module exposes ``register(subparsers)``, which adds its parser and sets
+``func`` to a callable taking the parsed namespace and returning an exit code. Bad input
+(:class:`rtctl.config.ConfigError`, :class:`UsageError`) prints one clear line to stderr and exits 2,
+never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from rtctl.config import ConfigError
+
+# Order is the order of `rtctl --help`.
+COMMAND_MODULES = [
+    "rtctl.commands.check_config",
+]
+
+
+class UsageError(Exception):
+    """Bad input from the command line or a file it names; exit code 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # argparse exits 2 too; keep its one-line style
+        self.print_usage(sys.stderr)
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="rtctl", description="Controller for hydraulic 6-DOF Gough-Stewart motion platforms.")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for name in COMMAND_MODULES:
+        importlib.import_module(name).register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    func = getattr(args, "func", None)
+    if func is None:
+        parser.print_help(sys.stderr)
+        return 2
+    try:
+        return int(func(args) or 0)
+    except (ConfigError, UsageError) as exc:
+        print(f"rtctl {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Subcommands of the ``rtctl`` CLI, one module each (see rtctl/cli.py)."""

@@ -1,0 +1,78 @@
+"""Configuration: the only reader of YAML in rtctl.
+
+``load(path=None)`` returns the built-in default rig (the paper's Table 1 plus the defaults of the
+notes) with the file at ``path`` merged over it key by key. Errors raise :class:`ConfigError`
+naming the key path and the allowed range.
+"""
+
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from .loader import ConfigError, build, merge
+from .schema import (
+    ControlConfig,
+    FkConfig,
+    GeometryConfig,
+    HydraulicsConfig,
+    LegsConfig,
+    PdgcConfig,
+    PidConfig,
+    PlatformConfig,
+    RigConfig,
+    SensorsConfig,
+    SimConfig,
+    ValveConfig,
+)
+
+__all__ = [
+    "ConfigError", "RigConfig", "load", "load_dict", "default_dict", "ControlConfig", "FkConfig",
+    "GeometryConfig", "HydraulicsConfig", "LegsConfig", "PdgcConfig", "PidConfig", "PlatformConfig",
+    "SensorsConfig", "SimConfig", "ValveConfig",
+]
+
+
+def _read_yaml(text: str, source: str) -> Any:
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        raise ConfigError("", f"{source}: not valid YAML{where}: {getattr(exc, 'problem', exc)}") from exc
+
+
+def default_dict() -> dict[str, Any]:
+    """The built-in default configuration as a plain mapping (a fresh copy)."""
+    text = resources.files("rtctl").joinpath("defaults/rig.yaml").read_text(encoding="utf-8")
+    return _read_yaml(text, "built-in rig.yaml")
+
+
+def load_dict(override: dict[str, Any] | None = None) -> RigConfig:
+    """Build a config from the default with ``override`` (a mapping like a YAML file) merged over."""
+    data = default_dict()
+    if override:
+        if not isinstance(override, dict):
+            raise ConfigError("", "a config file must be a mapping of sections")
+        data = merge(data, override)
+    return build(RigConfig, data)
+
+
+def load(path: str | Path | None = None) -> RigConfig:
+    """Load the rig config: the built-in default, with the YAML file at ``path`` merged over it."""
+    if path is None:
+        return load_dict(None)
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError("", f"cannot read config file {p}: {exc.strerror or exc}") from exc
+    override = _read_yaml(text, str(p))
+    if override is None:
+        override = {}
+    if not isinstance(override, dict):
+        raise ConfigError("", f"{p}: a config file must be a mapping of sections, got {type(override).__name__}")
+    return load_dict(override)

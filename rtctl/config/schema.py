@@ -1,0 +1,264 @@
+"""Typed, frozen configuration of a rig. Defaults live in ``rtctl/defaults/rig.yaml``.
+
+Each field's bounds are in its metadata (see ``loader.num``); cross-field checks are in the
+``validate`` methods, which name the key path in any error. Units are in the key names.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+from .loader import ConfigError, choice, num
+
+Vec3 = tuple[float, float, float]
+Joints = tuple[tuple[float, ...], ...]
+
+
+def _key(prefix: str, name: str) -> str:
+    return f"{prefix}.{name}" if prefix else name
+
+
+@dataclass(frozen=True)
+class GeometryConfig:
+    upper_joint_radius_m: float = num(0.05, 10.0, unit="m")
+    lower_joint_radius_m: float = num(0.05, 10.0, unit="m")
+    upper_joint_spacing_m: float = num(0.0, 10.0, lo_open=True, unit="m")
+    lower_joint_spacing_m: float = num(0.0, 10.0, lo_open=True, unit="m")
+    neutral_leg_length_m: float = num(0.1, 20.0, unit="m")
+    stroke_min_m: float = num(-10.0, 0.0, hi_open=True, unit="m")
+    stroke_max_m: float = num(0.0, 10.0, lo_open=True, unit="m")
+    upper_joints_m: Optional[Joints] = num(-20.0, 20.0, length=6, unit="m")
+    lower_joints_m: Optional[Joints] = num(-20.0, 20.0, length=6, unit="m")
+
+    def validate(self, prefix: str) -> None:
+        for name in ("upper_joints_m", "lower_joints_m"):
+            rows = getattr(self, name)
+            if rows is not None and any(len(r) != 3 for r in rows):
+                raise ConfigError(_key(prefix, name), "expected six [x, y, z] rows")
+        if (self.upper_joints_m is None) != (self.lower_joints_m is None):
+            raise ConfigError(_key(prefix, "upper_joints_m"),
+                              "give both upper_joints_m and lower_joints_m, or neither")
+        if self.neutral_leg_length_m + self.stroke_min_m <= 0.05:
+            raise ConfigError(_key(prefix, "stroke_min_m"),
+                              f"the shortest leg ({self.neutral_leg_length_m + self.stroke_min_m:g} m) "
+                              "must be longer than 0.05 m")
+        try:
+            a, b = self.joints()
+        except ValueError as exc:
+            raise ConfigError(_key(prefix, "neutral_leg_length_m"), f"geometry cannot form six legs: {exc}") from exc
+        lengths = np.linalg.norm(a - b, axis=0)
+        if self.upper_joints_m is not None:
+            lo = self.neutral_leg_length_m + self.stroke_min_m
+            hi = self.neutral_leg_length_m + self.stroke_max_m
+            for i, l in enumerate(lengths):
+                if not lo <= l <= hi:
+                    raise ConfigError(_key(prefix, f"upper_joints_m[{i}]"),
+                                      f"leg {i} is {l:.4f} m long at pose 0, outside the stroke "
+                                      f"[{lo:g}, {hi:g}] m")
+        _check_six_legs(a, b, prefix)
+
+    def joints(self) -> tuple[np.ndarray, np.ndarray]:
+        """(A, B), each (3, 6) in m: upper joints in the body frame, lower joints in the base frame."""
+        if self.upper_joints_m is not None and self.lower_joints_m is not None:
+            return np.array(self.upper_joints_m, dtype=float).T.copy(), np.array(self.lower_joints_m, dtype=float).T.copy()
+        from rtctl.model.geometry import table1_joints
+
+        return table1_joints(self.upper_joint_radius_m, self.lower_joint_radius_m,
+                             self.upper_joint_spacing_m, self.lower_joint_spacing_m,
+                             self.neutral_leg_length_m)
+
+    @property
+    def length_min_m(self) -> float:
+        return self.neutral_leg_length_m + self.stroke_min_m
+
+    @property
+    def length_max_m(self) -> float:
+        return self.neutral_leg_length_m + self.stroke_max_m
+
+
+def _check_six_legs(a: np.ndarray, b: np.ndarray, prefix: str) -> None:
+    """Six distinct legs whose Jacobian at pose 0 has full rank."""
+    for i in range(6):
+        for j in range(i + 1, 6):
+            if np.linalg.norm(a[:, i] - a[:, j]) < 1e-6 and np.linalg.norm(b[:, i] - b[:, j]) < 1e-6:
+                raise ConfigError(_key(prefix, "upper_joints_m"), f"legs {i} and {j} coincide")
+    n = a - b
+    lengths = np.linalg.norm(n, axis=0)
+    if np.any(lengths < 1e-3):
+        raise ConfigError(_key(prefix, "neutral_leg_length_m"), "geometry cannot form six legs: a leg has zero length")
+    n = n / lengths
+    jac = np.hstack([n.T, np.cross(a.T, n.T)])
+    cond = np.linalg.cond(jac)
+    if not np.isfinite(cond) or cond > 1e8:
+        raise ConfigError(_key(prefix, "upper_joints_m"),
+                          f"geometry cannot form six legs: the Jacobian at pose 0 is singular (condition {cond:.3g})")
+
+
+@dataclass(frozen=True)
+class PlatformConfig:
+    mass_kg: float = num(1.0, 1e6, unit="kg")
+    inertia_kgm2: Vec3 = num(1e-3, 1e7, length=3, unit="kg·m²")
+    com_m: Vec3 = num(-5.0, 5.0, length=3, unit="m")
+
+    def validate(self, prefix: str) -> None:
+        ixx, iyy, izz = self.inertia_kgm2
+        if ixx + iyy < izz or iyy + izz < ixx or ixx + izz < iyy:
+            raise ConfigError(_key(prefix, "inertia_kgm2"),
+                              "principal inertias must satisfy the triangle inequality (Ixx + Iyy >= Izz, ...)")
+
+
+@dataclass(frozen=True)
+class LegsConfig:
+    cylinder_mass_kg: float = num(0.0, 1e4, unit="kg")
+    rod_mass_kg: float = num(0.0, 1e4, unit="kg")
+    cylinder_inertia_kgm2: float = num(0.0, 1e4, unit="kg·m²")
+    rod_inertia_kgm2: float = num(0.0, 1e4, unit="kg·m²")
+    cylinder_com_from_lower_joint_m: float = num(0.0, 20.0, unit="m")
+    rod_com_from_upper_joint_m: float = num(0.0, 20.0, unit="m")
+
+
+@dataclass(frozen=True)
+class HydraulicsConfig:
+    supply_pressure_pa: float = num(1e5, 1e8, unit="Pa")
+    return_pressure_pa: float = num(0.0, 1e7, unit="Pa")
+    oil_density_kgpm3: float = num(100.0, 2000.0, unit="kg/m³")
+    bulk_modulus_pa: float = num(1e7, 1e11, unit="Pa")
+    piston_area_m2: float = num(1e-6, 1.0, unit="m²")
+    total_volume_m3: float = num(1e-7, 1.0, unit="m³")
+    leakage_m3_per_s_pa: float = num(0.0, 1e-9, unit="m³/(s·Pa)")
+    viscous_friction_ns_per_m: float = num(0.0, 1e7, unit="N·s/m")
+    coulomb_friction_n: float = num(0.0, 1e6, unit="N")
+    breakaway_friction_n: float = num(0.0, 1e6, unit="N")
+
+    def validate(self, prefix: str) -> None:
+        if self.return_pressure_pa >= self.supply_pressure_pa:
+            raise ConfigError(_key(prefix, "return_pressure_pa"), "must be below supply_pressure_pa")
+        if self.breakaway_friction_n < self.coulomb_friction_n:
+            raise ConfigError(_key(prefix, "breakaway_friction_n"),
+                              f"must be at least coulomb_friction_n ({self.coulomb_friction_n:g} N)")
+
+    @property
+    def hydraulic_stiffness_npm(self) -> float:
+        """K_h = 4·E·A²/V_t per leg, N/m."""
+        return 4.0 * self.bulk_modulus_pa * self.piston_area_m2**2 / self.total_volume_m3
+
+
+@dataclass(frozen=True)
+class ValveConfig:
+    rated_current_ma: float = num(0.1, 1000.0, unit="mA")
+    rated_flow_m3ps: float = num(1e-7, 1.0, unit="m³/s")
+    rated_drop_pa: float = num(1e5, 1e8, unit="Pa")
+    natural_frequency_hz: float = num(1.0, 2000.0, unit="Hz")
+    damping_ratio: float = num(0.05, 5.0)
+    flow_pressure_coeff_m3_per_s_pa: float = num(0.0, 1e-9, unit="m³/(s·Pa)")
+
+    @property
+    def flow_per_ma_at_rated_drop(self) -> float:
+        """Flow gain at the rated valve drop, m³/s per mA."""
+        return self.rated_flow_m3ps / self.rated_current_ma
+
+
+@dataclass(frozen=True)
+class SensorsConfig:
+    length_adc_bits: int = num(8, 32)
+    length_min_m: float = num(0.0, 20.0, unit="m")
+    length_max_m: float = num(0.0, 20.0, unit="m")
+    length_noise_m: float = num(0.0, 0.01, unit="m")
+    pressure_adc_bits: int = num(8, 32)
+    pressure_full_scale_pa: float = num(1e5, 1e9, unit="Pa")
+    pressure_noise_pa: float = num(0.0, 1e7, unit="Pa")
+    dac_bits: int = num(8, 24)
+
+    def validate(self, prefix: str) -> None:
+        if self.length_max_m <= self.length_min_m:
+            raise ConfigError(_key(prefix, "length_max_m"), "must be above length_min_m")
+
+
+@dataclass(frozen=True)
+class PdgcConfig:
+    position_gain_per_s: float = num(0.0, 200.0, lo_open=True, unit="1/s")
+    derivative_gain: float = num(0.0, 1.0)
+    velocity_feedforward: bool
+    leakage_compensation: bool
+    inverse_dynamics_feedforward: bool
+    payload_estimation: bool
+
+
+@dataclass(frozen=True)
+class PidConfig:
+    proportional_gain_per_s: float = num(0.0, 200.0, lo_open=True, unit="1/s")
+    integral_gain_per_s2: float = num(0.0, 1e4, unit="1/s²")
+    derivative_gain: float = num(0.0, 1.0)
+    derivative_filter_hz: float = num(0.1, 500.0, unit="Hz")
+    integral_limit_ma: float = num(0.0, 1000.0, unit="mA")
+
+
+@dataclass(frozen=True)
+class ControlConfig:
+    controller: str = choice("pdgc", "pid")
+    calibration_file: Optional[str]
+    pdgc: PdgcConfig
+    pid: PidConfig
+
+
+@dataclass(frozen=True)
+class FkConfig:
+    tolerance_m: float = num(1e-14, 1e-3, unit="m")
+    max_iterations: int = num(1, 1000)
+    max_condition_number: float = num(10.0, 1e15)
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    valve_null_bias_ma: Optional[tuple[float, ...]] = num(-1000.0, 1000.0, length=6, unit="mA")
+    null_bias_fraction: float = num(0.0, 0.5)
+    payload_mass_factor: float = num(0.1, 10.0)
+    payload_com_offset_m: Vec3 = num(-2.0, 2.0, length=3, unit="m")
+    friction_scatter: float = num(0.0, 0.5)
+    leakage_scatter: float = num(0.0, 0.5)
+    length_offset_scatter_m: float = num(0.0, 0.01, unit="m")
+    pressure_offset_scatter_pa: float = num(0.0, 1e6, unit="Pa")
+    substep_s: float = num(1e-6, 1e-3, unit="s")
+    settled_stroke_m: float = num(-10.0, 10.0, unit="m")
+    end_stop_stiffness_npm: float = num(1e4, 1e10, unit="N/m")
+    end_stop_damping_nspm: float = num(0.0, 1e8, unit="N·s/m")
+
+
+@dataclass(frozen=True)
+class RigConfig:
+    schema_version: int = num(1, 1)
+    rig_id: str
+    gravity_mps2: float = num(0.0, 100.0, unit="m/s²")
+    geometry: GeometryConfig
+    platform: PlatformConfig
+    legs: LegsConfig
+    hydraulics: HydraulicsConfig
+    valve: ValveConfig
+    sensors: SensorsConfig
+    control: ControlConfig
+    fk: FkConfig
+    sim: SimConfig
+
+    def validate(self, prefix: str) -> None:
+        g = self.geometry
+        if not self.rig_id:
+            raise ConfigError(_key(prefix, "rig_id"), "must be a non-empty string")
+        settled = g.neutral_leg_length_m + self.sim.settled_stroke_m
+        if not g.length_min_m <= settled <= g.length_max_m:
+            raise ConfigError("sim.settled_stroke_m",
+                              f"{self.sim.settled_stroke_m:g} m is outside the stroke "
+                              f"[{g.stroke_min_m:g}, {g.stroke_max_m:g}] m")
+        s = self.sensors
+        if s.length_min_m > g.length_min_m or s.length_max_m < g.length_max_m:
+            raise ConfigError("sensors.length_min_m",
+                              f"the transducer range [{s.length_min_m:g}, {s.length_max_m:g}] m must cover "
+                              f"the stroke [{g.length_min_m:g}, {g.length_max_m:g}] m")
+        lc = self.legs
+        if lc.cylinder_com_from_lower_joint_m > g.length_max_m or lc.rod_com_from_upper_joint_m > g.length_max_m:
+            raise ConfigError("legs.cylinder_com_from_lower_joint_m", "a leg's centre of mass must lie on the leg")
+        if s.pressure_full_scale_pa < self.hydraulics.supply_pressure_pa:
+            raise ConfigError("sensors.pressure_full_scale_pa",
+                              f"must cover the supply pressure ({self.hydraulics.supply_pressure_pa:g} Pa)")

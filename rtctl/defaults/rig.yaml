@@ -1,0 +1,100 @@
+# Built-in default rig: the paper's Table 1 plus the defaults of shared/notes/paper-notes.md for
+# everything the paper leaves out. A user config gives only what differs; it is merged over this
+# file key by key, and unknown keys are rejected. SI units everywhere (the unit is in the key);
+# valve currents in mA. Ranges are enforced by rtctl/config/schema.py.
+schema_version: 1
+rig_id: paper-rig              # checked against calibration files
+gravity_mps2: 9.80665
+
+geometry:                      # Table 1 of the paper
+  upper_joint_radius_m: 0.56
+  lower_joint_radius_m: 1.2
+  upper_joint_spacing_m: 0.26  # chord between the two joints of a pair
+  lower_joint_spacing_m: 0.45
+  neutral_leg_length_m: 1.830  # all six legs at pose 0
+  stroke_min_m: -0.37          # about the neutral length
+  stroke_max_m: 0.37
+  # Surveyed joints replace the Table 1 layout when given: six [x, y, z] rows each.
+  # upper: body frame (origin = centre of the upper joint plane); lower: base frame.
+  upper_joints_m: null
+  lower_joints_m: null
+
+platform:                      # upper platform with payload
+  mass_kg: 2940.0
+  inertia_kgm2: [217.37, 217.37, 266.75]   # principal, about the centre of mass, body axes
+  com_m: [0.0, 0.0, 0.25]                  # centre of mass in the body frame
+
+legs:                          # per actuator: cylinder (hinged at the base) and piston rod
+  cylinder_mass_kg: 32.0
+  rod_mass_kg: 16.0
+  cylinder_inertia_kgm2: 3.2   # transverse, about its own centre of mass
+  rod_inertia_kgm2: 1.6
+  cylinder_com_from_lower_joint_m: 0.55
+  rod_com_from_upper_joint_m: 0.5
+
+hydraulics:
+  supply_pressure_pa: 21.0e6
+  return_pressure_pa: 0.0
+  oil_density_kgpm3: 870.0
+  bulk_modulus_pa: 0.8e9
+  piston_area_m2: 1.5268e-3    # symmetric cylinder, bore 63 mm, rod 45 mm
+  total_volume_m3: 1.5e-3      # both chambers and lines
+  leakage_m3_per_s_pa: 1.0e-12 # C_te, total (internal) leakage
+  viscous_friction_ns_per_m: 4000.0
+  coulomb_friction_n: 400.0
+  breakaway_friction_n: 600.0
+
+valve:                         # MOOG-class two-stage servovalve
+  rated_current_ma: 40.0
+  rated_flow_m3ps: 6.3333e-4   # 38 L/min at the rated valve drop
+  rated_drop_pa: 7.0e6
+  natural_frequency_hz: 120.0
+  damping_ratio: 0.7
+  flow_pressure_coeff_m3_per_s_pa: 0.0   # K_c of eq. 16 at null (critically lapped: 0)
+
+sensors:                       # what the A/D and D/A boards see
+  length_adc_bits: 16          # over [length_min_m, length_max_m]
+  length_min_m: 1.44
+  length_max_m: 2.22
+  length_noise_m: 3.0e-6       # 1 sigma
+  pressure_adc_bits: 16        # over [-pressure_full_scale_pa, +pressure_full_scale_pa]
+  pressure_full_scale_pa: 25.0e6
+  pressure_noise_pa: 2.0e4
+  dac_bits: 12                 # valve command over +/- rated current
+
+control:
+  controller: pdgc             # pdgc | pid
+  calibration_file: null       # valve null calibration (rtctl calibrate); null: none
+  pdgc:
+    position_gain_per_s: 25.0  # k_p: commanded leg velocity per m of length error
+    derivative_gain: 0.0       # k_d: commanded leg velocity per m/s of error rate (dimensionless)
+    velocity_feedforward: true     # eq. 20's A*s*L term (local velocity compensation)
+    leakage_compensation: true     # eq. 20's (K_c + C_te) * F/A term, from G*
+    inverse_dynamics_feedforward: false   # beyond the paper: M*, V* terms, not only G*
+    payload_estimation: false             # beyond the paper: estimate payload at rest
+  pid:
+    proportional_gain_per_s: 25.0  # same k_p as PDGC, as in the paper
+    integral_gain_per_s2: 2.5
+    derivative_gain: 0.0
+    derivative_filter_hz: 50.0
+    integral_limit_ma: 10.0        # anti-windup clamp of the integral term
+
+fk:
+  tolerance_m: 1.0e-10         # stop when max |delta l| <= tolerance
+  max_iterations: 30
+  max_condition_number: 1.0e6  # Jacobian condition number above this: near-singular
+
+# Values under sim: are the simulated plant's hidden truths. Only sim_backend reads them.
+sim:
+  valve_null_bias_ma: null     # six values, or null: seeded random within +/- null_bias_fraction
+  null_bias_fraction: 0.02     # of rated current
+  payload_mass_factor: 1.0     # true payload mass / nominal (robustness study: 1.12)
+  payload_com_offset_m: [0.0, 0.0, 0.0]   # true CoM minus nominal, body frame
+  friction_scatter: 0.1        # relative 1-sigma scatter of friction per leg
+  leakage_scatter: 0.1         # relative 1-sigma scatter of leakage per leg
+  length_offset_scatter_m: 0.0 # 1-sigma per-sensor length offset
+  pressure_offset_scatter_pa: 0.0
+  substep_s: 2.5e-4            # internal integration step
+  settled_stroke_m: -0.35      # the settled (parked) position: every leg this far from neutral
+  end_stop_stiffness_npm: 5.0e7
+  end_stop_damping_nspm: 2.0e5
