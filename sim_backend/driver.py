@@ -1,0 +1,112 @@
+"""In-process simulated backend: the driver contract over a simulated hydraulic plant.
+
+The plant is stepped by the driver: each ``read()`` first advances the plant, holding the currents
+of the last ``write()``, then samples it. With ``realtime=True`` the step is the time elapsed on the
+driver's clock since the previous read (the embedded simulated rig of ``rtctl run``; a skipped
+period simply becomes a longer step); otherwise every read advances exactly ``period_s``
+(deterministic, for tests and faster-than-real-time runs).
+
+Wire-level faults a bridge could show are injected here (``inject_stale_frames``, ``estop``,
+``status``); sensor, valve and supply faults belong to the plant.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any, Protocol
+
+import numpy as np
+
+from rtctl.driver import Driver, DriverInitError, Measurement, Status
+
+__all__ = ["SimDriver", "PlantLike"]
+
+
+class PlantLike(Protocol):
+    """What the driver needs of a plant (``sim_backend.plant.HydraulicPlant`` has it)."""
+
+    def reset(self, pose: Any = None) -> None: ...
+    def step(self, currents_ma: np.ndarray, dt_s: float) -> None: ...
+    def measure(self) -> Any: ...
+
+
+class SimDriver(Driver):
+    """The simulated rig behind the driver contract.
+
+    ``plant``: a plant object, or None to build ``HydraulicPlant(config, seed)``.
+    ``period_s``: the step of a non-real-time read; ``max_step_s`` caps a real-time step (after a
+    pause of the caller, the plant is not asked to integrate seconds in one call).
+    ``last_step_s``: wall time of the plant's last step, so benchmarks can subtract it.
+    """
+
+    def __init__(self, config: Any, plant: PlantLike | None = None, *, seed: int = 0,
+                 period_s: float = 1e-3, realtime: bool = False, max_step_s: float = 0.02,
+                 read_budget_s: float = 0.8e-3, error_limit: int = 10,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        super().__init__(read_budget_s=read_budget_s, error_limit=error_limit, clock=clock)
+        self.config = config
+        self.plant = plant
+        self.seed = seed
+        self.period_s = float(period_s)
+        self.realtime = realtime
+        self.max_step_s = float(max_step_s)
+        self.estop = False
+        self.status = Status.NONE
+        self.last_step_s = 0.0
+        self.steps = 0
+        self._stale = 0
+        self._seq = 0
+        self._last_read: float | None = None
+        self._command = np.zeros(6)
+        self._zero = np.zeros(6)
+
+    def inject_stale_frames(self, n: int) -> None:
+        """The next ``n`` reads get no fresh frame (a silent bridge)."""
+        self._stale = int(n)
+
+    # ---- hooks ------------------------------------------------------------------------------
+    def _do_open(self) -> None:
+        if self.plant is None:
+            try:
+                from sim_backend.plant import HydraulicPlant
+            except ImportError as exc:  # the plant module is part of this package
+                raise DriverInitError(f"simulated plant unavailable: {exc}") from exc
+            self.plant = HydraulicPlant(self.config, seed=self.seed)
+
+    def _do_configure(self) -> None:
+        self._command[:] = 0.0
+        self._last_read = None
+
+    def _do_read(self, out: Measurement, timeout_s: float) -> bool:
+        plant = self.plant
+        now = self.clock()
+        if self.realtime:
+            dt = 0.0 if self._last_read is None else min(max(now - self._last_read, 0.0), self.max_step_s)
+        else:
+            dt = self.period_s
+        self._last_read = now
+        if dt > 0.0:
+            t0 = time.perf_counter()
+            plant.step(self._command if self.valves_enabled else self._zero, dt)
+            self.last_step_s = time.perf_counter() - t0
+            self.steps += 1
+        if self._stale > 0:
+            self._stale -= 1
+            return False
+        m = plant.measure()
+        out.lengths_m[:] = m.lengths_m
+        out.load_pressures_pa[:] = m.load_pressures_pa
+        out.time_s = float(m.time_s)
+        self._seq = (self._seq + 1) & 0xFFFF
+        out.seq = self._seq
+        out.status = self.status | (Status.VALVES_ENABLED if self.valves_enabled else Status.NONE)
+        out.estop = bool(self.estop)
+        return True
+
+    def _do_write(self, currents_ma: np.ndarray) -> None:
+        self._command[:] = currents_ma
+
+    def _do_enable_valves(self, on: bool) -> None:
+        if not on:
+            self._command[:] = 0.0
