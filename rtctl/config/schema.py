@@ -228,6 +228,63 @@ class SimConfig:
 
 
 @dataclass(frozen=True)
+class HostStreamConfig:
+    """The host UDP pose stream (rtctl/service/hoststream.py, docs/host-protocol.md)."""
+
+    enabled: bool
+    bind_address: str
+    port: int = num(1, 65535)
+    source_address: str                        # the only sender accepted
+    stream_timeout_s: float = num(0.01, 60.0, unit="s")    # silence while ENGAGED -> hold, then park
+    interpolation_delay_s: float = num(0.0, 1.0, unit="s")  # render this far behind the newest pose
+    max_translation_m: float = num(0.0, 10.0, lo_open=True, unit="m")
+    max_rotation_rad: float = num(0.0, 3.2, lo_open=True, unit="rad")
+
+    def validate(self, prefix: str) -> None:
+        import ipaddress
+
+        for name in ("bind_address", "source_address"):
+            try:
+                ipaddress.ip_address(getattr(self, name))
+            except ValueError:
+                raise ConfigError(_key(prefix, name),
+                                  f"{getattr(self, name)!r} is not an IP address") from None
+
+
+@dataclass(frozen=True)
+class ServiceConfig:
+    """The daemon's operator interfaces (rtctl/service/)."""
+
+    socket_path: str
+    socket_group: Optional[str]                # group owning the control socket; null: our own
+    socket_mode: str                           # octal, e.g. "0660"
+    max_clients: int = num(1, 256)
+    max_line_bytes: int = num(64, 1 << 20, unit="B")
+    client_timeout_s: float = num(0.1, 3600.0, unit="s")
+    command_timeout_s: float = num(0.01, 60.0, unit="s")
+    shutdown_timeout_s: float = num(0.1, 600.0, unit="s")   # SIGTERM: wait this long for the park
+    status_period_s: float = num(0.01, 60.0, unit="s")      # STATUS= and snapshot refresh
+    host: HostStreamConfig
+
+    def validate(self, prefix: str) -> None:
+        if not self.socket_path.startswith("/") or len(self.socket_path.encode()) > 107:
+            raise ConfigError(_key(prefix, "socket_path"),
+                              f"must be an absolute path of at most 107 bytes, got {self.socket_path!r}")
+        try:
+            mode = int(self.socket_mode, 8)
+        except ValueError:
+            mode = -1
+        if not 0 <= mode <= 0o777 or not mode & 0o600 == 0o600:
+            raise ConfigError(_key(prefix, "socket_mode"),
+                              f"{self.socket_mode!r} must be an octal mode in [0600, 0777] that lets the owner "
+                              "read and write")
+
+    @property
+    def socket_mode_bits(self) -> int:
+        return int(self.socket_mode, 8)
+
+
+@dataclass(frozen=True)
 class RigConfig:
     schema_version: int = num(1, 1)
     rig_id: str
@@ -241,6 +298,7 @@ class RigConfig:
     control: ControlConfig
     fk: FkConfig
     sim: SimConfig
+    service: ServiceConfig
 
     def validate(self, prefix: str) -> None:
         g = self.geometry

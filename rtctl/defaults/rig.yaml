@@ -98,3 +98,23 @@ sim:
   settled_stroke_m: -0.35      # the settled (parked) position: every leg this far from neutral
   end_stop_stiffness_npm: 5.0e7
   end_stop_damping_nspm: 2.0e5
+
+service:                       # operator interfaces of the daemon (rtctl/service/)
+  socket_path: /run/rtctl/control.sock   # control socket (rtctl status/engage/park/...)
+  socket_group: null           # group owning the socket (e.g. rtctl); null: the daemon's group
+  socket_mode: "0660"          # octal; owner and group read/write
+  max_clients: 8               # simultaneous control-socket clients
+  max_line_bytes: 4096         # longest request line; longer: error and disconnect
+  client_timeout_s: 30.0       # an idle or stalled client is disconnected
+  command_timeout_s: 2.0       # the loop must answer a command within this
+  shutdown_timeout_s: 60.0     # SIGTERM: park within this, else fault settle and exit 1
+  status_period_s: 0.1         # systemd STATUS= refresh
+  host:                        # host UDP pose stream (docs/host-protocol.md)
+    enabled: false
+    bind_address: 127.0.0.1
+    port: 7410
+    source_address: 127.0.0.1  # the only sender accepted
+    stream_timeout_s: 0.5      # no valid pose for this long while ENGAGED: hold, then park
+    interpolation_delay_s: 0.035   # render behind the newest pose; >= host period + jitter
+    max_translation_m: 0.5     # coarse range check per axis; the reference limits still apply
+    max_rotation_rad: 0.6

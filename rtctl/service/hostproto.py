@@ -1,0 +1,150 @@
+"""The host pose stream's wire format (see docs/host-protocol.md). Pure: bytes in, values out.
+
+Command datagram, 72 bytes, network byte order::
+
+    magic  4s  b"RTCH"          version  B  1            command  B  1 ENGAGE, 2 PARK, 3 NEW_POSE
+    flags  H   0 (reserved)     sequence I  +1 per datagram (wraps at 2**32)
+    timestamp_us Q  the host's clock, µs (monotonic on the host)
+    pose   6d  x, y, z in m; roll, pitch, yaw in rad (Z-Y-X Euler, as the paper's eq. 2)
+    crc32  I   zlib/IEEE CRC-32 of the 68 bytes before it
+
+Reply datagram, 84 bytes, network byte order::
+
+    magic 4s b"RTCR"  version B  state B  flags H (bit 0: host stream is the active setpoint source)
+    sequence I (last accepted host sequence)  reply_sequence I  timestamp_us Q (daemon monotonic µs)
+    fault_bits I  dropped I (host datagrams dropped so far)  pose 6d (measured, m and rad)  crc32 I
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import zlib
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+__all__ = [
+    "VERSION", "CMD_ENGAGE", "CMD_PARK", "CMD_NEW_POSE", "COMMAND_NAMES", "STATE_CODES", "FAULT_BITS",
+    "HostDatagram", "HostReply", "ProtocolError", "encode_command", "decode_command", "encode_reply",
+    "decode_reply", "fault_bits", "COMMAND_SIZE", "REPLY_SIZE", "seq_newer",
+]
+
+VERSION = 1
+MAGIC_COMMAND = b"RTCH"
+MAGIC_REPLY = b"RTCR"
+CMD_ENGAGE, CMD_PARK, CMD_NEW_POSE = 1, 2, 3
+COMMAND_NAMES = {CMD_ENGAGE: "engage", CMD_PARK: "park", CMD_NEW_POSE: "new_pose"}
+
+_CMD = struct.Struct("!4sBBHIQ6d")
+_REPLY = struct.Struct("!4sBBHIIQII6d")
+_CRC = struct.Struct("!I")
+COMMAND_SIZE = _CMD.size + _CRC.size
+REPLY_SIZE = _REPLY.size + _CRC.size
+
+#: Machine state codes in the reply (unknown states: 255).
+STATE_CODES = {"POWER_UP": 0, "IDLE": 1, "ENGAGING": 2, "ENGAGED": 3, "PARKING": 4, "FAULT": 5}
+STATE_UNKNOWN = 255
+
+#: Latched fault bits in the reply, keyed by a word found in the executive's fault name.
+FAULT_BITS = {
+    "estop": 0, "overrun": 1, "host": 2, "stroke": 3, "following": 4, "sensor": 5, "fk": 6,
+    "driver": 7, "velocity": 8, "acceleration": 9, "stale": 10,
+}
+FAULT_OTHER_BIT = 31
+
+
+class ProtocolError(ValueError):
+    """A datagram that is not a valid message. ``reason`` is a counter name (``malformed``, ...)."""
+
+    def __init__(self, reason: str, message: str) -> None:
+        self.reason = reason
+        super().__init__(message)
+
+
+@dataclass(frozen=True)
+class HostDatagram:
+    command: int
+    sequence: int
+    timestamp_us: int
+    pose: tuple[float, float, float, float, float, float]
+
+
+@dataclass(frozen=True)
+class HostReply:
+    state: int
+    flags: int
+    sequence: int
+    reply_sequence: int
+    timestamp_us: int
+    fault_bits: int
+    dropped: int
+    pose: tuple[float, float, float, float, float, float]
+
+
+def _crc(data: bytes) -> bytes:
+    return _CRC.pack(zlib.crc32(data) & 0xFFFFFFFF)
+
+
+def encode_command(command: int, sequence: int, timestamp_us: int, pose: Sequence[float]) -> bytes:
+    body = _CMD.pack(MAGIC_COMMAND, VERSION, command, 0, sequence & 0xFFFFFFFF,
+                     timestamp_us & 0xFFFFFFFFFFFFFFFF, *(float(v) for v in pose))
+    return body + _crc(body)
+
+
+def decode_command(data: bytes) -> HostDatagram:
+    """Parse and check a command datagram; :class:`ProtocolError` names what is wrong."""
+    if len(data) != COMMAND_SIZE:
+        raise ProtocolError("malformed", f"datagram of {len(data)} bytes, expected {COMMAND_SIZE}")
+    body, crc = data[:-4], data[-4:]
+    if _crc(body) != crc:
+        raise ProtocolError("bad_crc", "CRC-32 mismatch")
+    magic, version, command, _flags, seq, ts, *pose = _CMD.unpack(body)
+    if magic != MAGIC_COMMAND:
+        raise ProtocolError("malformed", f"bad magic {magic!r}")
+    if version != VERSION:
+        raise ProtocolError("malformed", f"protocol version {version}, expected {VERSION}")
+    if command not in COMMAND_NAMES:
+        raise ProtocolError("malformed", f"unknown command word {command}")
+    for i, v in enumerate(pose):
+        if not math.isfinite(v):
+            raise ProtocolError("non_finite", f"pose[{i}] is {v!r}")
+    return HostDatagram(command, seq, ts, tuple(pose))  # type: ignore[arg-type]
+
+
+def encode_reply(state: str, faults: Iterable[str], sequence: int, reply_sequence: int, timestamp_us: int,
+                 dropped: int, pose: Sequence[float], flags: int = 0) -> bytes:
+    body = _REPLY.pack(MAGIC_REPLY, VERSION, STATE_CODES.get(state, STATE_UNKNOWN), flags & 0xFFFF,
+                       sequence & 0xFFFFFFFF, reply_sequence & 0xFFFFFFFF, timestamp_us & 0xFFFFFFFFFFFFFFFF,
+                       fault_bits(faults), min(dropped, 0xFFFFFFFF), *(float(v) for v in pose))
+    return body + _crc(body)
+
+
+def decode_reply(data: bytes) -> HostReply:
+    if len(data) != REPLY_SIZE:
+        raise ProtocolError("malformed", f"reply of {len(data)} bytes, expected {REPLY_SIZE}")
+    body, crc = data[:-4], data[-4:]
+    if _crc(body) != crc:
+        raise ProtocolError("bad_crc", "CRC-32 mismatch")
+    magic, version, state, flags, seq, rseq, ts, bits, dropped, *pose = _REPLY.unpack(body)
+    if magic != MAGIC_REPLY or version != VERSION:
+        raise ProtocolError("malformed", f"bad magic {magic!r} or version {version}")
+    return HostReply(state, flags, seq, rseq, ts, bits, dropped, tuple(pose))  # type: ignore[arg-type]
+
+
+def fault_bits(faults: Iterable[str]) -> int:
+    """The reply's fault word: one bit per known fault kind, bit 31 for any other fault."""
+    bits = 0
+    for name in faults:
+        low = name.lower()
+        hit = [b for word, b in FAULT_BITS.items() if word in low]
+        if not hit:
+            bits |= 1 << FAULT_OTHER_BIT
+        for b in hit:
+            bits |= 1 << b
+    return bits
+
+
+def seq_newer(seq: int, last: int) -> bool:
+    """True if ``seq`` comes after ``last`` in 32-bit serial-number arithmetic (RFC 1982)."""
+    d = (seq - last) & 0xFFFFFFFF
+    return 0 < d < 0x80000000
