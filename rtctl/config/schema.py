@@ -285,6 +285,59 @@ class ServiceConfig:
 
 
 @dataclass(frozen=True)
+class DriverCanConfig:
+    """CAN bridge transport (python-can); docs/bridge-protocol.md gives the frames."""
+
+    interface: str                 # any python-can interface: socketcan, udp_multicast, pcan, ...
+    channel: str                   # can0; for udp_multicast the multicast group address
+    udp_port: int = num(1, 65535)  # udp_multicast only: UDP port of the emulated bus
+    bitrate: int = num(10_000, 1_000_000, unit="bit/s")
+    fd: bool
+    data_bitrate: int = num(1_000_000, 8_000_000, unit="bit/s")   # CAN FD data phase
+
+    def validate(self, prefix: str) -> None:
+        if not self.interface or not self.channel:
+            raise ConfigError(_key(prefix, "interface" if not self.interface else "channel"),
+                              "must be a non-empty string")
+
+
+@dataclass(frozen=True)
+class DriverSerialConfig:
+    """Serial bridge transport (pyserial): COBS frames with CRC-16."""
+
+    port: str                      # /dev/ttyUSB0, or a pty the emulator names
+    baudrate: int = num(9600, 12_000_000, unit="baud")
+
+
+@dataclass(frozen=True)
+class DriverScalingConfig:
+    """Per-channel corrections between the boards' codes and SI values, applied on the host."""
+
+    length_offset_m: tuple[float, ...] = num(-0.1, 0.1, length=6, unit="m")     # added after decoding
+    pressure_offset_pa: tuple[float, ...] = num(-1e7, 1e7, length=6, unit="Pa")
+    valve_polarity: tuple[int, ...] = num(-1, 1, length=6)                      # +1, or -1: valve wired reversed
+
+    def validate(self, prefix: str) -> None:
+        for i, v in enumerate(self.valve_polarity):
+            if v not in (-1, 1):
+                raise ConfigError(_key(prefix, f"valve_polarity[{i}]"), f"must be 1 or -1, got {v}")
+
+
+@dataclass(frozen=True)
+class DriverConfig:
+    """Which backend drives the rig, and the hardware bridge's timing and error policy."""
+
+    backend: str = choice("sim", "can", "serial")
+    read_budget_ms: float = num(0.05, 100.0, unit="ms")       # longest a read may block
+    reply_timeout_ms: float = num(1.0, 5000.0, unit="ms")     # bridge must answer at start-up within this
+    hardware_watchdog_ms: float = num(1.5, 1000.0, unit="ms")  # bridge nulls valves after this long without commands
+    error_limit: int = num(2, 1000)                           # leaky bucket: +2 per error, -1 per good frame
+    can: DriverCanConfig
+    serial: DriverSerialConfig
+    scaling: DriverScalingConfig
+
+
+@dataclass(frozen=True)
 class RigConfig:
     schema_version: int = num(1, 1)
     rig_id: str
@@ -299,6 +352,7 @@ class RigConfig:
     fk: FkConfig
     sim: SimConfig
     service: ServiceConfig
+    driver: DriverConfig
 
     def validate(self, prefix: str) -> None:
         g = self.geometry

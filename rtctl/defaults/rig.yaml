@@ -118,3 +118,24 @@ service:                       # operator interfaces of the daemon (rtctl/servic
     interpolation_delay_s: 0.035   # render behind the newest pose; >= host period + jitter
     max_translation_m: 0.5     # coarse range check per axis; the reference limits still apply
     max_rotation_rad: 0.6
+
+driver:                        # the rig's I/O: simulated in-process, or a hardware bridge (docs/bridge-protocol.md)
+  backend: sim                 # sim | can | serial
+  read_budget_ms: 0.8          # longest a read may block (80 % of the 1 ms period)
+  reply_timeout_ms: 500.0      # the bridge must answer the first command within this at start-up
+  hardware_watchdog_ms: 5.0    # the bridge nulls and disables the valves after this long without a command
+  error_limit: 10              # leaky bucket: +2 per wire error, -1 per good frame; fault at this level
+  can:
+    interface: socketcan       # any python-can interface; udp_multicast for the emulator
+    channel: can0              # for udp_multicast: the multicast group, e.g. 239.74.163.2
+    udp_port: 43113            # udp_multicast only
+    bitrate: 1000000           # classic CAN: 56.6 % worst-case load at 1 kHz (docs/bridge-protocol.md)
+    fd: false                  # CAN FD: one command and one feedback frame per cycle
+    data_bitrate: 5000000      # CAN FD data phase
+  serial:
+    port: /dev/ttyUSB0
+    baudrate: 2000000          # 8N1; a cycle needs about 32 bytes each way
+  scaling:                     # board corrections, applied on the host after decoding / before encoding
+    length_offset_m: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    pressure_offset_pa: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    valve_polarity: [1, 1, 1, 1, 1, 1]
