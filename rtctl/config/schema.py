@@ -338,6 +338,48 @@ class DriverConfig:
 
 
 @dataclass(frozen=True)
+class CalibrationConfig:
+    """Valve null calibration (``rtctl calibrate``, rtctl/control/null_calibration.py).
+
+    Poses are (surge, sway, heave) in m and (roll, pitch, yaw) in rad. ``load_poses_m_rad`` are
+    offsets from the hold pose at which the nulls are measured; poses that load the legs
+    differently let the procedure separate each leg's leakage from its null.
+    """
+
+    max_age_s: float = num(60.0, 3.2e8, unit="s")              # rtctl run refuses older files
+    hold_pose_m_rad: tuple[float, ...] = num(-1.0, 1.0, length=6, unit="m, rad")
+    load_poses_m_rad: tuple[tuple[float, ...], ...] = num(-1.0, 1.0, unit="m, rad")
+    move_time_s: float = num(0.1, 60.0, unit="s")              # S-curve between poses
+    settle_s: float = num(0.0, 60.0, unit="s")                 # wait after a move before measuring
+    measure_s: float = num(0.2, 600.0, unit="s")               # averaging time per pose
+    block_s: float = num(0.02, 60.0, unit="s")                 # sub-window for the noise estimate
+    window_m: float = num(1e-5, 0.1, unit="m")                 # |leg - its reference| above: abort
+    max_duration_s: float = num(1.0, 3600.0, unit="s")         # bound on the whole procedure
+    dither_dac_lsb: float = num(0.0, 100.0)                    # triangle dither amplitude, D/A steps
+    dither_hz: float = num(1.0, 400.0, unit="Hz")
+    leakage_prior_uncertainty: float = num(0.0, 10.0, lo_open=True)   # relative 1-sigma of C_te
+    max_uncertainty_ma: float = num(0.0, 100.0, lo_open=True, unit="mA")   # worse: refused
+    reference_lengths_m: Optional[tuple[float, ...]] = num(0.01, 20.0, length=6, unit="m")
+    sensor_zero_s: float = num(0.01, 60.0, unit="s")           # averaging at the reference position
+
+    def validate(self, prefix: str) -> None:
+        if not 1 <= len(self.load_poses_m_rad) <= 8:
+            raise ConfigError(_key(prefix, "load_poses_m_rad"), f"expected 1 to 8 poses, got {len(self.load_poses_m_rad)}")
+        for i, pose in enumerate(self.load_poses_m_rad):
+            if len(pose) != 6:
+                raise ConfigError(_key(prefix, f"load_poses_m_rad[{i}]"),
+                                  f"expected 6 values (surge, sway, heave m; roll, pitch, yaw rad), got {len(pose)}")
+        if self.block_s > self.measure_s:
+            raise ConfigError(_key(prefix, "block_s"), f"must not exceed measure_s ({self.measure_s:g} s)")
+        needed = (len(self.load_poses_m_rad) + 1) * self.move_time_s + len(self.load_poses_m_rad) * (
+            self.settle_s + self.measure_s)
+        if needed > self.max_duration_s:
+            raise ConfigError(_key(prefix, "max_duration_s"),
+                              f"{self.max_duration_s:g} s is shorter than the schedule of moves, settles and "
+                              f"measurements ({needed:g} s)")
+
+
+@dataclass(frozen=True)
 class RigConfig:
     schema_version: int = num(1, 1)
     rig_id: str
@@ -351,6 +393,7 @@ class RigConfig:
     control: ControlConfig
     fk: FkConfig
     sim: SimConfig
+    calibration: CalibrationConfig
     service: ServiceConfig
     driver: DriverConfig
 

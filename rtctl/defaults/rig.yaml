@@ -84,6 +84,25 @@ fk:
   max_iterations: 30
   max_condition_number: 1.0e6  # Jacobian condition number above this: near-singular
 
+calibration:                   # valve null calibration: rtctl calibrate (README "Valve null calibration")
+  max_age_s: 2592000.0         # 30 days; rtctl run refuses an older calibration file
+  hold_pose_m_rad: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]   # surge, sway, heave m; roll, pitch, yaw rad
+  load_poses_m_rad:            # offsets from the hold pose; yaw +-0.2 rad loads alternate legs
+    - [0.0, 0.0, 0.0, 0.0, 0.0, 0.2]    #   at 0.74x / 1.26x of their neutral load, which separates
+    - [0.0, 0.0, 0.0, 0.0, 0.0, -0.2]   #   each leg's leakage from its null
+  move_time_s: 2.0             # S-curve between poses
+  settle_s: 1.0                # after each move, before measuring
+  measure_s: 6.0               # flow-balance averaging per pose
+  block_s: 0.5                 # sub-windows whose scatter gives the noise uncertainty
+  window_m: 0.003              # a leg further than this from its reference length: abort
+  max_duration_s: 60.0         # the whole procedure (moves, settles, measurements)
+  dither_dac_lsb: 1.0          # triangle dither amplitude in D/A steps: averages below one step
+  dither_hz: 50.0
+  leakage_prior_uncertainty: 0.5   # relative 1-sigma of hydraulics.leakage (+ valve K_c) per leg
+  max_uncertainty_ma: 0.04     # expanded (k = 2) null uncertainty above this: refused
+  reference_lengths_m: null    # surveyed leg lengths when settled: measure transducer zeros there
+  sensor_zero_s: 1.0           # averaging time for the transducer zeros
+
 # Values under sim: are the simulated plant's hidden truths. Only sim_backend reads them.
 sim:
   valve_null_bias_ma: null     # six values, or null: seeded random within +/- null_bias_fraction
