@@ -262,11 +262,14 @@ class CsvTrajectory(Trajectory):
         return q, qd, np.zeros_like(q)
 
     def knot_accelerations(self) -> tuple[np.ndarray, np.ndarray]:
-        """Velocity jumps at the knots (including start and end) over the mean adjacent interval."""
+        """Velocity jumps at the knots (including start and end) over the shorter adjacent interval.
+
+        The shorter interval is the longest time the playback could spend on the change.
+        """
         zero = np.zeros((1, 6))
         v = np.vstack([zero, self.slopes, zero])
         dt = np.diff(self.times_s)
-        span = 0.5 * (np.concatenate([[dt[0]], dt]) + np.concatenate([dt, [dt[-1]]]))
+        span = np.minimum(np.concatenate([[dt[0]], dt]), np.concatenate([dt, [dt[-1]]]))
         return self.times_s.copy(), np.diff(v, axis=0) / span[:, None]
 
 

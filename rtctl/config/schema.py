@@ -197,11 +197,23 @@ class PidConfig:
 
 
 @dataclass(frozen=True)
+class LimitsConfig:
+    """Limits every reference is checked against before use (rtctl.control.limits)."""
+
+    stroke_margin_m: float = num(0.0, 1.0, unit="m")
+    linear_velocity_mps: float = num(0.0, 10.0, lo_open=True, unit="m/s")
+    angular_velocity_radps: float = num(0.0, 10.0, lo_open=True, unit="rad/s")
+    linear_acceleration_mps2: float = num(0.0, 100.0, lo_open=True, unit="m/s²")
+    angular_acceleration_radps2: float = num(0.0, 1000.0, lo_open=True, unit="rad/s²")
+
+
+@dataclass(frozen=True)
 class ControlConfig:
     controller: str = choice("pdgc", "pid")
     calibration_file: Optional[str]
     pdgc: PdgcConfig
     pid: PidConfig
+    limits: LimitsConfig
 
 
 @dataclass(frozen=True)

@@ -78,6 +78,12 @@ control:
     derivative_gain: 0.0
     derivative_filter_hz: 50.0
     integral_limit_ma: 10.0        # anti-windup clamp of the integral term
+  limits:                      # every reference is checked against these before it is used
+    stroke_margin_m: 0.01      # legs stay this far inside the stroke
+    linear_velocity_mps: 0.5   # per axis, surge/sway/heave
+    angular_velocity_radps: 0.5        # per component of omega (about 29 deg/s)
+    linear_acceleration_mps2: 10.0     # about 1 g
+    angular_acceleration_radps2: 5.0
 
 fk:
   tolerance_m: 1.0e-10         # stop when max |delta l| <= tolerance

@@ -1,0 +1,1 @@
+"""Controllers (PDGC, classical PID), the inverse servo model and the reference limits. Pure: no I/O, no clock."""
