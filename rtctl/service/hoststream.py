@@ -1,0 +1,248 @@
+"""The host pose stream: a UDP receiver thread and the interpolating setpoint source the loop samples.
+
+:class:`HostStreamReceiver` (service thread) accepts datagrams only from the configured source
+address, drops and counts garbage, bad CRCs, NaN, out-of-range poses, duplicates and out-of-order
+sequence numbers, answers every datagram from the host with a reply (state, fault bits, measured
+pose), turns ENGAGE / PARK words into bridge commands, and asks the loop to park when the stream
+goes silent for ``stream_timeout_s`` while the platform is engaged.
+
+:class:`HostPoseSource` (loop thread) interpolates the accepted poses linearly to the control rate,
+``interpolation_delay_s`` behind the newest one, on the host's own timestamps mapped to the local
+monotonic clock; it never extrapolates: past the newest pose it holds it.
+"""
+
+from __future__ import annotations
+
+import selectors
+import socket
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, MutableSequence
+from typing import Any
+
+from rtctl.config.schema import HostStreamConfig
+
+from . import hostproto as hp
+from .bridge import QueueFull, ServiceBridge
+
+__all__ = ["HostPoseSource", "HostStreamReceiver", "DROP_REASONS"]
+
+DROP_REASONS = ("foreign_source", "malformed", "bad_crc", "non_finite", "out_of_range", "duplicate",
+                "out_of_order")
+_RESET = None  # marker on the hand-off queue: a new stream starts, forget the old poses
+
+
+class HostPoseSource:
+    """Linear interpolation of host poses at the control rate. Loop side: :meth:`sample` only.
+
+    Poses arrive through :meth:`push` (receiver thread) as ``(t_local_s, pose)`` on a bounded deque;
+    the loop drains it. ``pose`` is (x, y, z, roll, pitch, yaw) in m and rad.
+    """
+
+    def __init__(self, delay_s: float, capacity: int = 256) -> None:
+        self.delay_s = float(delay_s)
+        self._incoming: deque[Any] = deque(maxlen=capacity)
+        self._pending: deque[tuple[float, tuple[float, ...]]] = deque()
+        self._a: tuple[float, tuple[float, ...]] | None = None
+        self.holding = True  # loop-owned; true while past the newest pose (or none yet)
+        self.samples_used = 0
+
+    # receiver thread
+    def push(self, t_local_s: float, pose: tuple[float, ...]) -> None:
+        self._incoming.append((t_local_s, pose))
+
+    def restart(self) -> None:
+        self._incoming.append(_RESET)
+
+    # loop thread
+    def sample(self, t_s: float, out: MutableSequence[float]) -> bool:
+        """Write the pose for local time ``t_s`` into ``out`` (6 values); False while no pose yet."""
+        q, pending = self._incoming, self._pending
+        while q:
+            item = q.popleft()
+            if item is _RESET:
+                pending.clear()
+                self._a = None
+            else:
+                pending.append(item)
+        t_r = t_s - self.delay_s
+        while pending and pending[0][0] <= t_r:
+            self._a = pending.popleft()
+            self.samples_used += 1
+        a = self._a
+        if a is None:
+            if not pending:
+                return False
+            p = pending[0][1]  # the render time has not reached the first pose yet: hold it
+            for i in range(6):
+                out[i] = p[i]
+            self.holding = True
+            return True
+        if pending:
+            b = pending[0]
+            w = (t_r - a[0]) / (b[0] - a[0])
+            pa, pb = a[1], b[1]
+            for i in range(6):
+                out[i] = pa[i] + w * (pb[i] - pa[i])
+            self.holding = False
+        else:
+            pa = a[1]
+            for i in range(6):
+                out[i] = pa[i]
+            self.holding = True
+        return True
+
+
+class HostStreamReceiver:
+    """UDP receiver of the host pose stream (a daemon thread; or call :meth:`handle` directly)."""
+
+    def __init__(self, cfg: HostStreamConfig, bridge: ServiceBridge, source: HostPoseSource,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.cfg = cfg
+        self.bridge = bridge
+        self.source = source
+        self.clock = clock
+        self.counters: dict[str, int] = {"received": 0, "accepted": 0, "replies": 0, "stream_timeouts": 0,
+                                         "park_requests": 0, "commands_refused": 0,
+                                         **{r: 0 for r in DROP_REASONS}}
+        self.last_drop = ""
+        self._last_seq: int | None = None
+        self._last_ts: int | None = None
+        self._last_valid_s: float | None = None
+        self._offset_s: float | None = None  # local monotonic minus host clock, running minimum
+        self._stream_live = False
+        self._reply_seq = 0
+        self._sock: socket.socket | None = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    @property
+    def dropped(self) -> int:
+        return sum(self.counters[r] for r in DROP_REASONS)
+
+    # ---- per datagram -----------------------------------------------------------------------------
+    def handle(self, data: bytes, addr: tuple[str, int], now_s: float | None = None) -> str:
+        """Process one datagram; returns ``"accepted"`` or the drop reason (a counter name)."""
+        now = self.clock() if now_s is None else now_s
+        self.counters["received"] += 1
+        if addr[0] != self.cfg.source_address:
+            return self._drop("foreign_source", f"from {addr[0]}")
+        self.check_timeout(now)
+        try:
+            msg = hp.decode_command(data)
+        except hp.ProtocolError as exc:
+            return self._drop(exc.reason, str(exc))
+        lim = (self.cfg.max_translation_m,) * 3 + (self.cfg.max_rotation_rad,) * 3
+        for i, (v, m) in enumerate(zip(msg.pose, lim)):
+            if abs(v) > m:
+                return self._drop("out_of_range", f"pose[{i}] = {v:g} beyond +/-{m:g}")
+        if self._last_seq is not None:
+            if msg.sequence == self._last_seq:
+                return self._drop("duplicate", f"sequence {msg.sequence}")
+            if not hp.seq_newer(msg.sequence, self._last_seq) or msg.timestamp_us <= (self._last_ts or 0):
+                return self._drop("out_of_order", f"sequence {msg.sequence} after {self._last_seq}")
+        if not self._stream_live:
+            self._stream_live = True
+            self._offset_s = None
+            self.source.restart()
+        dt = 0.0 if self._last_valid_s is None else now - self._last_valid_s
+        self._last_seq, self._last_ts, self._last_valid_s = msg.sequence, msg.timestamp_us, now
+        self.counters["accepted"] += 1
+        t_host = msg.timestamp_us * 1e-6
+        cand = now - t_host
+        # network delay only adds to the offset, so keep its minimum; let it creep up by 200 ppm of
+        # elapsed time so that a host clock running slow is followed
+        self._offset_s = cand if self._offset_s is None else min(cand, self._offset_s + 2e-4 * dt)
+        if msg.command == hp.CMD_NEW_POSE:
+            self.source.push(t_host + self._offset_s, msg.pose)
+        else:
+            self._submit(hp.COMMAND_NAMES[msg.command], {"cause": "host command"})
+        return "accepted"
+
+    def check_timeout(self, now_s: float) -> bool:
+        """Stream silent for ``stream_timeout_s``: forget it; park if engaged. True when it timed out."""
+        if not self._stream_live or self._last_valid_s is None:
+            return False
+        if now_s - self._last_valid_s <= self.cfg.stream_timeout_s:
+            return False
+        self._stream_live = False
+        self._last_seq = self._last_ts = None  # a restarted host may begin at any sequence
+        self.counters["stream_timeouts"] += 1
+        snap = self.bridge.snapshot()
+        if snap is not None and snap.state in ("ENGAGING", "ENGAGED"):
+            self.counters["park_requests"] += 1
+            self._submit("park", {"cause": f"host stream silent for more than {self.cfg.stream_timeout_s:g} s"})
+        return True
+
+    def reply(self) -> bytes:
+        snap = self.bridge.snapshot()
+        self._reply_seq += 1
+        flags = (1 if snap is not None and snap.setpoint_source == "host" else 0) | (2 if self.source.holding else 0)
+        return hp.encode_reply(
+            snap.state if snap else "POWER_UP", snap.faults if snap else (), self._last_seq or 0, self._reply_seq,
+            int(self.clock() * 1e6), self.dropped, snap.pose if snap else (0.0,) * 6, flags)
+
+    def _submit(self, name: str, args: dict[str, Any]) -> None:
+        try:
+            self.bridge.submit(name, args, source="host")
+        except QueueFull:
+            self.counters["commands_refused"] += 1
+
+    def _drop(self, reason: str, detail: str) -> str:
+        self.counters[reason] += 1
+        self.last_drop = f"{reason}: {detail}"
+        return reason
+
+    # ---- thread -----------------------------------------------------------------------------------
+    def open(self) -> tuple[str, int]:
+        """Bind the socket (errors are OSError naming the address); returns the bound address."""
+        s = socket.socket(socket.AF_INET6 if ":" in self.cfg.bind_address else socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            s.bind((self.cfg.bind_address, self.cfg.port))
+        except OSError as exc:
+            s.close()
+            raise OSError(exc.errno, f"cannot bind the host stream to {self.cfg.bind_address}:{self.cfg.port}: "
+                                     f"{exc.strerror}") from exc
+        s.setblocking(False)
+        self._sock = s
+        return s.getsockname()[:2]
+
+    def serve_forever(self) -> None:
+        assert self._sock is not None, "call open() first"
+        sel = selectors.DefaultSelector()
+        sel.register(self._sock, selectors.EVENT_READ)
+        tick = max(0.005, min(0.05, self.cfg.stream_timeout_s / 4))
+        try:
+            while not self._stop.is_set():
+                if sel.select(tick):
+                    for _ in range(64):  # bounded burst, then check the timeout again
+                        try:
+                            data, addr = self._sock.recvfrom(2048)
+                        except (BlockingIOError, InterruptedError):
+                            break
+                        self.handle(data, addr)
+                        if addr[0] == self.cfg.source_address:
+                            try:
+                                self._sock.sendto(self.reply(), addr)
+                                self.counters["replies"] += 1
+                            except OSError:
+                                pass
+                self.check_timeout(self.clock())
+        finally:
+            sel.close()
+
+    def start(self) -> tuple[str, int]:
+        addr = self.open() if self._sock is None else self._sock.getsockname()[:2]
+        self._thread = threading.Thread(target=self.serve_forever, name="rtctl-host-udp", daemon=True)
+        self._thread.start()
+        return addr
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+            self._thread = None
+        if self._sock is not None:
+            self._sock.close()
+            self._sock = None

@@ -1,0 +1,252 @@
+"""Host UDP pose stream: wire format, filtering and counting, interpolation, hold and park."""
+
+from __future__ import annotations
+
+import math
+import socket
+import struct
+import threading
+import time
+import zlib
+
+import pytest
+
+from rtctl import config
+from rtctl.service import hostproto as hp
+from rtctl.service.bridge import ServiceBridge, StatusSnapshot
+from rtctl.service.hoststream import DROP_REASONS, HostPoseSource, HostStreamReceiver
+
+POSE = (0.01, -0.02, 0.03, 0.01, -0.02, 0.05)
+
+
+def _cfg(**host):
+    return config.load_dict({"service": {"host": {"enabled": True, **host}}}).service.host
+
+
+def _rx(**host):
+    bridge = ServiceBridge()
+    cfg = _cfg(**host)
+    src = HostPoseSource(cfg.interpolation_delay_s)
+    return HostStreamReceiver(cfg, bridge, src), bridge, src
+
+
+HOST = ("127.0.0.1", 40000)
+
+
+def test_command_round_trip_and_every_single_bit_flip_is_caught() -> None:
+    data = hp.encode_command(hp.CMD_NEW_POSE, 7, 123456, POSE)
+    assert len(data) == hp.COMMAND_SIZE == 72
+    msg = hp.decode_command(data)
+    assert (msg.command, msg.sequence, msg.timestamp_us, msg.pose) == (hp.CMD_NEW_POSE, 7, 123456, POSE)
+    for bit in range(len(data) * 8):
+        bad = bytearray(data)
+        bad[bit // 8] ^= 1 << (bit % 8)
+        with pytest.raises(hp.ProtocolError):
+            hp.decode_command(bytes(bad))
+
+
+def test_reply_round_trip_carries_state_faults_and_pose() -> None:
+    data = hp.encode_reply("FAULT", ["estop", "stroke_hard_limit", "mystery"], 9, 3, 55, 4, POSE, flags=1)
+    r = hp.decode_reply(data)
+    assert r.state == hp.STATE_CODES["FAULT"]
+    assert r.fault_bits == (1 << hp.FAULT_BITS["estop"]) | (1 << hp.FAULT_BITS["stroke"]) | (1 << 31)
+    assert (r.sequence, r.reply_sequence, r.timestamp_us, r.dropped, r.flags, r.pose) == (9, 3, 55, 4, 1, POSE)
+
+
+def _with_crc(body: bytes) -> bytes:
+    return body + struct.pack("!I", zlib.crc32(body))
+
+
+def test_each_kind_of_bad_datagram_is_dropped_and_counted() -> None:
+    rx, bridge, src = _rx()
+    good = hp.encode_command(hp.CMD_NEW_POSE, 10, 1_000_000, POSE)
+    assert rx.handle(good, HOST, 1.0) == "accepted"
+    nan_body = struct.pack("!4sBBHIQ6d", b"RTCH", 1, 3, 0, 11, 1_001_000, 0, 0, math.nan, 0, 0, 0)
+    cases = {
+        "foreign_source": (good, ("127.0.0.2", 40000)),
+        "malformed": (b"hello", HOST),
+        "bad_crc": (good[:-1] + bytes([good[-1] ^ 0xFF]), HOST),
+        "non_finite": (_with_crc(nan_body), HOST),
+        "out_of_range": (hp.encode_command(hp.CMD_NEW_POSE, 11, 1_001_000, (0, 0, 0.6, 0, 0, 0)), HOST),
+        "duplicate": (good, HOST),
+        "out_of_order": (hp.encode_command(hp.CMD_NEW_POSE, 9, 1_002_000, POSE), HOST),
+    }
+    for reason, (data, addr) in cases.items():
+        assert rx.handle(data, addr, 1.001) == reason, reason
+    inf_pose = _with_crc(struct.pack("!4sBBHIQ6d", b"RTCH", 1, 3, 0, 12, 1_003_000, math.inf, 0, 0, 0, 0, 0))
+    assert rx.handle(inf_pose, HOST, 1.002) == "non_finite"
+    wrong_version = _with_crc(struct.pack("!4sBBHIQ6d", b"RTCH", 2, 3, 0, 12, 1_003_000, *POSE))
+    assert rx.handle(wrong_version, HOST, 1.002) == "malformed"
+    unknown_word = _with_crc(struct.pack("!4sBBHIQ6d", b"RTCH", 1, 9, 0, 12, 1_003_000, *POSE))
+    assert rx.handle(unknown_word, HOST, 1.002) == "malformed"
+    assert {r: rx.counters[r] for r in DROP_REASONS} == {
+        "foreign_source": 1, "malformed": 3, "bad_crc": 1, "non_finite": 2, "out_of_range": 1,
+        "duplicate": 1, "out_of_order": 1}
+    assert rx.counters["accepted"] == 1 and rx.dropped == 10
+    assert rx.handle(hp.encode_command(hp.CMD_NEW_POSE, 11, 1_004_000, POSE), HOST, 1.003) == "accepted"
+    assert bridge.pending() == 0  # poses are not commands
+
+
+def test_sequence_wraps_and_engage_park_words_become_commands() -> None:
+    rx, bridge, _ = _rx()
+    assert rx.handle(hp.encode_command(hp.CMD_ENGAGE, 0xFFFFFFFF, 10, POSE), HOST, 0.0) == "accepted"
+    assert rx.handle(hp.encode_command(hp.CMD_PARK, 0, 20, POSE), HOST, 0.01) == "accepted"
+    cmds = bridge.poll_commands()
+    assert [(c.name, c.source) for c in cmds] == [("engage", "host"), ("park", "host")]
+
+
+def test_interpolation_follows_the_line_through_the_host_samples() -> None:
+    delay = 0.035
+    src = HostPoseSource(delay)
+    rx = HostStreamReceiver(_cfg(interpolation_delay_s=delay), ServiceBridge(), src)
+    rate = 60.0
+    slope = (0.02, -0.01, 0.03, 0.004, -0.002, 0.006)  # per s
+    t0_host = 5.0  # host clock; local clock = host + 100 s + network delay 0..3 ms
+    out = [0.0] * 6
+    errs = []
+    k = 0
+    for cycle in range(600):  # 0.6 s at 1 kHz
+        t = 100.0 + t0_host + cycle * 1e-3
+        while (t0_host + k / rate) + 100.0 + 0.003 * ((k * 7) % 4) / 3 <= t:  # datagrams that arrived by t
+            ts_us = int(round((t0_host + k / rate) * 1e6))
+            th = ts_us * 1e-6
+            pose = tuple(s * (th - t0_host) for s in slope)
+            assert rx.handle(hp.encode_command(hp.CMD_NEW_POSE, k + 1, ts_us, pose), HOST,
+                             100.0 + th + 0.003 * ((k * 7) % 4) / 3) == "accepted"
+            k += 1
+        if src.sample(t, out) and cycle > 100:
+            # the offset estimate is the smallest network delay seen (0 here): render time in host
+            # clock is t - 100 - delay
+            th = t - 100.0 - delay - t0_host
+            errs.append(max(abs(o - s * th) for o, s in zip(out, slope)))
+            assert not src.holding
+    # the clock-offset estimate may creep by 200 ppm between the fastest datagrams (4/60 s): <= 13 µs
+    # of time, 0.4 µm at these slopes; one control period of error would be 30 µm
+    assert errs and max(errs) < 1e-6
+
+
+def test_past_the_newest_pose_the_source_holds_it() -> None:
+    src = HostPoseSource(0.01)
+    out = [9.0] * 6
+    assert not src.sample(0.0, out) and out == [9.0] * 6  # nothing yet: caller keeps its own reference
+    src.push(1.0, (0.0,) * 6)
+    src.push(1.02, POSE)
+    assert src.sample(1.02, out) and out == pytest.approx([p / 2 for p in POSE])
+    for t in (1.05, 1.5, 10.0):
+        assert src.sample(t, out) and out == list(POSE) and src.holding
+
+
+def test_stream_that_stops_holds_then_parks_once() -> None:
+    rx, bridge, src = _rx(stream_timeout_s=0.2)
+    bridge.publish_status(StatusSnapshot(state="ENGAGED", setpoint_source="host"))
+    for k in range(10):
+        rx.handle(hp.encode_command(hp.CMD_NEW_POSE, k, k * 20_000, POSE), HOST, k * 0.02)
+    out = [0.0] * 6
+    t_last = 9 * 0.02
+    assert not rx.check_timeout(t_last + 0.15)
+    assert bridge.pending() == 0
+    src.sample(t_last + 0.15, out)
+    assert src.holding and out == list(POSE)  # hold
+    assert rx.check_timeout(t_last + 0.21)  # then park
+    (cmd,) = bridge.poll_commands()
+    assert cmd.name == "park" and "silent" in cmd.args["cause"]
+    assert not rx.check_timeout(t_last + 1.0)  # once
+    assert rx.counters["stream_timeouts"] == 1 and rx.counters["park_requests"] == 1
+    # a restarted host may start from any sequence number
+    assert rx.handle(hp.encode_command(hp.CMD_NEW_POSE, 1, 50, POSE), HOST, t_last + 1.1) == "accepted"
+
+
+def test_silence_while_idle_does_not_park() -> None:
+    rx, bridge, _ = _rx(stream_timeout_s=0.1)
+    bridge.publish_status(StatusSnapshot(state="IDLE", settled=True))
+    rx.handle(hp.encode_command(hp.CMD_NEW_POSE, 1, 0, POSE), HOST, 0.0)
+    assert rx.check_timeout(0.5)
+    assert bridge.pending() == 0
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_over_loopback_flood_of_garbage_is_counted_and_the_loop_keeps_its_period() -> None:
+    cfg = _cfg(port=_free_udp_port())
+    bridge = ServiceBridge()
+    bridge.publish_status(StatusSnapshot(state="ENGAGED", pose=POSE, setpoint_source="host"))
+    src = HostPoseSource(cfg.interpolation_delay_s)
+    rx = HostStreamReceiver(cfg, bridge, src)
+    addr = rx.start()
+    period = 1e-3
+    missed = [0]
+    cycles = [0]
+    stop = threading.Event()
+
+    def loop() -> None:  # a stand-in 1 kHz loop on absolute deadlines doing what the executive does
+        out = [0.0] * 6
+        nxt = time.monotonic() + period
+        while not stop.is_set():
+            time.sleep(max(0.0, nxt - time.monotonic()))
+            now = time.monotonic()
+            if now - nxt > period:
+                missed[0] += int((now - nxt) / period)
+                nxt += period * int((now - nxt) / period)
+            bridge.poll_commands()
+            src.sample(now, out)
+            bridge.beat()
+            cycles[0] += 1
+            nxt += period
+
+    t = threading.Thread(target=loop, daemon=True)
+    t.start()
+    time.sleep(0.4)  # baseline: this shared machine misses some periods anyway
+    base_missed, base_cycles = missed[0], cycles[0]
+    missed[0] = cycles[0] = 0
+    host = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    host.bind(("127.0.0.1", 0))
+    host.settimeout(1.0)
+    foreign = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    foreign.bind(("127.0.0.2", 0))
+    try:
+        good = [hp.encode_command(hp.CMD_NEW_POSE, k, 1_000 * k + 1, POSE) for k in range(1, 201)]
+        replies = []
+        host.setblocking(False)
+
+        def drain() -> None:
+            try:
+                while True:
+                    replies.append(hp.decode_reply(host.recv(256)))
+            except BlockingIOError:
+                pass
+
+        t0 = time.monotonic()
+        for k, g in enumerate(good):
+            host.sendto(g, addr)
+            host.sendto(b"\xff" * (k % 100), addr)  # garbage of every length
+            host.sendto(good[max(0, k - 3)], addr)  # duplicate (k < 3) or out of order
+            foreign.sendto(g, addr)
+            time.sleep(0.002)
+            drain()
+        elapsed = time.monotonic() - t0
+        time.sleep(0.1)
+        drain()
+    finally:
+        stop.set()
+        t.join()
+        rx.stop()
+        host.close()
+        foreign.close()
+    c = rx.counters
+    assert c["accepted"] == 200
+    assert c["foreign_source"] == 200
+    assert c["duplicate"] + c["out_of_order"] == 200
+    assert c["malformed"] + c["bad_crc"] == 200  # 72 bytes of 0xff have the right size, a bad CRC
+    assert len(replies) == 600  # every datagram from the host is answered, none to the foreign one
+    assert replies[-1].state == hp.STATE_CODES["ENGAGED"] and replies[-1].pose == POSE
+    assert replies[-1].sequence == 200 and rx.dropped == 600
+    assert 599 <= replies[-1].dropped <= 600  # the last foreign datagram may come after the last reply
+    assert cycles[0] >= 0.8 * elapsed / period
+    # the flood (3 bad datagrams and a foreign one per good one, 2000 datagrams/s) must not make
+    # the loop miss noticeably more periods than it did without it
+    base_rate = base_missed / max(base_cycles, 1)
+    assert missed[0] / cycles[0] <= base_rate + 0.05, (missed[0], cycles[0], base_missed, base_cycles)
