@@ -1,0 +1,138 @@
+"""Position, velocity and acceleration limiter with stopping-distance look-ahead (like LinuxCNC's
+``limit3``), one independent channel per axis, for commanded poses and commanded leg lengths.
+
+Discrete model, per channel and cycle of length dt: ``v' = v + Δv`` with ``|Δv| ≤ a_max·dt``,
+``|v'| ≤ v_max``, ``x' = x + v'·dt``. From velocity v > 0 the shortest stop at full deceleration
+travels exactly ``D(v) = dt · Σ_{k≥1} max(v − k·a·dt, 0)``. The limiter keeps the invariant
+``x + D(v) ≤ x_max`` (and the mirror image for ``x_min``); choosing ``v' = v − a·dt`` always keeps
+it (``x + v'dt + D(v') = x + D(v)``), so once inside, the output can never pass a position limit,
+whatever the target does. That is the property the tests check hard, because limit3 had overshoot
+bugs for years.
+
+Tracking: when the target's next position is reachable in one step without breaking a limit, at a
+speed relative to the target that the next cycle can cancel, the output lands on it exactly (a
+feasible reference passes unchanged); otherwise it chases the target
+with the largest approach speed from which it can still stop at the target relative to the target's
+own velocity.
+
+Pure numerics (numba, cache=True), no I/O and no clock: ``dt`` is an argument.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+__all__ = ["Limiter", "stop_distance", "max_speed_within"]
+
+
+@njit(cache=True)
+def stop_distance(v: float, a: float, dt: float) -> float:
+    """D(|v|): the distance travelled while braking from speed |v| at a per cycle dt (m or rad)."""
+    v = abs(v)
+    step = a * dt
+    n = math.floor(v / step)
+    return dt * (n * v - step * n * (n + 1) / 2.0)
+
+
+@njit(cache=True)
+def max_speed_within(room: float, a: float, dt: float) -> float:
+    """Largest speed v ≥ 0 with ``v·dt + D(v) ≤ room`` (0 when room ≤ 0): one more step, then a stop."""
+    if room <= 0.0:
+        return 0.0
+    step = a * dt
+    # on v in [n·step, (n+1)·step): v·dt + D(v) = dt·((n+1)·v − step·n(n+1)/2), increasing in v
+    guess = a * (-dt + math.sqrt(dt * dt + 2.0 * room / a))
+    n = max(int(math.floor(guess / step)) - 2, 0)
+    while True:
+        v = (room / dt + step * n * (n + 1) / 2.0) / (n + 1)
+        if v < (n + 1) * step:
+            return max(v, n * step)
+        n += 1
+
+
+@njit(cache=True)
+def _limit_step(x: np.ndarray, v: np.ndarray, target: np.ndarray, target_prev: np.ndarray,
+                x_min: np.ndarray, x_max: np.ndarray, v_max: np.ndarray, a_max: np.ndarray,
+                dt: float, out_a: np.ndarray) -> int:
+    """Advance every channel one cycle in place; returns a bit mask of channels that were limited."""
+    limited = 0
+    for i in range(x.shape[0]):
+        lo_x = x_min[i]
+        hi_x = x_max[i]
+        t_new = min(max(target[i], lo_x), hi_x)
+        t_old = min(max(target_prev[i], lo_x), hi_x)
+        vt = (t_new - t_old) / dt
+        dv = a_max[i] * dt
+        # feasible velocity interval
+        lo = max(v[i] - dv, -v_max[i])
+        hi = min(v[i] + dv, v_max[i])
+        up = max_speed_within(hi_x - x[i], a_max[i], dt)
+        down = max_speed_within(x[i] - lo_x, a_max[i], dt)
+        hi = min(hi, up)
+        lo = max(lo, -down)
+        if lo > hi:  # started outside the invariant (limits changed under it): brake as hard as allowed
+            lo = hi = max(v[i] - dv, -v_max[i]) if v[i] > 0 else min(v[i] + dv, v_max[i])
+        direct = (t_new - x[i]) / dt
+        # land on the target only at a relative speed the next cycle can cancel (D(direct - vt) = 0)
+        if lo <= direct <= hi and abs(direct - vt) <= dv:
+            vn = direct
+        else:
+            # chase: e shrinks by (v' - vt)·dt per cycle; approach no faster than lets it stop at 0
+            e = t_old - x[i]
+            rel = max_speed_within(abs(e), a_max[i], dt)
+            want = vt + (rel if e > 0 else -rel)
+            vn = min(max(want, lo), hi)
+            limited |= 1 << i
+        out_a[i] = (vn - v[i]) / dt
+        v[i] = vn
+        x[i] = x[i] + vn * dt
+    return limited
+
+
+class Limiter:
+    """Per-axis limit3 over ``n`` channels. ``x``/``v``/``a`` are the limited position, velocity and
+    acceleration of the last step (owned arrays, overwritten each step).
+
+    ``x_min``/``x_max``: position limits; ``v_max`` (> 0) and ``a_max`` (> 0) per channel. All units
+    per channel (m, m/s, m/s² or rad, rad/s, rad/s²).
+    """
+
+    def __init__(self, x_min: np.ndarray, x_max: np.ndarray, v_max: np.ndarray, a_max: np.ndarray) -> None:
+        self.x_min = np.array(x_min, dtype=float)
+        self.x_max = np.array(x_max, dtype=float)
+        self.v_max = np.array(v_max, dtype=float)
+        self.a_max = np.array(a_max, dtype=float)
+        n = self.x_min.shape[0]
+        for name in ("x_max", "v_max", "a_max"):
+            if getattr(self, name).shape != (n,):
+                raise ValueError(f"Limiter: {name} must have {n} values")
+        if np.any(self.x_min > self.x_max) or np.any(self.v_max <= 0) or np.any(self.a_max <= 0):
+            raise ValueError("Limiter: need x_min <= x_max and positive v_max, a_max")
+        self.x = np.zeros(n)
+        self.v = np.zeros(n)
+        self.a = np.zeros(n)
+        self._target_prev = np.zeros(n)
+        self.limited_mask = 0
+
+    def reset(self, x: np.ndarray, v: np.ndarray | None = None) -> None:
+        """Start from position ``x`` (velocity ``v``, default 0); the target is assumed at ``x``."""
+        self.x[:] = x
+        self.v[:] = 0.0 if v is None else v
+        self.a[:] = 0.0
+        self._target_prev[:] = x
+        self.limited_mask = 0
+
+    def step(self, target: np.ndarray, dt: float) -> np.ndarray:
+        """One cycle toward ``target``; returns the limited position (``self.x``)."""
+        self.limited_mask = _limit_step(self.x, self.v, target, self._target_prev, self.x_min, self.x_max,
+                                        self.v_max, self.a_max, dt, self.a)
+        self._target_prev[:] = target
+        return self.x
+
+    def at_rest_on(self, target: np.ndarray, tol: float = 1e-9) -> bool:
+        """True when the output sits on ``target`` (clamped to the limits) with zero velocity."""
+        t = np.minimum(np.maximum(target, self.x_min), self.x_max)
+        return bool(np.all(np.abs(self.x - t) <= tol) and np.all(np.abs(self.v) <= tol))
