@@ -164,3 +164,42 @@ driver:                        # the rig's I/O: simulated in-process, or a hardw
     length_offset_m: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
     pressure_offset_pa: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
     valve_polarity: [1, 1, 1, 1, 1, 1]
+
+executive:                     # the real-time loop (rtctl/executive/)
+  period_s: 0.001              # 1 kHz, the paper's sample time
+  spin_margin_s: 2.0e-4        # sleep to this before each deadline, then spin; 0: pure sleep
+  overrun_fault_count: 5       # consecutive overruns (cycle ends past the next deadline) -> FAULT
+  rt_priority: 80              # SCHED_FIFO priority of the loop thread; 0: do not ask
+  cpu_affinity: null           # e.g. [1]: pin the loop thread; null: leave as is
+  lock_memory: true            # mlockall; a failure is a warning, not a crash
+  freeze_gc: true              # gc.freeze() and gc.disable() while the loop runs
+  timer_slack_ns: 1            # PR_SET_TIMERSLACK of the loop thread; 0: leave
+  switch_interval_s: 1.0e-4    # GIL switch interval while the loop runs (default 5 ms)
+  powerup_frames: 50           # consecutive good frames before POWER_UP -> IDLE
+  powerup_timeout_s: 5.0
+  engage_timeout_s: 30.0
+  park_timeout_s: 30.0
+  settled_tolerance_m: 0.005   # every leg this close to its settled length: settled
+  neutral_pose_m_rad: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]   # where ENGAGE goes
+  estop_action: settle         # settle (controlled descent) | disable (amplifiers off) | null (0 mA, enabled)
+
+safety:                        # the supervisor (rtctl/executive/safety.py)
+  leg_velocity_max_mps: 0.6    # commanded leg speed (the valves give about 0.7 m/s unloaded)
+  leg_acceleration_max_mps2: 15.0
+  engage_velocity_mps: 0.1     # ENGAGING and PARKING, per leg
+  engage_acceleration_mps2: 0.2
+  settle_velocity_mps: 0.05    # FAULT settle, per leg
+  settle_acceleration_mps2: 0.5
+  following_error_max_m: 0.01  # |commanded - measured| leg length while engaged
+  length_rate_max_mps: 1.5     # a reading moving faster than this is implausible
+  stuck_time_s: 0.2            # a reading frozen this long ...
+  stuck_current_ma: 8.0        # ... while its valve is commanded at least this: stuck sensor
+  stale_frames_max: 10         # consecutive reads without a fresh frame
+  max_current_ma: 40.0         # output clamp (the valve's rated current)
+
+telemetry:                     # ring buffer, black box, event log (rtctl/executive/telemetry.py)
+  ring_s: 12.0                 # every cycle kept this long, in memory
+  blackbox_s: 10.0             # the last this-many seconds are written on every fault
+  blackbox_dir: rtctl-blackbox # relative to the working directory
+  event_queue_size: 4096       # loop -> logger hand-off; overflow is dropped and counted
+  log_json: true               # structlog JSON events on stdout
