@@ -185,6 +185,9 @@ class PdgcConfig:
     leakage_compensation: bool
     inverse_dynamics_feedforward: bool
     payload_estimation: bool
+    derivative_filter_hz: float = num(0.1, 500.0, unit="Hz")
+    payload_time_constant_s: float = num(0.01, 1000.0, unit="s")
+    payload_speed_limit_mps: float = num(0.0, 1.0, lo_open=True, unit="m/s")
 
 
 @dataclass(frozen=True)

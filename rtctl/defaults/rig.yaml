@@ -72,6 +72,9 @@ control:
     leakage_compensation: true     # eq. 20's (K_c + C_te) * F/A term, from G*
     inverse_dynamics_feedforward: false   # beyond the paper: M*, V* terms, not only G*
     payload_estimation: false             # beyond the paper: estimate payload at rest
+    derivative_filter_hz: 50.0     # first-order filter of the measured leg velocity (k_d term)
+    payload_time_constant_s: 1.0   # payload estimate: averaging time constant
+    payload_speed_limit_mps: 0.005 # ... updated only while every leg is slower than this
   pid:
     proportional_gain_per_s: 25.0  # same k_p as PDGC, as in the paper
     integral_gain_per_s2: 2.5

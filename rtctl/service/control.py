@@ -1,0 +1,388 @@
+"""The control socket: a Unix-domain stream socket speaking line-delimited JSON (docs in README).
+
+One request per line, one JSON object per answer line::
+
+    {"cmd": "status"}                       -> {"ok": true, "cmd": "status", "status": {...}, "service": {...}}
+    {"cmd": "engage"}                       -> {"ok": true, "cmd": "engage", "detail": "..."}
+                                            or {"ok": false, "cmd": "engage", "error": "<reason>"}
+    {"cmd": "record", "action": "start", "path": "/var/lib/rtctl/run1"}
+
+``status`` is answered here from the loop's last published snapshot; every other command goes to the
+loop through the :class:`~rtctl.service.bridge.ServiceBridge` and its answer (accepted, or refused with
+the reason) is sent back when the loop gives it. One selector thread serves every client with
+non-blocking sockets: a client that sends garbage gets an error line, one that sends a line longer
+than ``max_line_bytes`` or stalls (idle for ``client_timeout_s``, or not reading its answers) is
+disconnected; none of it reaches the loop.
+"""
+
+from __future__ import annotations
+
+import errno
+import grp
+import json
+import os
+import selectors
+import socket
+import stat
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+from rtctl.config.schema import ServiceConfig
+
+from .bridge import COMMANDS, Command, QueueFull, ServiceBridge
+
+__all__ = ["ControlServer", "ControlSocketError", "REQUESTS", "RECORD_ACTIONS"]
+
+#: Requests a client may send; ``fault`` is internal (second signal) and not offered on the socket.
+REQUESTS = ("status", "engage", "park", "reset", "estop", "record")
+RECORD_ACTIONS = ("start", "stop")
+_MAX_OUT_BYTES = 256 * 1024  # answers a client does not read; beyond this it is stalled
+
+
+class ControlSocketError(OSError):
+    """The control socket cannot be created (path taken, group unknown, permissions)."""
+
+
+class _Client:
+    __slots__ = ("sock", "fd", "inbuf", "outbuf", "last_s", "pending", "closing", "errors", "events")
+
+    def __init__(self, sock: socket.socket, now: float) -> None:
+        self.sock = sock
+        self.fd = sock.fileno()
+        self.events = 0  # what the selector watches for; 0: not registered
+        self.inbuf = bytearray()
+        self.outbuf = bytearray()
+        self.last_s = now
+        self.pending: Command | None = None
+        self.closing = False
+        self.errors = 0
+
+
+def _bind_unix(path: str, mode: int, group: str | None) -> socket.socket:
+    """Create the listening socket with ``mode`` and ``group``, replacing only a stale socket file."""
+    gid = -1
+    if group is not None:
+        try:
+            gid = grp.getgrnam(group).gr_gid
+        except KeyError:
+            raise ControlSocketError(errno.EINVAL, f"service.socket_group: no group named {group!r}") from None
+    if os.path.lexists(path):
+        st = os.lstat(path)
+        if not stat.S_ISSOCK(st.st_mode):
+            raise ControlSocketError(errno.EEXIST, f"{path} exists and is not a socket; not replacing it")
+        probe = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        try:
+            probe.connect(path)
+        except OSError:
+            os.unlink(path)  # nobody listens: stale, from a daemon that died
+        else:
+            raise ControlSocketError(errno.EADDRINUSE, f"{path}: another rtctl daemon is listening there")
+        finally:
+            probe.close()
+    d = os.path.dirname(path) or "."
+    if not os.path.isdir(d):
+        raise ControlSocketError(errno.ENOENT, f"service.socket_path: directory {d} does not exist "
+                                                "(systemd creates /run/rtctl with RuntimeDirectory=rtctl)")
+    s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM | socket.SOCK_CLOEXEC)
+    old = os.umask(0o177)  # no window in which the socket is more open than 0600
+    try:
+        s.bind(path)
+    except OSError as exc:
+        s.close()
+        raise ControlSocketError(exc.errno, f"cannot create the control socket {path}: {exc.strerror}") from exc
+    finally:
+        os.umask(old)
+    try:
+        if gid != -1:
+            os.chown(path, -1, gid)
+        os.chmod(path, mode)
+    except OSError as exc:
+        s.close()
+        os.unlink(path)
+        raise ControlSocketError(exc.errno, f"cannot set group {group!r} / mode {mode:o} on {path}: "
+                                            f"{exc.strerror}") from exc
+    s.listen(16)
+    s.setblocking(False)
+    return s
+
+
+class ControlServer:
+    """The control-socket server thread. ``extra_status()`` adds service-side counters to ``status``."""
+
+    def __init__(self, cfg: ServiceConfig, bridge: ServiceBridge,
+                 extra_status: Callable[[], dict[str, Any]] | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.cfg = cfg
+        self.bridge = bridge
+        self.extra_status = extra_status
+        self.clock = clock
+        self.path = cfg.socket_path
+        self.counters = {"clients": 0, "clients_refused": 0, "requests": 0, "bad_requests": 0,
+                         "oversize_lines": 0, "idle_timeouts": 0, "stalled_clients": 0, "loop_timeouts": 0,
+                         "busy": 0}
+        self._clients: dict[int, _Client] = {}
+        self._listener: socket.socket | None = None
+        self._sel: selectors.BaseSelector | None = None
+        self._stop_r, self._stop_w = os.pipe2(os.O_NONBLOCK | os.O_CLOEXEC)
+        self._thread: threading.Thread | None = None
+
+    # ---- life cycle -------------------------------------------------------------------------------
+    def open(self) -> None:
+        self._listener = _bind_unix(self.path, self.cfg.socket_mode_bits, self.cfg.socket_group)
+
+    def start(self) -> None:
+        if self._listener is None:
+            self.open()
+        self._thread = threading.Thread(target=self.serve_forever, name="rtctl-control", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        try:
+            os.write(self._stop_w, b"x")
+        except OSError:
+            pass
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+            self._thread = None
+        for c in list(self._clients.values()):
+            c.sock.close()
+        self._clients.clear()
+        if self._listener is not None:
+            self._listener.close()
+            self._listener = None
+            try:
+                os.unlink(self.path)
+            except OSError:
+                pass
+        for fd in (self._stop_r, self._stop_w):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+
+    def serve_forever(self) -> None:
+        assert self._listener is not None, "call open() first"
+        sel = self._sel = selectors.DefaultSelector()
+        sel.register(self._listener, selectors.EVENT_READ, "listen")
+        sel.register(self.bridge.wake_fd, selectors.EVENT_READ, "wake")
+        sel.register(self._stop_r, selectors.EVENT_READ, "stop")
+        try:
+            while True:
+                for key, events in sel.select(0.1):
+                    what = key.data
+                    if what == "stop":
+                        return
+                    if what == "listen":
+                        self._accept()
+                    elif what == "wake":
+                        self.bridge.drain_wake()
+                    else:
+                        c = self._clients.get(key.fd)
+                        if c is None:
+                            continue
+                        if events & selectors.EVENT_READ:
+                            self._read(c)
+                        if events & selectors.EVENT_WRITE:
+                            self._flush(c)
+                self._housekeeping()
+        finally:
+            sel.close()
+            self._sel = None
+
+    # ---- connections ------------------------------------------------------------------------------
+    def _accept(self) -> None:
+        assert self._listener is not None and self._sel is not None
+        for _ in range(16):
+            try:
+                sock, _ = self._listener.accept()
+            except (BlockingIOError, InterruptedError):
+                return
+            sock.setblocking(False)
+            if len(self._clients) >= self.cfg.max_clients:
+                self.counters["clients_refused"] += 1
+                try:
+                    sock.send(self._line({"ok": False, "error": f"too many clients (max {self.cfg.max_clients})"}))
+                except OSError:
+                    pass
+                sock.close()
+                continue
+            self.counters["clients"] += 1
+            c = _Client(sock, self.clock())
+            self._clients[c.fd] = c
+            self._watch(c)
+
+    def _close(self, c: _Client) -> None:
+        if self._clients.get(c.fd) is c:
+            del self._clients[c.fd]
+            if self._sel is not None and c.events:
+                self._sel.unregister(c.sock)
+            c.events = 0
+        c.sock.close()
+
+    def _watch(self, c: _Client) -> None:
+        """Watch for input unless closing, for output while answers wait; close a finished client."""
+        if self._clients.get(c.fd) is not c:
+            return
+        if c.closing and c.pending is None and not c.outbuf:
+            self._close(c)
+            return
+        events = (0 if c.closing else selectors.EVENT_READ) | (selectors.EVENT_WRITE if c.outbuf else 0)
+        if self._sel is None or events == c.events:
+            return
+        if c.events == 0:
+            self._sel.register(c.sock, events, "client")
+        elif events == 0:
+            self._sel.unregister(c.sock)
+        else:
+            self._sel.modify(c.sock, events, "client")
+        c.events = events
+
+    def _read(self, c: _Client) -> None:
+        try:
+            data = c.sock.recv(65536)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:
+            self._close(c)
+            return
+        if not data:
+            c.closing = True  # half-closed: answer what is pending, then close
+            if c.inbuf.strip() and len(c.inbuf) <= self.cfg.max_line_bytes:
+                c.inbuf += b"\n"  # a last request without its newline
+                self._process_lines(c)
+            self._watch(c)
+            return
+        c.last_s = self.clock()
+        c.inbuf += data
+        self._process_lines(c)
+
+    def _process_lines(self, c: _Client) -> None:
+        while c.pending is None and self._clients.get(c.fd) is c:
+            nl = c.inbuf.find(b"\n")
+            if nl < 0:
+                if len(c.inbuf) > self.cfg.max_line_bytes:
+                    self.counters["oversize_lines"] += 1
+                    self._send(c, {"ok": False, "error": f"request line longer than {self.cfg.max_line_bytes} bytes"})
+                    c.inbuf.clear()
+                    c.closing = True
+                    self._flush(c)
+                return
+            line = bytes(c.inbuf[:nl])
+            del c.inbuf[: nl + 1]
+            if len(line) > self.cfg.max_line_bytes:
+                self.counters["oversize_lines"] += 1
+                self._send(c, {"ok": False, "error": f"request line longer than {self.cfg.max_line_bytes} bytes"})
+                c.closing = True
+                self._flush(c)
+                return
+            if line.strip():
+                self._request(c, line)
+
+    # ---- requests ---------------------------------------------------------------------------------
+    def _request(self, c: _Client, line: bytes) -> None:
+        self.counters["requests"] += 1
+        try:
+            req = json.loads(line)
+        except (ValueError, UnicodeDecodeError) as exc:
+            return self._bad(c, f"not a JSON object: {exc}")
+        if not isinstance(req, dict):
+            return self._bad(c, f"expected a JSON object like {{\"cmd\": \"status\"}}, got {type(req).__name__}")
+        cmd = req.get("cmd")
+        if cmd not in REQUESTS:
+            return self._bad(c, f"unknown cmd {cmd!r}; known: {', '.join(REQUESTS)}")
+        if cmd == "status":
+            return self._send(c, self.status_answer())
+        args: dict[str, Any] = {}
+        if cmd == "record":
+            action = req.get("action")
+            if action not in RECORD_ACTIONS:
+                return self._bad(c, f"record: action must be one of {', '.join(RECORD_ACTIONS)}, got {action!r}", cmd)
+            path = req.get("path")
+            if path is not None and not isinstance(path, str):
+                return self._bad(c, f"record: path must be a string, got {type(path).__name__}", cmd)
+            args = {"action": action, "path": path}
+        unknown = sorted(set(req) - {"cmd", "action", "path"})
+        if unknown:
+            return self._bad(c, f"{cmd}: unknown field {unknown[0]!r}", cmd)
+        assert cmd in COMMANDS
+        try:
+            c.pending = self.bridge.submit(cmd, args, source="socket")
+        except QueueFull as exc:
+            self.counters["busy"] += 1
+            return self._send(c, {"ok": False, "cmd": cmd, "error": f"busy: {exc}"})
+
+    def _bad(self, c: _Client, message: str, cmd: str | None = None) -> None:
+        self.counters["bad_requests"] += 1
+        c.errors += 1
+        answer: dict[str, Any] = {"ok": False, "error": message}
+        if cmd is not None:
+            answer["cmd"] = cmd
+        self._send(c, answer)
+
+    def status_answer(self) -> dict[str, Any]:
+        snap = self.bridge.snapshot()
+        if snap is None:
+            return {"ok": False, "cmd": "status", "error": "the control loop has not published a status yet"}
+        service = dict(self.extra_status()) if self.extra_status is not None else {}
+        service["control_socket"] = dict(self.counters)
+        return {"ok": True, "cmd": "status", "status": snap.to_dict(), "service": service}
+
+    def _housekeeping(self) -> None:
+        now = self.clock()
+        for c in list(self._clients.values()):
+            if c.pending is not None:
+                res = c.pending.result
+                if res is not None:
+                    ok, text = res
+                    name = c.pending.name
+                    c.pending = None
+                    self._send(c, {"ok": True, "cmd": name, "detail": text} if ok
+                               else {"ok": False, "cmd": name, "error": text})
+                    c.last_s = now
+                    self._process_lines(c)
+                elif now - c.pending.submitted_s > self.cfg.command_timeout_s:
+                    self.counters["loop_timeouts"] += 1
+                    name = c.pending.name
+                    c.pending = None
+                    self._send(c, {"ok": False, "cmd": name, "error":
+                                   f"the control loop did not answer within {self.cfg.command_timeout_s:g} s"})
+                    self._process_lines(c)
+            if self._clients.get(c.fd) is not c:
+                continue
+            if c.closing and c.pending is None and not c.outbuf:
+                self._close(c)
+            elif now - c.last_s > self.cfg.client_timeout_s:
+                self.counters["idle_timeouts"] += 1
+                self._close(c)
+
+    # ---- output -----------------------------------------------------------------------------------
+    @staticmethod
+    def _line(obj: dict[str, Any]) -> bytes:
+        return (json.dumps(obj, separators=(",", ":"), allow_nan=False, default=str) + "\n").encode()
+
+    def _send(self, c: _Client, obj: dict[str, Any]) -> None:
+        try:
+            c.outbuf += self._line(obj)
+        except ValueError:  # NaN in a snapshot: say so rather than send invalid JSON
+            c.outbuf += self._line({"ok": False, "cmd": obj.get("cmd"), "error": "status holds a non-finite value"})
+        if len(c.outbuf) > _MAX_OUT_BYTES:
+            self.counters["stalled_clients"] += 1
+            self._close(c)
+            return
+        self._flush(c)
+
+    def _flush(self, c: _Client) -> None:
+        if self._clients.get(c.fd) is not c:
+            return
+        while c.outbuf:
+            try:
+                n = c.sock.send(c.outbuf)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                self._close(c)
+                return
+            del c.outbuf[:n]
+        self._watch(c)

@@ -1,0 +1,114 @@
+"""A stand-in control loop for the service tests: the executive's command rules on a 1 kHz thread.
+
+It uses the ServiceBridge exactly as the executive does (poll once per cycle, answer each command,
+beat, publish a snapshot every 10 cycles) so the service side can be tested on its own.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+from rtctl.service.bridge import ServiceBridge, StatusSnapshot
+
+RAMP_S = 0.05  # ENGAGING -> ENGAGED and PARKING -> IDLE take this long
+
+
+class FakeLoop:
+    def __init__(self, bridge: ServiceBridge, state: str = "IDLE", period_s: float = 1e-3) -> None:
+        self.bridge = bridge
+        self.state = state
+        self.faults: tuple[str, ...] = ()
+        self.recording: str | None = None
+        self.period_s = period_s
+        self.stalled = threading.Event()
+        self.cycles = 0
+        self.transitions: list[tuple[str, str]] = []
+        self._since = 0.0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def refusal(self, name: str, args: dict) -> str | None:
+        s = self.state
+        if name == "engage" and s != "IDLE":
+            return f"ENGAGE is accepted only from IDLE with the platform settled (state {s})"
+        if name == "park" and s not in ("ENGAGING", "ENGAGED", "PARKING"):
+            return f"PARK is accepted only from ENGAGING or ENGAGED (state {s})"
+        if name == "reset" and s != "FAULT":
+            return f"RESET clears a latched fault; there is none (state {s})"
+        if name == "record":
+            if args["action"] == "start" and self.recording:
+                return f"already recording to {self.recording}"
+            if args["action"] == "stop" and not self.recording:
+                return "not recording"
+        return None
+
+    def apply(self, name: str, args: dict, now: float) -> None:
+        if name == "engage":
+            self._go("ENGAGING", now)
+        elif name == "park" and self.state != "PARKING":
+            self._go("PARKING", now)
+        elif name in ("estop", "fault"):
+            self.faults = ("estop",) if name == "estop" else ("shutdown_abort",)
+            self._go("FAULT", now)
+        elif name == "reset":
+            self.faults = ()
+            self._go("IDLE", now)
+        elif name == "record":
+            self.recording = (args.get("path") or "rec") if args["action"] == "start" else None
+
+    def _go(self, state: str, now: float) -> None:
+        self.transitions.append((self.state, state))
+        self.state, self._since = state, now
+
+    def _run(self) -> None:
+        nxt = time.monotonic()
+        while not self._stop.is_set():
+            nxt += self.period_s
+            time.sleep(max(0.0, nxt - time.monotonic()))
+            if self.stalled.is_set():
+                nxt = time.monotonic()
+                continue
+            now = time.monotonic()
+            for cmd in self.bridge.poll_commands():
+                reason = self.refusal(cmd.name, cmd.args)
+                if reason is None:
+                    self.apply(cmd.name, cmd.args, now)
+                    cmd.accept(f"{self.state}")
+                else:
+                    cmd.refuse(reason)
+            if self.state in ("ENGAGING", "PARKING") and now - self._since > RAMP_S:
+                self._go("ENGAGED" if self.state == "ENGAGING" else "IDLE", now)
+            self.bridge.beat()
+            self.cycles += 1
+            if self.cycles % 10 == 1:
+                self.bridge.publish_status(StatusSnapshot(
+                    state=self.state, settled=self.state == "IDLE", faults=self.faults, cycle=self.cycles,
+                    timing={"lateness_us": {"p50": 3.0, "p99": 40.0, "p99.9": 90.0, "max": 300.0}, "overruns": 0},
+                    health={"sensor_rejects": 0}, calibration="none", recording=self.recording))
+
+    def force(self, state: str) -> None:
+        """Put the loop in ``state`` and keep it there (no ramps finish)."""
+        self.stalled.set()
+        time.sleep(3 * self.period_s)
+        self.state, self._since = state, time.monotonic() + 3600.0
+        self.faults = ("estop",) if state == "FAULT" else ()
+        self.stalled.clear()
+        assert self.wait_state(state)
+
+    def start(self) -> "FakeLoop":
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join()
+
+    def wait_state(self, state: str, timeout_s: float = 2.0) -> bool:
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            snap = self.bridge.snapshot()
+            if snap is not None and snap.state == state:
+                return True
+            time.sleep(0.005)
+        return False
