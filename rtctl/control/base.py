@@ -1,0 +1,94 @@
+"""The controller interface the executive swaps, and the telemetry terms of the last update.
+
+A controller is pure: it receives the time explicitly, keeps no clock, does no I/O. ``update``
+runs one cycle and returns the valve currents in mA (an internal array, overwritten by the next
+call: copy it to keep it). Shared policy lives here (reference IK, valve null, saturation,
+state); the subclasses supply the per-cycle kernel.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+import numpy as np
+
+from rtctl.config import ConfigError, RigConfig
+from rtctl.model import Platform
+from rtctl.trajectory import Reference
+
+from . import kernels as ck
+
+__all__ = ["Controller", "ControlTerms", "check_null"]
+
+
+class ControlTerms:
+    """Views on the terms of the last update, each (6,) per leg: see :mod:`rtctl.control.kernels`.
+
+    Attributes: ``p_ma, d_ma, i_ma, gravity_ma, velocity_ma, bias_ma, total_ma, output_ma``
+    (currents, mA), ``force_n`` (modelled actuator force, N), ``error_m`` (l_des − l),
+    ``desired_lengths_m``, ``leg_velocity_m_s``; ``saturated`` (bool (6,)), ``pose`` (FK of the
+    measured lengths; PDGC only), ``fk_status`` (0 = ok), ``payload_factor`` (PDGC).
+    """
+
+    def __init__(self) -> None:
+        self.array = np.zeros((ck.N_TERMS, 6))
+        for k, name in enumerate(ck.TERM_NAMES):
+            setattr(self, name, self.array[k])
+        self.pose = np.zeros(6)
+        self.fk_status = 0
+        self.payload_factor = 1.0
+
+    @property
+    def saturated(self) -> np.ndarray:
+        return self.total_ma != self.output_ma
+
+    def as_dict(self) -> dict[str, list[float]]:
+        """A copy for reports (allocates; not for the 1 kHz path)."""
+        return {name: self.array[k].tolist() for k, name in enumerate(ck.TERM_NAMES)}
+
+
+def check_null(valve_null_ma: np.ndarray | None, config: RigConfig) -> np.ndarray:
+    """The calibrated valve null as a (6,) float array, checked against the rated current."""
+    if valve_null_ma is None:
+        return np.zeros(6)
+    arr = np.asarray(valve_null_ma, dtype=float).reshape(-1)
+    if arr.shape != (6,):
+        raise ConfigError("valve_null_ma", f"expected 6 values (one per valve), got {arr.size}")
+    rated = config.valve.rated_current_ma
+    for i, v in enumerate(arr):
+        if not np.isfinite(v) or abs(v) > rated:
+            raise ConfigError(f"valve_null_ma[{i}]", f"{v!r} mA is outside ± valve.rated_current_ma = {rated:g} mA")
+    return arr
+
+
+class Controller(ABC):
+    """One cycle: ``update(t_s, measured_lengths_m, reference, load_pressures_pa=None) -> mA (6,)``."""
+
+    name: str = ""
+
+    def __init__(self, config: RigConfig, platform: Platform | None = None,
+                 valve_null_ma: np.ndarray | None = None) -> None:
+        self.config = config
+        self.platform = platform if platform is not None else Platform(config)
+        self.A = np.ascontiguousarray(self.platform.A)
+        self.B = np.ascontiguousarray(self.platform.B)
+        self.valve_null_ma = check_null(valve_null_ma, config)
+        self.terms = ControlTerms()
+        self._state = np.zeros(ck.N_STATE)
+        self._work = np.zeros(128)
+        self._no_pressure = np.zeros(6)
+        self.terms.pose = self._state[ck.S_POSE:ck.S_POSE + 6]  # a view: FK of the last lengths
+        self.reset()
+
+    def reset(self, pose_guess: np.ndarray | None = None) -> None:
+        """Forget all history (filters, integrals, FK warm start); the next update starts afresh."""
+        self._state[:] = 0.0
+        self._state[ck.S_PAYLOAD] = 1.0
+        if pose_guess is not None:
+            self._state[ck.S_POSE:ck.S_POSE + 6] = pose_guess
+        self.terms.array[:] = 0.0
+
+    @abstractmethod
+    def update(self, t_s: float, measured_lengths_m: np.ndarray, reference: Reference,
+               load_pressures_pa: np.ndarray | None = None) -> np.ndarray:
+        """Valve currents (6,) in mA for this cycle."""

@@ -1,0 +1,120 @@
+"""Controllers without the plant: inverse servo round trip, static balance, anti-windup, no kick."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from rtctl import config
+from rtctl.config import ConfigError
+from rtctl.control import ClassicalPID, PDGC, make_controller
+from rtctl.trajectory import Reference
+
+CFG = config.load()
+A_M2 = CFG.hydraulics.piston_area_m2
+NULL = np.array([0.3, -0.2, 0.5, -0.6, 0.1, 0.0])
+
+
+def _valve_flow(current_ma, null_ma, p_load):
+    """The rated-flow law written out here: q = Q_N·(i − i0)/i_N·√((p_s − sign·p_L)/Δp_N)."""
+    v, h = CFG.valve, CFG.hydraulics
+    x = (current_ma - null_ma) / v.rated_current_ma
+    drop = h.supply_pressure_pa - h.return_pressure_pa - np.sign(x) * p_load
+    return v.rated_flow_m3ps * x * np.sqrt(drop / v.rated_drop_pa)
+
+
+def _rot(r, p, y):
+    rx = np.array([[1, 0, 0], [0, math.cos(r), -math.sin(r)], [0, math.sin(r), math.cos(r)]])
+    ry = np.array([[math.cos(p), 0, math.sin(p)], [0, 1, 0], [-math.sin(p), 0, math.cos(p)]])
+    rz = np.array([[math.cos(y), -math.sin(y), 0], [math.sin(y), math.cos(y), 0], [0, 0, 1]])
+    return rz @ ry @ rx
+
+
+def test_pdgc_static_balance_and_inverse_servo_round_trip() -> None:
+    cfg = config.load_dict({"legs": {"cylinder_mass_kg": 0.0, "rod_mass_kg": 0.0,
+                                     "cylinder_inertia_kgm2": 0.0, "rod_inertia_kgm2": 0.0}})
+    c = PDGC(cfg, valve_null_ma=NULL)
+    pose = np.array([0.01, -0.02, 0.05, 0.03, -0.02, 0.1])
+    lengths = c.platform.inverse_kinematics(pose)
+    ref = Reference(pose=pose + np.array([0, 0, 1e-4, 0, 0, 0]))
+    c.reset(pose_guess=pose + 1e-3)
+    out = c.update(0.0, lengths, ref)  # no measured pressure: the valve drop uses F/A
+    # static balance, independent of the model: Σ F·n = m g ẑ and Σ (R a) × F n = r × m g ẑ
+    a, b = cfg.geometry.joints()
+    R = _rot(*pose[3:])
+    ra = R @ a
+    n = (ra + pose[:3, None] - b) / lengths
+    f = c.terms.force_n
+    mg = cfg.platform.mass_kg * cfg.gravity_mps2
+    com = R @ np.array(cfg.platform.com_m)
+    np.testing.assert_allclose((n * f).sum(axis=1), [0, 0, mg], atol=1e-6 * mg)
+    np.testing.assert_allclose(np.cross(ra.T, (n * f).T).sum(axis=0), np.cross(com, [0, 0, mg]), atol=1e-6 * mg)
+    # the current's flow through the valve law is the flow PDGC wanted: leakage + A·(k_p·e + A l̇)
+    e = c.platform.inverse_kinematics(ref.pose) - lengths
+    want = cfg.hydraulics.leakage_m3_per_s_pa * f / A_M2 + A_M2 * cfg.control.pdgc.position_gain_per_s * e
+    np.testing.assert_allclose(_valve_flow(out, NULL, f / A_M2), want, rtol=1e-9)
+    np.testing.assert_allclose(c.terms.bias_ma, NULL)
+    np.testing.assert_allclose(c.terms.p_ma + c.terms.gravity_ma + c.terms.velocity_ma + NULL, out, rtol=1e-12)
+
+
+def test_pdgc_velocity_compensation_is_the_flow_for_the_leg_rate() -> None:
+    c = PDGC(CFG)
+    pose = np.zeros(6)
+    lengths = c.platform.inverse_kinematics(pose)
+    vel = np.array([0.0, 0.0, 0.05, 0.0, 0.1, 0.0])
+    p = c.platform.gravity_forces(pose) / A_M2
+    c.update(0.0, lengths, Reference(pose=pose, velocity=vel), p)
+    h = 1e-6  # leg rate by finite difference of the IK along the motion (small-angle ω ≈ Euler rates here)
+    ldot = (c.platform.inverse_kinematics(pose + h * vel) - c.platform.inverse_kinematics(pose - h * vel)) / (2 * h)
+    np.testing.assert_allclose(_valve_flow(c.terms.velocity_ma, 0.0, p), A_M2 * ldot, rtol=1e-6)
+
+
+def test_pid_windup_bounded_and_recovers_at_once() -> None:
+    c = ClassicalPID(CFG, valve_null_ma=NULL)
+    ref = Reference()
+    l0 = c.platform.inverse_kinematics(np.zeros(6))
+    far = l0 - 0.1  # 0.1 m short: saturates
+    limit = CFG.control.pid.integral_limit_ma
+    for k in range(20000):
+        out = c.update(k * 1e-3, far, ref)
+    assert np.all(out == CFG.valve.rated_current_ma)
+    assert np.all(np.abs(c.terms.i_ma) <= limit + 1e-12)
+    frozen = c.terms.i_ma.copy()
+    assert np.all(frozen < limit)  # frozen by saturation before it reached the clamp
+    # error reverses: the output leaves saturation in the same cycle (nothing to unwind)
+    out = c.update(20.0, l0 + 0.001, ref)
+    assert np.all(out < 0) and np.all(np.abs(c.terms.i_ma - frozen) < 1e-2)
+
+
+def test_pid_integral_clamped_when_not_saturated() -> None:
+    cfg = config.load_dict({"control": {"pid": {"integral_gain_per_s2": 50.0, "integral_limit_ma": 1.0}}})
+    c = ClassicalPID(cfg)
+    l0 = c.platform.inverse_kinematics(np.zeros(6))
+    for k in range(5000):
+        c.update(k * 1e-3, l0 - 2e-4, Reference())
+    np.testing.assert_allclose(c.terms.i_ma, 1.0)
+    assert not c.terms.saturated.any()
+
+
+def test_pid_derivative_on_measurement_gives_no_kick() -> None:
+    cfg = config.load_dict({"control": {"pid": {"derivative_gain": 0.5}}})
+    c = ClassicalPID(cfg)
+    l0 = c.platform.inverse_kinematics(np.zeros(6))
+    c.update(0.0, l0, Reference())
+    c.update(0.001, l0, Reference(pose=np.array([0, 0, 0.01, 0, 0, 0])))
+    np.testing.assert_allclose(c.terms.d_ma, 0.0)
+    c.update(0.002, l0 + 1e-5, Reference())  # the legs move: now the derivative acts, against it
+    assert np.all(c.terms.d_ma < 0)
+
+
+def test_controllers_share_interface_and_reject_bad_null() -> None:
+    for kind in ("pdgc", "pid"):
+        c = make_controller(CFG, kind)
+        out = c.update(0.0, c.platform.inverse_kinematics(np.zeros(6)), Reference())
+        assert out.shape == (6,) and np.all(np.isfinite(out))
+    with pytest.raises(ConfigError, match=r"valve_null_ma\[2\].*rated_current_ma"):
+        PDGC(CFG, valve_null_ma=[0, 0, 99, 0, 0, 0])
+    with pytest.raises(ValueError, match="unknown controller"):
+        make_controller(CFG, "lqr")
