@@ -1,0 +1,244 @@
+"""The bridge protocol on CAN: frame identifiers, layouts, encoders, decoders and the per-cycle
+assemblers (docs/bridge-protocol.md; deploy/bridge.dbc describes the same frames).
+
+All multi-bit fields are little-endian (Intel) bit fields, as the DBC gives them. Classic CAN,
+11-bit identifiers, per 1 ms cycle:
+
+* host → bridge: ``CMD_V345`` then ``CMD_V012`` (6 bytes each: seq, [enable], three 12-bit codes);
+  ``CMD_V012`` closes the command set.
+* bridge → host, in reply: ``FB_P012`` when seq % 4 == 0 or ``FB_P345`` when seq % 4 == 2 (seq and
+  three 16-bit pressure codes), then ``FB_L345`` (seq and three 16-bit length codes), then
+  ``FB_L012`` (seq, status flags, three length codes), which closes the feedback set.
+* bridge → host every 10 ms: ``STATUS`` (heartbeat with counters); host → bridge at configure:
+  ``CONFIG`` (watchdog time, protocol version).
+
+With ``fd`` the command is one 12-byte frame ``CMD_FD`` and the feedback one 32-byte ``FB_FD``
+carrying all six pressures every cycle.
+
+A corrupted frame never reaches software on a real bus (the controller checks CAN's CRC-15 and
+sends an error frame); python-can delivers it as an error frame, which the driver counts.
+"""
+
+from __future__ import annotations
+
+from .messages import PROTOCOL_VERSION, Command, ConfigMessage, Feedback, StatusReport
+from .wire import ProtocolError
+
+__all__ = [
+    "CONFIG_ID", "CMD_V345_ID", "CMD_V012_ID", "CMD_FD_ID", "FB_P012_ID", "FB_P345_ID", "FB_L345_ID",
+    "FB_L012_ID", "FB_FD_ID", "STATUS_ID", "HOST_IDS", "BRIDGE_IDS", "FRAME_LENGTHS", "STATUS_PERIOD_S",
+    "pressure_group", "encode_command", "encode_feedback", "encode_status", "encode_config",
+    "decode_status", "decode_config", "CommandAssembler", "FeedbackAssembler", "check_frame",
+]
+
+CONFIG_ID = 0x070
+CMD_V345_ID = 0x080
+CMD_V012_ID = 0x081
+CMD_FD_ID = 0x088
+FB_P012_ID = 0x100
+FB_P345_ID = 0x101
+FB_L345_ID = 0x102
+FB_L012_ID = 0x103
+FB_FD_ID = 0x108
+STATUS_ID = 0x1F0
+
+HOST_IDS = frozenset({CONFIG_ID, CMD_V345_ID, CMD_V012_ID, CMD_FD_ID})
+BRIDGE_IDS = frozenset({FB_P012_ID, FB_P345_ID, FB_L345_ID, FB_L012_ID, FB_FD_ID, STATUS_ID})
+FRAME_LENGTHS = {CONFIG_ID: 4, CMD_V345_ID: 6, CMD_V012_ID: 6, CMD_FD_ID: 12, FB_P012_ID: 7, FB_P345_ID: 7,
+                 FB_L345_ID: 7, FB_L012_ID: 8, FB_FD_ID: 32, STATUS_ID: 8}
+STATUS_PERIOD_S = 0.010
+M12 = 0xFFF
+M16 = 0xFFFF
+
+
+def pressure_group(seq: int) -> int:
+    """Which pressure frame follows the command of ``seq`` on classic CAN: 0 (legs 0-2),
+    1 (legs 3-5), or -1 (none)."""
+    r = seq & 3
+    return 0 if r == 0 else (1 if r == 2 else -1)
+
+
+def check_frame(can_id: int, data: bytes | bytearray, direction: frozenset[int]) -> None:
+    """ProtocolError unless ``can_id`` is one of ``direction``'s and the length is right."""
+    n = FRAME_LENGTHS.get(can_id)
+    if n is None or can_id not in direction:
+        raise ProtocolError("id", f"unexpected CAN id 0x{can_id:03X}")
+    if len(data) != n:
+        raise ProtocolError("length", f"CAN id 0x{can_id:03X}: {len(data)} data bytes, expected {n}")
+
+
+def _pack3(seq: int, mid: int, codes: list[int], base: int, width: int, shift0: int) -> int:
+    mask = (1 << width) - 1
+    v = (seq & 0xFF) | (mid << 8)
+    for k in range(3):
+        v |= (codes[base + k] & mask) << (shift0 + k * width)
+    return v
+
+
+# ---- encoders -----------------------------------------------------------------------------------
+def encode_command(cmd: Command, fd: bool = False) -> list[tuple[int, bytes]]:
+    """The frames of one command, in send order."""
+    c = cmd.codes
+    if fd:
+        v = (cmd.seq & 0xFF) | ((1 if cmd.enable else 0) << 8)
+        for k in range(6):
+            v |= (c[k] & M12) << (16 + 12 * k)
+        return [(CMD_FD_ID, v.to_bytes(12, "little"))]
+    return [(CMD_V345_ID, _pack3(cmd.seq, 0, c, 3, 12, 12).to_bytes(6, "little")),
+            (CMD_V012_ID, _pack3(cmd.seq, 1 if cmd.enable else 0, c, 0, 12, 12).to_bytes(6, "little"))]
+
+
+def encode_feedback(fb: Feedback, fd: bool = False) -> list[tuple[int, bytes]]:
+    """The frames of one feedback set, in send order (the pressure group follows ``fb.seq``)."""
+    lc, pc = fb.length_codes, fb.pressure_codes
+    if fd:
+        v = (fb.seq & 0xFF) | ((fb.flags & 0xFF) << 8)
+        for k in range(6):
+            v |= (lc[k] & M16) << (16 + 16 * k)
+            v |= (pc[k] & M16) << (112 + 16 * k)
+        return [(FB_FD_ID, v.to_bytes(32, "little"))]
+    frames = []
+    g = pressure_group(fb.seq)
+    if g >= 0:
+        frames.append((FB_P012_ID if g == 0 else FB_P345_ID, _pack3(fb.seq, 0, pc, 3 * g, 16, 8).to_bytes(7, "little")))
+    frames.append((FB_L345_ID, _pack3(fb.seq, 0, lc, 3, 16, 8).to_bytes(7, "little")))
+    frames.append((FB_L012_ID, _pack3(fb.seq, fb.flags & 0xFF, lc, 0, 16, 16).to_bytes(8, "little")))
+    return frames
+
+
+def encode_status(st: StatusReport) -> tuple[int, bytes]:
+    v = ((st.counter & 0xFF) | (st.flags & 0xFF) << 8 | (st.commands_received & 0xFF) << 16
+         | (st.frame_errors & 0xFF) << 24 | (st.watchdog_trips & 0xFF) << 32 | (st.last_cmd_seq & 0xFF) << 40
+         | (st.watchdog_ms_x10 & M16) << 48)
+    return STATUS_ID, v.to_bytes(8, "little")
+
+
+def encode_config(cfg: ConfigMessage) -> tuple[int, bytes]:
+    v = (cfg.watchdog_ms_x10 & M16) | (cfg.version & 0xFF) << 16
+    return CONFIG_ID, v.to_bytes(4, "little")
+
+
+# ---- decoders -----------------------------------------------------------------------------------
+def decode_status(data: bytes | bytearray, out: StatusReport | None = None) -> StatusReport:
+    check_frame(STATUS_ID, data, BRIDGE_IDS)
+    v = int.from_bytes(data, "little")
+    st = out if out is not None else StatusReport()
+    st.counter, st.flags = v & 0xFF, (v >> 8) & 0xFF
+    st.commands_received, st.frame_errors = (v >> 16) & 0xFF, (v >> 24) & 0xFF
+    st.watchdog_trips, st.last_cmd_seq = (v >> 32) & 0xFF, (v >> 40) & 0xFF
+    st.watchdog_ms_x10 = (v >> 48) & M16
+    st.version = PROTOCOL_VERSION  # not carried on CAN: the bridge refuses a CONFIG of another version
+    return st
+
+
+def decode_config(data: bytes | bytearray) -> ConfigMessage:
+    check_frame(CONFIG_ID, data, HOST_IDS)
+    v = int.from_bytes(data, "little")
+    if v >> 24:
+        raise ProtocolError("value", f"CAN id 0x{CONFIG_ID:03X}: reserved byte is {v >> 24}, expected 0")
+    return ConfigMessage(v & M16, (v >> 16) & 0xFF)
+
+
+def _unpack3(v: int, out: list[int], base: int, width: int, shift0: int) -> None:
+    mask = (1 << width) - 1
+    for k in range(3):
+        out[base + k] = (v >> (shift0 + k * width)) & mask
+
+
+class CommandAssembler:
+    """Bridge side: collects the frames of one command; ``feed`` returns True when ``cmd`` holds a
+    complete, consistent command. ``incomplete`` counts sets that were broken off."""
+
+    def __init__(self) -> None:
+        self.cmd = Command()
+        self._part = [0] * 6
+        self._pending = -1
+        self.incomplete = 0
+
+    def feed(self, can_id: int, data: bytes | bytearray) -> bool:
+        check_frame(can_id, data, HOST_IDS)
+        if can_id == CONFIG_ID:
+            return False
+        v = int.from_bytes(data, "little")
+        seq = v & 0xFF
+        if can_id == CMD_FD_ID:
+            if (v >> 9) & 0x7F or v >> 88:
+                raise ProtocolError("value", f"CAN id 0x{can_id:03X}: reserved bits set")
+            for k in range(6):
+                self.cmd.codes[k] = (v >> (16 + 12 * k)) & M12
+            self.cmd.seq, self.cmd.enable = seq, bool((v >> 8) & 1)
+            return True
+        if (v >> 9) & 0x7 or (can_id == CMD_V345_ID and (v >> 8) & 1):
+            raise ProtocolError("value", f"CAN id 0x{can_id:03X}: reserved bits set")
+        if can_id == CMD_V345_ID:
+            if self._pending >= 0:
+                self.incomplete += 1
+            _unpack3(v, self._part, 3, 12, 12)
+            self._pending = seq
+            return False
+        # CMD_V012 closes the set
+        if self._pending != seq:
+            self.incomplete += 1
+            self._pending = -1
+            return False
+        _unpack3(v, self._part, 0, 12, 12)
+        self.cmd.codes[:] = self._part
+        self.cmd.seq, self.cmd.enable = seq, bool((v >> 8) & 1)
+        self._pending = -1
+        return True
+
+
+class FeedbackAssembler:
+    """Host side: collects the frames of one feedback set; ``feed`` returns True when ``fb`` holds
+    a complete one. Pressure codes are kept from the newest pressure frame of each group.
+    ``incomplete`` counts sets broken off; ``status`` holds the newest heartbeat and ``status_new``
+    is set when one arrives."""
+
+    def __init__(self) -> None:
+        self.fb = Feedback()
+        self._part = [0] * 6
+        self._pending = -1
+        self.incomplete = 0
+        self.status = StatusReport()
+        self.status_new = False
+
+    def feed(self, can_id: int, data: bytes | bytearray) -> bool:
+        if can_id == STATUS_ID:
+            decode_status(data, self.status)
+            self.status_new = True
+            return False
+        check_frame(can_id, data, BRIDGE_IDS)
+        v = int.from_bytes(data, "little")
+        seq = v & 0xFF
+        fb = self.fb
+        if can_id == FB_FD_ID:
+            if v >> 208:
+                raise ProtocolError("value", f"CAN id 0x{can_id:03X}: padding bytes are not zero")
+            for k in range(6):
+                fb.length_codes[k] = (v >> (16 + 16 * k)) & M16
+                fb.pressure_codes[k] = (v >> (112 + 16 * k)) & M16
+            fb.seq, fb.flags, fb.pressures_seq = seq, (v >> 8) & 0xFF, seq
+            return True
+        if can_id == FB_P012_ID or can_id == FB_P345_ID:
+            g = 0 if can_id == FB_P012_ID else 1
+            if pressure_group(seq) != g:
+                raise ProtocolError("value", f"CAN id 0x{can_id:03X}: pressure group {g} is not sent with seq {seq}")
+            _unpack3(v, fb.pressure_codes, 3 * g, 16, 8)
+            fb.pressures_seq = seq
+            return False
+        if can_id == FB_L345_ID:
+            if self._pending >= 0:
+                self.incomplete += 1
+            _unpack3(v, self._part, 3, 16, 8)
+            self._pending = seq
+            return False
+        # FB_L012 closes the set
+        if self._pending != seq:
+            self.incomplete += 1
+            self._pending = -1
+            return False
+        _unpack3(v, self._part, 0, 16, 16)
+        fb.length_codes[:] = self._part
+        fb.seq, fb.flags = seq, (v >> 8) & 0xFF
+        self._pending = -1
+        return True

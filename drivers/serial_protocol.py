@@ -1,0 +1,126 @@
+"""The bridge protocol on a serial line (docs/bridge-protocol.md): each message is
+``type | fields | CRC-16`` (little-endian fields, CRC-16/CCITT-FALSE over type and fields, sent
+big-endian), COBS-encoded and terminated by a 0x00 delimiter. A receiver resynchronises on the
+next delimiter after any garbage; every message carries a 16-bit sequence number or counter.
+"""
+
+from __future__ import annotations
+
+import struct
+
+from .messages import Command, ConfigMessage, Feedback, StatusReport  # noqa: F401 (re-exported)
+from .wire import ProtocolError, cobs_decode, cobs_encode, crc16
+
+__all__ = ["T_COMMAND", "T_FEEDBACK", "T_STATUS", "T_CONFIG", "MAX_FRAME", "encode_message", "decode_message",
+           "Deframer"]
+
+T_COMMAND = 0x01   # host → bridge, every cycle
+T_FEEDBACK = 0x02  # bridge → host, in reply to each command
+T_STATUS = 0x03    # bridge → host, every 10 ms and in reply to a config message
+T_CONFIG = 0x04    # host → bridge, at configure()
+
+_CMD = struct.Struct("<BHB6H")
+_FB = struct.Struct("<BHB6H6H")
+_STATUS = struct.Struct("<BHBHHHHHB")
+_CONFIG = struct.Struct("<BHB")
+_LAYOUTS = {T_COMMAND: _CMD, T_FEEDBACK: _FB, T_STATUS: _STATUS, T_CONFIG: _CONFIG}
+_NAMES = {T_COMMAND: "command", T_FEEDBACK: "feedback", T_STATUS: "status", T_CONFIG: "config"}
+MAX_FRAME = 64   # longest encoded frame (bytes, without delimiter); a longer run is garbage
+
+
+def _seal(body: bytes) -> bytes:
+    return cobs_encode(body + crc16(body).to_bytes(2, "big")) + b"\x00"
+
+
+def encode_message(msg: Command | Feedback | StatusReport | ConfigMessage) -> bytes:
+    """The bytes on the wire for one message, delimiter included."""
+    if isinstance(msg, Command):
+        codes = msg.codes
+        for k, c in enumerate(codes):
+            if not 0 <= c <= 0xFFF:
+                raise ProtocolError("value", f"valve {k}: D/A code {c} is outside 0..4095")
+        return _seal(_CMD.pack(T_COMMAND, msg.seq & 0xFFFF, 1 if msg.enable else 0, *codes))
+    if isinstance(msg, Feedback):
+        return _seal(_FB.pack(T_FEEDBACK, msg.seq & 0xFFFF, msg.flags & 0xFF, *msg.length_codes, *msg.pressure_codes))
+    if isinstance(msg, StatusReport):
+        return _seal(_STATUS.pack(T_STATUS, msg.counter & 0xFFFF, msg.flags & 0xFF, msg.commands_received & 0xFFFF,
+                                  msg.frame_errors & 0xFFFF, msg.watchdog_trips & 0xFFFF, msg.last_cmd_seq & 0xFFFF,
+                                  msg.watchdog_ms_x10 & 0xFFFF, msg.version & 0xFF))
+    if isinstance(msg, ConfigMessage):
+        return _seal(_CONFIG.pack(T_CONFIG, msg.watchdog_ms_x10 & 0xFFFF, msg.version & 0xFF))
+    raise TypeError(f"not a bridge message: {type(msg).__name__}")
+
+
+def decode_message(frame: bytes | bytearray | memoryview) -> Command | Feedback | StatusReport | ConfigMessage:
+    """One COBS frame (without its delimiter) → message. Raises ProtocolError only."""
+    if len(frame) > MAX_FRAME:
+        raise ProtocolError("framing", f"serial frame of {len(frame)} bytes is longer than {MAX_FRAME}")
+    raw = cobs_decode(frame)
+    if len(raw) < 3:
+        raise ProtocolError("length", f"serial frame of {len(raw)} bytes is too short for type and CRC")
+    body = raw[:-2]
+    if crc16(body) != int.from_bytes(raw[-2:], "big"):
+        raise ProtocolError("crc", f"serial frame type 0x{raw[0]:02X}: CRC mismatch")
+    layout = _LAYOUTS.get(body[0])
+    if layout is None:
+        raise ProtocolError("id", f"unknown serial message type 0x{body[0]:02X}")
+    if len(body) != layout.size:
+        raise ProtocolError("length", f"serial {_NAMES[body[0]]} message of {len(body)} bytes, expected {layout.size}")
+    f = layout.unpack(body)
+    t = f[0]
+    if t == T_COMMAND:
+        if f[2] & 0xFE:
+            raise ProtocolError("value", f"serial command seq {f[1]}: reserved flag bits 0x{f[2]:02X}")
+        if any(c > 0xFFF for c in f[3:9]):
+            raise ProtocolError("value", f"serial command seq {f[1]}: a D/A code exceeds 12 bits")
+        return Command(f[1], bool(f[2] & 1), list(f[3:9]))
+    if t == T_FEEDBACK:
+        return Feedback(f[1], f[2], list(f[3:9]), list(f[9:15]), f[1])
+    if t == T_STATUS:
+        return StatusReport(*f[1:])
+    return ConfigMessage(f[1], f[2])
+
+
+class Deframer:
+    """Splits a byte stream into messages, resynchronising on the delimiter after garbage.
+
+    ``feed(data)`` returns the messages completed by ``data``; bad frames are dropped and counted in
+    ``errors`` by kind (crc, framing, length, id, value); ``last_error`` names the newest.
+    """
+
+    def __init__(self) -> None:
+        self._buf = bytearray()
+        self._skipping = False
+        self.errors = {"crc": 0, "framing": 0, "length": 0, "id": 0, "value": 0}
+        self.last_error = ""
+
+    def feed(self, data: bytes | bytearray) -> list:
+        out = []
+        buf = self._buf
+        start = 0
+        n = len(data)
+        while start < n:
+            z = data.find(b"\x00", start)
+            end = n if z < 0 else z
+            if not self._skipping:
+                buf += data[start:end]
+                if len(buf) > MAX_FRAME:
+                    self._error(ProtocolError("framing", f"no delimiter within {MAX_FRAME} bytes"))
+                    buf.clear()
+                    self._skipping = True
+            if z < 0:
+                break
+            if self._skipping:
+                self._skipping = False
+            elif buf:
+                try:
+                    out.append(decode_message(buf))
+                except ProtocolError as exc:
+                    self._error(exc)
+                buf.clear()
+            start = z + 1
+        return out
+
+    def _error(self, exc: ProtocolError) -> None:
+        self.errors[exc.kind] += 1
+        self.last_error = str(exc)
