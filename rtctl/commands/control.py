@@ -1,0 +1,117 @@
+"""``rtctl status | engage | park | reset | estop | record start|stop``: clients of the control socket.
+
+Exit codes: 0 done (or accepted), 1 refused by the daemon or the daemon unreachable (the reason on
+stderr), 2 bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any
+
+from rtctl import config
+from rtctl.service.client import ControlClientError, request
+
+_HELP = {
+    "status": "print the daemon's state, faults, timing, health counters and calibration",
+    "engage": "rise to neutral and track the setpoint source (only from IDLE with the platform settled)",
+    "park": "descend smoothly to the settled position, valves to null, amplifiers off",
+    "reset": "clear a latched fault once its cause is gone",
+    "estop": "emergency stop: the safe valve state the config names",
+    "record": "start or stop recording telemetry to a file",
+}
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--socket", metavar="PATH", help="control socket (default: service.socket_path of the config)")
+    p.add_argument("--config", metavar="FILE", help="rig config whose service.socket_path to use")
+    p.add_argument("--timeout", type=float, default=5.0, metavar="S", help="seconds to wait for an answer")
+    p.add_argument("--json", action="store_true", help="print the daemon's answer as JSON")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    for name in ("status", "engage", "park", "reset", "estop"):
+        p = sub.add_parser(name, help=_HELP[name], description=_HELP[name])
+        _common(p)
+        p.set_defaults(func=run, request_cmd=name)
+    p = sub.add_parser("record", help=_HELP["record"], description=_HELP["record"])
+    p.add_argument("action", choices=("start", "stop"))
+    p.add_argument("path", nargs="?", help="file to record to (start only; default: the daemon's choice)")
+    _common(p)
+    p.set_defaults(func=run, request_cmd="record")
+
+
+def socket_path(args: argparse.Namespace) -> str:
+    if args.socket:
+        return args.socket
+    return config.load(args.config).service.socket_path
+
+
+def run(args: argparse.Namespace) -> int:
+    from rtctl.cli import UsageError
+
+    if not (0 < args.timeout <= 3600):
+        raise UsageError(f"--timeout must be in (0, 3600] s, got {args.timeout:g}")
+    req: dict[str, Any] = {"cmd": args.request_cmd}
+    if args.request_cmd == "record":
+        if args.action == "stop" and args.path:
+            raise UsageError("record stop takes no path")
+        req["action"] = args.action
+        if args.path:
+            req["path"] = args.path
+    path = socket_path(args)
+    try:
+        answer = request(path, req, timeout_s=args.timeout)
+    except ControlClientError as exc:
+        print(f"rtctl {args.request_cmd}: {exc}", file=sys.stderr)
+        return 1
+    if args.json:
+        print(json.dumps(answer, indent=2, sort_keys=True))
+    elif answer.get("ok"):
+        if args.request_cmd == "status":
+            print(format_status(answer))
+        else:
+            detail = answer.get("detail")
+            print(f"{args.request_cmd}: accepted" + (f" ({detail})" if detail else ""))
+    if not answer.get("ok"):
+        print(f"rtctl {args.request_cmd}: refused: {answer.get('error', 'no reason given')}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _pcts(d: Any) -> str:
+    if not isinstance(d, dict):
+        return str(d)
+    return "  ".join(f"{k} {v:.1f}" if isinstance(v, (int, float)) else f"{k} {v}" for k, v in d.items())
+
+
+def format_status(answer: dict[str, Any]) -> str:
+    """The human-readable ``rtctl status``: one topic per line; degrees only here, at the edge."""
+    import math
+
+    st = answer.get("status") or {}
+    lines = [f"state        {st.get('state', '?')}" + ("  (settled)" if st.get("settled") else "")
+             + (f"  source {st['setpoint_source']}" if st.get("setpoint_source") else "")]
+    faults = st.get("faults") or []
+    lines.append("faults       " + (", ".join(faults) if faults else "none")
+                 + (f"  (cause: {st['fault_cause']})" if st.get("fault_cause") else ""))
+    pose = st.get("pose") or []
+    if len(pose) == 6:
+        lines.append("pose         x {:+.4f} y {:+.4f} z {:+.4f} m  roll {:+.3f} pitch {:+.3f} yaw {:+.3f} deg".format(
+            *pose[:3], *(math.degrees(v) for v in pose[3:])))
+    lines.append(f"cycles       {st.get('cycle', 0)}  uptime {st.get('uptime_s', 0.0):.1f} s")
+    for key, value in (st.get("timing") or {}).items():
+        lines.append(f"timing       {key}: {_pcts(value)}")
+    health = st.get("health") or {}
+    if health:
+        lines.append("health       " + "  ".join(f"{k} {v}" for k, v in health.items()))
+    lines.append(f"calibration  {st.get('calibration') or 'none'}")
+    lines.append(f"recording    {st.get('recording') or 'off'}")
+    for w in st.get("warnings") or []:
+        lines.append(f"warning      {w}")
+    for name, counters in (answer.get("service") or {}).items():
+        if isinstance(counters, dict):
+            lines.append(f"{name:<12s} " + "  ".join(f"{k} {v}" for k, v in counters.items()))
+    return "\n".join(lines)
