@@ -45,8 +45,15 @@ class FKResult:
     message: str
 
 
+def _as_float_array(name: str, value) -> np.ndarray:
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ModelInputError(f"{name}: expected numbers, got {value!r} ({exc})") from exc
+
+
 def _vector(name: str, value, names: tuple[str, ...] = POSE_NAMES) -> np.ndarray:
-    arr = np.asarray(value, dtype=float)
+    arr = _as_float_array(name, value)
     if arr.shape != (6,):
         raise ModelInputError(f"{name}: expected 6 values ({', '.join(names)}), got shape {arr.shape}")
     bad = np.flatnonzero(~np.isfinite(arr))
@@ -111,11 +118,11 @@ class Platform:
     def forward_kinematics(self, lengths, guess=None) -> FKResult:
         """Pose from six leg lengths by Newton–Raphson (eq. 3), warm-started from ``guess``
         (default: pose 0). Never raises for bad length values: the result says why it failed."""
-        arr = np.asarray(lengths, dtype=float)
+        arr = _as_float_array("lengths", lengths)
         if arr.shape != (6,):
             raise ModelInputError(f"lengths: expected 6 leg lengths in m, got shape {arr.shape}")
         arr = np.ascontiguousarray(arr)
-        start = np.zeros(6) if guess is None else np.array(guess, dtype=float)
+        start = np.zeros(6) if guess is None else _as_float_array("guess", guess).copy()
         if start.shape != (6,):
             raise ModelInputError(f"guess: expected 6 values ({', '.join(POSE_NAMES)}), got shape {start.shape}")
         out = start.copy()

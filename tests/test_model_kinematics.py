@@ -1,0 +1,161 @@
+"""Kinematics: IK→FK round trips (hypothesis, ≥ 10 000 poses), Jacobian vs finite differences,
+FK's explicit failures, input checks."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from rtctl import config
+from rtctl.model import ModelInputError, Platform
+from rtctl.model import reference as ref
+
+from model_poses import POSE_BOX, random_poses
+
+PLATFORM = Platform(config.load())
+
+
+def _into_workspace(p: Platform, pose: np.ndarray) -> np.ndarray:
+    """Scale a pose towards 0 until every leg is inside the stroke (keeps poses near the edges)."""
+    if p.in_stroke(pose):
+        return pose
+    lo, hi = 0.0, 1.0
+    for _ in range(30):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if p.in_stroke(mid * pose) else (lo, mid)
+    return lo * pose
+
+
+def _pose_strategy():
+    return st.tuples(*[st.floats(-float(b), float(b), allow_nan=False) for b in POSE_BOX]).map(np.array)
+
+
+@settings(max_examples=10_000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(_pose_strategy())
+def test_ik_fk_round_trip_cold(raw) -> None:
+    pose = _into_workspace(PLATFORM, raw)
+    lengths = PLATFORM.inverse_kinematics(pose)
+    result = PLATFORM.forward_kinematics(lengths)  # cold: from pose 0
+    assert result.converged, result.message
+    assert result.residual_m <= 1e-10
+    assert result.iterations <= 8
+    np.testing.assert_allclose(result.pose, pose, atol=1e-8)
+
+
+@settings(max_examples=500, deadline=None)
+@given(_pose_strategy(), st.tuples(*[st.floats(-1, 1)] * 6).map(np.array))
+def test_fk_warm_start_converges_in_two_iterations(raw, direction) -> None:
+    """One 1 ms step of a 1 Hz, 0.1 m / 5° sine moves at most 2π·0.1 m/s · 1 ms ≈ 0.63 mm."""
+    pose = _into_workspace(PLATFORM, raw) * 0.98
+    step = direction * np.array([6.3e-4] * 3 + [math.radians(5) * 2 * math.pi * 1e-3] * 3)
+    result = PLATFORM.forward_kinematics(PLATFORM.inverse_kinematics(pose), guess=pose - step)
+    assert result.converged and result.iterations <= 2, result
+    np.testing.assert_allclose(result.pose, pose, atol=1e-9)
+
+
+def test_round_trip_vectorised_sample() -> None:
+    """A second, seeded sample over the whole box (independent of hypothesis's choices)."""
+    for pose in random_poses(PLATFORM, 2000, seed=11):
+        result = PLATFORM.forward_kinematics(PLATFORM.inverse_kinematics(pose))
+        assert result.converged
+        np.testing.assert_allclose(result.pose, pose, atol=1e-8)
+
+
+def test_jacobian_matches_finite_differences_of_ik() -> None:
+    eps = 1e-6
+    for pose in random_poses(PLATFORM, 40, seed=5):
+        J = PLATFORM.jacobian(pose)
+        for k in range(6):
+            if k < 3:
+                d = np.zeros(6)
+                d[k] = eps
+                plus, minus = pose + d, pose - d
+            else:  # a rotation about base axis k − 3: R → exp([δφ]×)·R, the ω convention
+                dphi = np.zeros(3)
+                dphi[k - 3] = eps
+                plus, minus = ref.rotate_pose(pose, dphi), ref.rotate_pose(pose, -dphi)
+            fd = (PLATFORM.inverse_kinematics(plus) - PLATFORM.inverse_kinematics(minus)) / (2 * eps)
+            np.testing.assert_allclose(J[:, k], fd, atol=1e-8)
+
+
+def test_neutral_pose_has_every_leg_at_neutral_length() -> None:
+    np.testing.assert_allclose(PLATFORM.inverse_kinematics(np.zeros(6)), 1.830, atol=1e-12)
+    A, B = PLATFORM.joints()
+    assert A.shape == B.shape == (3, 6)
+    np.testing.assert_allclose(np.hypot(A[0], A[1]), 0.56)
+    np.testing.assert_allclose(np.hypot(B[0], B[1]), 1.2)
+
+
+# --- FK failures are explicit -------------------------------------------------------------------
+
+def test_fk_rejects_nonfinite_lengths_naming_the_leg() -> None:
+    lengths = np.full(6, 1.83)
+    lengths[4] = math.nan
+    result = PLATFORM.forward_kinematics(lengths)
+    assert not result.converged and result.status == "nonfinite_input"
+    assert "lengths[4]" in result.message
+    assert result.iterations == 0
+
+
+def test_fk_rejects_nonfinite_guess() -> None:
+    guess = np.zeros(6)
+    guess[5] = math.inf
+    result = PLATFORM.forward_kinematics(np.full(6, 1.83), guess=guess)
+    assert result.status == "nonfinite_input" and "guess[5] (yaw)" in result.message
+
+
+def test_fk_checks_the_stroke_before_iterating() -> None:
+    lengths = np.full(6, 1.83)
+    lengths[2] = 1.83 + 0.371
+    result = PLATFORM.forward_kinematics(lengths)
+    assert result.status == "out_of_stroke" and result.iterations == 0
+    assert "lengths[2]" in result.message and "[1.46, 2.2] m" in result.message
+
+
+def test_fk_reports_a_near_singular_jacobian() -> None:
+    p = Platform(config.load_dict({"fk": {"max_condition_number": 10.0}}))  # neutral: cond₁ ≈ 17
+    result = p.forward_kinematics(p.inverse_kinematics(np.array([0.01, 0, 0, 0, 0, 0])))
+    assert result.status == "singular" and not result.converged
+    assert "fk.max_condition_number" in result.message
+
+
+def test_fk_iteration_cap() -> None:
+    p = Platform(config.load_dict({"fk": {"max_iterations": 1}}))
+    result = p.forward_kinematics(p.inverse_kinematics(np.array([0.2, -0.1, 0.1, 0.1, 0.1, 0.2])))
+    assert result.status == "max_iterations" and result.iterations == 1
+    assert result.residual_m > 1e-10
+    np.testing.assert_array_equal(result.pose, np.zeros(6))  # the guess, not a half-way pose
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.tuples(*[st.floats(1.46, 2.2)] * 6).map(np.array))
+def test_fk_never_reports_success_with_a_bad_pose(lengths) -> None:
+    """Arbitrary length sets inside the stroke: either a true solution or an explicit failure."""
+    result = PLATFORM.forward_kinematics(lengths)
+    if result.converged:
+        assert np.all(np.isfinite(result.pose))
+        np.testing.assert_allclose(PLATFORM.inverse_kinematics(result.pose), lengths, atol=1e-10)
+    else:
+        assert result.status in ("singular", "max_iterations", "diverged"), result
+
+
+@pytest.mark.parametrize(
+    "call, words",
+    [
+        (lambda p: p.inverse_kinematics([0, 0, 0, math.nan, 0, 0]), "pose[3] (roll) is nan"),
+        (lambda p: p.jacobian([0, 0, 0]), "pose: expected 6 values"),
+        (lambda p: p.forward_kinematics([1.83] * 5), "lengths: expected 6 leg lengths"),
+        (lambda p: p.inverse_dynamics(np.zeros(6), [0, 0, 0, 0, math.inf, 0], np.zeros(6)), "velocity[4] (wy)"),
+        (lambda p: p.inverse_dynamics(np.zeros(6), np.zeros(6), np.zeros(7)), "acceleration: expected 6"),
+        (lambda p: p.gravity_forces("level"), "pose: expected numbers"),
+        (lambda p: p.forward_kinematics([1.83] * 6, guess=[0] * 5), "guess: expected 6 values"),
+    ],
+)
+def test_bad_model_input_names_the_argument(call, words) -> None:
+    with pytest.raises(ModelInputError) as info:
+        call(PLATFORM)
+    assert words in str(info.value)
