@@ -17,3 +17,17 @@ def random_poses(platform, count: int, seed: int, box: np.ndarray = POSE_BOX) ->
         if platform.in_stroke(pose):
             out.append(pose)
     return np.array(out)
+
+
+def perturbed(pose: np.ndarray, k: int, eps: float) -> tuple[np.ndarray, np.ndarray]:
+    """The poses moved by ±eps along generalised coordinate k of (ċ, ω): a translation for k < 3,
+    a rotation R → exp([±eps·e]×)·R about base axis k − 3 otherwise (the ω convention)."""
+    from rtctl.model import reference as ref
+
+    if k < 3:
+        d = np.zeros(6)
+        d[k] = eps
+        return pose + d, pose - d
+    dphi = np.zeros(3)
+    dphi[k - 3] = eps
+    return ref.rotate_pose(pose, dphi), ref.rotate_pose(pose, -dphi)

@@ -11,7 +11,7 @@ from rtctl.model import Platform
 from rtctl.model import kernels as k
 from rtctl.model import reference as ref
 
-from model_poses import random_poses
+from model_poses import perturbed, random_poses
 
 OFF_AXIS = {"platform": {"com_m": [0.04, -0.03, 0.25]}}
 NO_LEG_MASS = {"legs": {"cylinder_mass_kg": 0.0, "rod_mass_kg": 0.0,
@@ -122,14 +122,7 @@ def test_generalized_gravity_is_minus_the_gradient_of_the_potential() -> None:
     for pose in random_poses(p, 20, seed=22):
         G = p.generalized_gravity(pose)
         for kk in range(6):
-            if kk < 3:
-                d = np.zeros(6)
-                d[kk] = eps
-                plus, minus = pose + d, pose - d
-            else:
-                dphi = np.zeros(3)
-                dphi[kk - 3] = eps
-                plus, minus = ref.rotate_pose(pose, dphi), ref.rotate_pose(pose, -dphi)
+            plus, minus = perturbed(pose, kk, eps)
             grad = (ref.potential_energy(cfg, p.A, p.B, plus) - ref.potential_energy(cfg, p.A, p.B, minus)) / (2 * eps)
             assert G[kk] == pytest.approx(-grad, abs=2e-4)
 

@@ -12,9 +12,8 @@ from hypothesis import strategies as st
 
 from rtctl import config
 from rtctl.model import ModelInputError, Platform
-from rtctl.model import reference as ref
 
-from model_poses import POSE_BOX, random_poses
+from model_poses import POSE_BOX, perturbed, random_poses
 
 PLATFORM = Platform(config.load())
 
@@ -70,14 +69,7 @@ def test_jacobian_matches_finite_differences_of_ik() -> None:
     for pose in random_poses(PLATFORM, 40, seed=5):
         J = PLATFORM.jacobian(pose)
         for k in range(6):
-            if k < 3:
-                d = np.zeros(6)
-                d[k] = eps
-                plus, minus = pose + d, pose - d
-            else:  # a rotation about base axis k − 3: R → exp([δφ]×)·R, the ω convention
-                dphi = np.zeros(3)
-                dphi[k - 3] = eps
-                plus, minus = ref.rotate_pose(pose, dphi), ref.rotate_pose(pose, -dphi)
+            plus, minus = perturbed(pose, k, eps)
             fd = (PLATFORM.inverse_kinematics(plus) - PLATFORM.inverse_kinematics(minus)) / (2 * eps)
             np.testing.assert_allclose(J[:, k], fd, atol=1e-8)
 
