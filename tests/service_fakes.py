@@ -15,8 +15,10 @@ RAMP_S = 0.05  # ENGAGING -> ENGAGED and PARKING -> IDLE take this long
 
 
 class FakeLoop:
-    def __init__(self, bridge: ServiceBridge, state: str = "IDLE", period_s: float = 1e-3) -> None:
+    def __init__(self, bridge: ServiceBridge, state: str = "IDLE", period_s: float = 1e-3,
+                 ramp_s: float = RAMP_S) -> None:
         self.bridge = bridge
+        self.ramp_s = ramp_s
         self.state = state
         self.faults: tuple[str, ...] = ()
         self.recording: str | None = None
@@ -77,13 +79,14 @@ class FakeLoop:
                     cmd.accept(f"{self.state}")
                 else:
                     cmd.refuse(reason)
-            if self.state in ("ENGAGING", "PARKING") and now - self._since > RAMP_S:
+            if self.state in ("ENGAGING", "PARKING") and now - self._since > self.ramp_s:
                 self._go("ENGAGED" if self.state == "ENGAGING" else "IDLE", now)
             self.bridge.beat()
             self.cycles += 1
             if self.cycles % 10 == 1:
-                self.bridge.publish_status(StatusSnapshot(
-                    state=self.state, settled=self.state == "IDLE", faults=self.faults, cycle=self.cycles,
+                settled = self.state == "IDLE" or (self.state == "FAULT" and now - self._since > self.ramp_s)
+                self.bridge.publish_status(StatusSnapshot(settled=settled,
+                    state=self.state, faults=self.faults, cycle=self.cycles,
                     timing={"lateness_us": {"p50": 3.0, "p99": 40.0, "p99.9": 90.0, "max": 300.0}, "overruns": 0},
                     health={"sensor_rejects": 0}, calibration="none", recording=self.recording))
 

@@ -1,0 +1,213 @@
+"""The daemon's life cycle around the control loop: start the service threads, tell systemd, handle
+signals, shut down by parking.
+
+* start: control socket, host stream (when enabled), the loop; ``READY=1`` once the loop has published
+  its first status (it runs), then the watchdog pinger at half of ``$WATCHDOG_USEC``.
+* SIGTERM / SIGINT: PARK, wait until the platform is down (IDLE, or FAULT and settled), exit 0.
+* a second SIGTERM / SIGINT, or no park within ``service.shutdown_timeout_s``: the ``fault`` command
+  (latched fault, controlled settle), wait for the settle, exit :data:`EXIT_ABORTED`.
+* SIGHUP: call the reopen hooks (log and record files, for logrotate) on the main thread.
+
+Signal handlers only set flags; all work is done by the main thread, never by the loop thread.
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+from collections.abc import Callable, Mapping
+from typing import Any, Protocol
+
+from rtctl.config.schema import ServiceConfig
+
+from .bridge import QueueFull, ServiceBridge, StatusSnapshot
+from .control import ControlServer
+from .hoststream import HostPoseSource, HostStreamReceiver
+from .sdnotify import Notifier, WatchdogPinger, watchdog_interval_s
+
+__all__ = ["Daemon", "Loop", "EXIT_OK", "EXIT_ABORTED", "EXIT_START_FAILED", "status_line"]
+
+EXIT_OK = 0
+EXIT_ABORTED = 3        # second signal or park timeout: fault settle, then exit
+EXIT_START_FAILED = 1   # the loop never ran, or died
+
+
+class Loop(Protocol):
+    """What the daemon needs of the control loop (the executive), which owns its thread."""
+
+    def start(self) -> None: ...       # run the loop on its own thread; it polls the bridge each cycle
+    def stop(self) -> None: ...        # stop the loop thread and release the driver (platform is down)
+
+
+def status_line(snap: StatusSnapshot | None) -> str:
+    """systemd's STATUS= text: state, faults, timing and health in one line."""
+    if snap is None:
+        return "starting"
+    parts = [snap.state]
+    if snap.faults:
+        parts.append("faults: " + ",".join(snap.faults))
+    lat = snap.timing.get("lateness_us") if isinstance(snap.timing, Mapping) else None
+    if isinstance(lat, Mapping) and "p99" in lat:
+        parts.append(f"lateness p99 {lat['p99']:.0f} us")
+    if isinstance(snap.timing, Mapping) and "overruns" in snap.timing:
+        parts.append(f"overruns {snap.timing['overruns']}")
+    if snap.warnings:
+        parts.append(f"{len(snap.warnings)} warning(s)")
+    return "; ".join(parts)
+
+
+def _down(snap: StatusSnapshot | None) -> bool:
+    return snap is not None and (snap.state in ("IDLE", "POWER_UP") or (snap.state == "FAULT" and snap.settled))
+
+
+class Daemon:
+    """Runs ``loop`` with the service threads until a signal stops it; :meth:`run` returns the exit code."""
+
+    def __init__(self, cfg: ServiceConfig, bridge: ServiceBridge, loop: Loop,
+                 host_source: HostPoseSource | None = None, environ: Mapping[str, str] | None = None,
+                 reopen_hooks: list[Callable[[], None]] | None = None,
+                 log: Callable[[str, dict[str, Any]], None] | None = None,
+                 start_timeout_s: float = 30.0) -> None:
+        self.cfg = cfg
+        self.bridge = bridge
+        self.loop = loop
+        self.notifier = Notifier(environ)
+        self._wd_interval = watchdog_interval_s(environ)
+        self.reopen_hooks = list(reopen_hooks or [])
+        self.log = log or (lambda event, fields: None)
+        self.start_timeout_s = start_timeout_s
+        self.host_source = host_source
+        self.receiver: HostStreamReceiver | None = None
+        if cfg.host.enabled:
+            if self.host_source is None:
+                self.host_source = HostPoseSource(cfg.host.interpolation_delay_s)
+            self.receiver = HostStreamReceiver(cfg.host, bridge, self.host_source)
+        self.server = ControlServer(cfg, bridge, extra_status=self._extra_status)
+        self.pinger: WatchdogPinger | None = None
+        self._signals = 0
+        self._hup = 0
+        self._wake = threading.Event()
+        self.reopened = 0
+
+    def _extra_status(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"daemon": {"signals": self._signals, "reopened": self.reopened,
+                                          "notify_errors": self.notifier.errors}}
+        if self.receiver is not None:
+            out["host_stream"] = dict(self.receiver.counters)
+        if self.pinger is not None:
+            out["daemon"].update(watchdog_pings=self.pinger.pings, watchdog_skipped=self.pinger.skipped)
+        return out
+
+    # ---- signals ----------------------------------------------------------------------------------
+    def _on_stop_signal(self, signum: int, frame: Any) -> None:
+        self._signals += 1
+        self._wake.set()
+
+    def _on_hup(self, signum: int, frame: Any) -> None:
+        self._hup += 1
+        self._wake.set()
+
+    def _install_signals(self) -> dict[int, Any]:
+        old = {}
+        for sig, handler in ((signal.SIGTERM, self._on_stop_signal), (signal.SIGINT, self._on_stop_signal),
+                             (signal.SIGHUP, self._on_hup)):
+            old[sig] = signal.signal(sig, handler)
+        return old
+
+    # ---- main -------------------------------------------------------------------------------------
+    def run(self) -> int:
+        old = self._install_signals()
+        self.server.open()  # ControlSocketError (path taken, unknown group) before anything moves
+        if self.receiver is not None:
+            self.receiver.open()
+        try:
+            self.server.start()
+            if self.receiver is not None:
+                self.receiver.start()
+            self.loop.start()
+            if not self._wait(lambda: self.bridge.snapshot() is not None, self.start_timeout_s):
+                self.log("loop_start_failed", {"timeout_s": self.start_timeout_s})
+                return EXIT_START_FAILED
+            self.notifier.ready(status_line(self.bridge.snapshot()))
+            self.log("ready", {"socket": self.cfg.socket_path, "watchdog_interval_s": self._wd_interval})
+            if self._wd_interval is not None:
+                self.pinger = WatchdogPinger(self.notifier, self._wd_interval, lambda: self.bridge.heartbeat,
+                                             status=lambda: status_line(self.bridge.snapshot()))
+                self.pinger.start()
+            return self._serve()
+        finally:
+            self.notifier.stopping(status_line(self.bridge.snapshot()))
+            if self.pinger is not None:
+                self.pinger.stop()
+            for stop in (self.loop.stop, self.server.stop, self.receiver.stop if self.receiver else None):
+                if stop is not None:
+                    try:
+                        stop()
+                    except Exception as exc:  # every shutdown step runs, whatever the others do
+                        self.log("shutdown_step_failed", {"step": getattr(stop, "__qualname__", "?"),
+                                                          "error": repr(exc)})
+            self.notifier.close()
+            for sig, handler in old.items():
+                signal.signal(sig, handler)
+
+    def _serve(self) -> int:
+        last_status = ""
+        while self._signals == 0:
+            self._wake.wait(self.cfg.status_period_s)
+            self._wake.clear()
+            self._handle_hup()
+            if self.pinger is None:  # the pinger sends STATUS= itself
+                text = status_line(self.bridge.snapshot())
+                if text != last_status:
+                    self.notifier.status(text)
+                    last_status = text
+        return self._shutdown()
+
+    def _handle_hup(self) -> None:
+        while self._hup > self.reopened:
+            self.reopened += 1
+            for hook in self.reopen_hooks:
+                try:
+                    hook()
+                except Exception as exc:
+                    self.log("reopen_failed", {"hook": getattr(hook, "__qualname__", "?"), "error": repr(exc)})
+            self.log("reopened", {"count": self.reopened})
+
+    def _shutdown(self) -> int:
+        self.log("stop_requested", {"signal_count": self._signals})
+        self.notifier.status("parking for shutdown")
+        if not _down(self.bridge.snapshot()):
+            self._submit("park", "shutdown requested (SIGTERM/SIGINT)")
+        deadline = time.monotonic() + self.cfg.shutdown_timeout_s
+        if self._wait(lambda: _down(self.bridge.snapshot()) or self._signals > 1, deadline - time.monotonic()) \
+                and self._signals <= 1:
+            self.log("parked", {"state": self.bridge.snapshot().state})
+            return EXIT_OK
+        why = "second signal" if self._signals > 1 else f"no park within {self.cfg.shutdown_timeout_s:g} s"
+        self.log("shutdown_abort", {"reason": why})
+        self.notifier.status(f"shutdown abort: {why}; fault settle")
+        self._submit("fault", f"shutdown abort: {why}")
+        self._wait(lambda: (s := self.bridge.snapshot()) is not None and s.state == "FAULT" and s.settled,
+                   self.cfg.shutdown_timeout_s)
+        return EXIT_ABORTED
+
+    def _submit(self, name: str, cause: str) -> None:
+        for _ in range(100):
+            try:
+                self.bridge.submit(name, {"cause": cause}, source="signal")
+                return
+            except QueueFull:
+                time.sleep(0.01)
+        self.log("command_lost", {"command": name, "cause": cause})
+
+    def _wait(self, cond: Callable[[], bool], timeout_s: float) -> bool:
+        end = time.monotonic() + max(0.0, timeout_s)
+        while not cond():
+            left = end - time.monotonic()
+            if left <= 0:
+                return False
+            self._wake.wait(min(left, 0.01))
+            self._wake.clear()
+            self._handle_hup()
+        return True
