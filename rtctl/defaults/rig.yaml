@@ -122,7 +122,7 @@ sim:
   leakage_scatter: 0.1         # relative 1-sigma scatter of leakage per leg
   length_offset_scatter_m: 0.0 # 1-sigma per-sensor length offset
   pressure_offset_scatter_pa: 0.0
-  substep_s: 2.5e-4            # internal integration step
+  substep_s: 5.0e-4            # internal RK4 step (2 per 1 ms step; stiffest mode ~1.7e3 1/s, so h*lambda < 0.9)
   settled_stroke_m: -0.35      # the settled (parked) position: every leg this far from neutral
   end_stop_stiffness_npm: 5.0e7
   end_stop_damping_nspm: 2.0e5
