@@ -6,6 +6,10 @@ driver's clock since the previous read (the embedded simulated rig of ``rtctl ru
 period simply becomes a longer step); otherwise every read advances exactly ``period_s``
 (deterministic, for tests and faster-than-real-time runs).
 
+With the amplifiers disabled the plant gets its valves' true null (zero flow): this models the
+rig's blocking safety manifold, so a disabled platform moves only by leakage, not by the unknown
+null bias.
+
 Wire-level faults a bridge could show are injected here (``inject_stale_frames``, ``estop``,
 ``status``); sensor, valve and supply faults belong to the plant.
 """
@@ -77,6 +81,9 @@ class SimDriver(Driver):
     def _do_configure(self) -> None:
         self._command[:] = 0.0
         self._last_read = None
+        truth = getattr(self.plant, "truth", None)
+        bias = getattr(truth, "valve_null_bias_ma", None)
+        self._zero[:] = 0.0 if bias is None else bias
 
     def _do_read(self, out: Measurement, timeout_s: float) -> bool:
         plant = self.plant

@@ -464,6 +464,77 @@ class TelemetryConfig:
 
 
 @dataclass(frozen=True)
+class ExecutiveConfig:
+    """The real-time loop (rtctl/executive/): period, sleep, real-time setup, state timeouts."""
+
+    period_s: float = num(1e-4, 0.1, unit="s")
+    spin_margin_s: float = num(0.0, 0.01, unit="s")        # sleep to this before the deadline, then spin
+    overrun_fault_count: int = num(1, 100000)              # consecutive overruns that fault the loop
+    rt_priority: int = num(0, 99)                          # SCHED_FIFO priority; 0: do not ask
+    cpu_affinity: Optional[tuple[int, ...]] = num(0, 4095) # CPUs of the loop thread; null: leave
+    lock_memory: bool                                      # mlockall(MCL_CURRENT | MCL_FUTURE)
+    freeze_gc: bool                                        # gc.freeze() + gc.disable() while the loop runs
+    timer_slack_ns: int = num(0, 10**9, unit="ns")         # PR_SET_TIMERSLACK; 0: leave
+    switch_interval_s: float = num(1e-6, 0.1, unit="s")    # GIL switch interval while the loop runs
+    powerup_frames: int = num(1, 10**6)                    # good frames before POWER_UP -> IDLE
+    powerup_timeout_s: float = num(0.01, 3600.0, unit="s")
+    engage_timeout_s: float = num(0.1, 3600.0, unit="s")
+    park_timeout_s: float = num(0.1, 3600.0, unit="s")
+    settled_tolerance_m: float = num(1e-6, 0.1, unit="m")  # every leg this close to settled: "settled"
+    neutral_pose_m_rad: tuple[float, ...] = num(-1.0, 1.0, length=6, unit="m, rad")   # ENGAGE goes here
+    park_stroke_m: float = num(-10.0, 10.0, unit="m")      # PARK and the fault settle go here (every leg)
+    estop_action: str = choice("settle", "disable", "null")
+
+    def validate(self, prefix: str) -> None:
+        if self.spin_margin_s >= self.period_s:
+            raise ConfigError(_key(prefix, "spin_margin_s"), f"must be below period_s ({self.period_s:g} s)")
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """Safety supervisor (rtctl/executive/safety.py): commanded-leg limits, plausibility, watchdogs."""
+
+    leg_velocity_max_mps: float = num(0.0, 10.0, lo_open=True, unit="m/s")
+    leg_acceleration_max_mps2: float = num(0.0, 1000.0, lo_open=True, unit="m/s²")
+    engage_velocity_mps: float = num(0.0, 1.0, lo_open=True, unit="m/s")        # ENGAGING / PARKING
+    engage_acceleration_mps2: float = num(0.0, 100.0, lo_open=True, unit="m/s²")
+    settle_velocity_mps: float = num(0.0, 1.0, lo_open=True, unit="m/s")        # FAULT settle, per leg
+    settle_acceleration_mps2: float = num(0.0, 100.0, lo_open=True, unit="m/s²")
+    following_error_max_m: float = num(0.0, 1.0, lo_open=True, unit="m")
+    length_rate_max_mps: float = num(0.0, 100.0, lo_open=True, unit="m/s")      # faster: implausible
+    stuck_time_s: float = num(0.001, 60.0, unit="s")       # reading frozen this long under command
+    stuck_current_ma: float = num(0.0, 1000.0, lo_open=True, unit="mA")
+    stale_frames_max: int = num(1, 10**6)                  # consecutive reads without a fresh frame
+    max_current_ma: float = num(0.0, 1000.0, lo_open=True, unit="mA")   # output clamp
+    pose_limit_m_rad: tuple[float, ...] = num(0.0, 2.0, lo_open=True, length=6, unit="m, rad")  # ± per axis
+
+    def validate(self, prefix: str) -> None:
+        if self.settle_velocity_mps > self.leg_velocity_max_mps:
+            raise ConfigError(_key(prefix, "settle_velocity_mps"),
+                              f"must not exceed leg_velocity_max_mps ({self.leg_velocity_max_mps:g} m/s)")
+        if self.engage_velocity_mps > self.leg_velocity_max_mps:
+            raise ConfigError(_key(prefix, "engage_velocity_mps"),
+                              f"must not exceed leg_velocity_max_mps ({self.leg_velocity_max_mps:g} m/s)")
+
+
+@dataclass(frozen=True)
+class TelemetryConfig:
+    """Ring buffer, recordings, black box and the event log (rtctl/executive/telemetry.py)."""
+
+    ring_s: float = num(0.1, 600.0, unit="s")              # every cycle is kept this long
+    blackbox_s: float = num(0.1, 600.0, unit="s")          # written on every fault
+    blackbox_dir: str
+    event_queue_size: int = num(16, 10**6)                 # loop -> logger hand-off; drops are counted
+    log_json: bool                                         # structlog JSON on stdout; false: key=value
+
+    def validate(self, prefix: str) -> None:
+        if self.blackbox_s > self.ring_s:
+            raise ConfigError(_key(prefix, "blackbox_s"), f"must not exceed ring_s ({self.ring_s:g} s)")
+        if not self.blackbox_dir:
+            raise ConfigError(_key(prefix, "blackbox_dir"), "must be a non-empty path")
+
+
+@dataclass(frozen=True)
 class RigConfig:
     schema_version: int = num(1, 1)
     rig_id: str

@@ -313,8 +313,9 @@ class NullCalibrator:
             self.abort(f"time bound exceeded: {t_s:.3f} s > calibration.max_duration_s "
                        f"= {self.settings.max_duration_s:g} s")
             return self.phase
-        if not (np.all(np.isfinite(lengths_m)) and np.all(np.isfinite(load_pressures_pa))
-                and np.all(np.isfinite(applied_currents_ma))):
+        # one sum per input: a NaN or an infinity anywhere makes it non-finite
+        if not math.isfinite(float(lengths_m.sum()) + float(load_pressures_pa.sum()) * 1e-6
+                             + float(applied_currents_ma.sum())):
             self.abort(f"non-finite measurement or command at t = {t_s:.3f} s")
             return self.phase
         self.reference_lengths_into(t_s, self._ref)

@@ -184,6 +184,7 @@ executive:                     # the real-time loop (rtctl/executive/)
   park_timeout_s: 30.0
   settled_tolerance_m: 0.005   # every leg this close to its settled length: settled
   neutral_pose_m_rad: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]   # where ENGAGE goes
+  park_stroke_m: -0.35         # where PARK and the fault settle go: every leg this far from neutral
   estop_action: settle         # settle (controlled descent) | disable (amplifiers off) | null (0 mA, enabled)
 
 safety:                        # the supervisor (rtctl/executive/safety.py)
@@ -199,6 +200,7 @@ safety:                        # the supervisor (rtctl/executive/safety.py)
   stuck_current_ma: 8.0        # ... while its valve is commanded at least this: stuck sensor
   stale_frames_max: 10         # consecutive reads without a fresh frame
   max_current_ma: 40.0         # output clamp (the valve's rated current)
+  pose_limit_m_rad: [0.3, 0.3, 0.3, 0.35, 0.35, 0.5]   # commanded pose kept within +/- these
 
 telemetry:                     # ring buffer, black box, event log (rtctl/executive/telemetry.py)
   ring_s: 12.0                 # every cycle kept this long, in memory

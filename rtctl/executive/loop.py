@@ -1,0 +1,667 @@
+"""The real-time executive: one cycle every period on absolute deadlines, the machine states, the
+safety supervisor's decisions and the telemetry of every cycle.
+
+One cycle (``step``): commands → driver read → plausibility → forward kinematics → safety →
+reference (state, setpoint source, limits) → controller → output clamp → driver write → ring row.
+
+``run`` drives ``step`` in real time on the calling thread (after the real-time setup); tests call
+``step`` directly with a virtual clock, so the logic is the same at any speed. The loop thread
+never logs, never writes a file and takes no lock: events go through a bounded queue
+(:class:`~rtctl.executive.telemetry.EventLog`), slow work to :class:`TelemetryWriter`'s thread.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Iterator, Mapping
+from typing import Any
+
+import numpy as np
+
+from rtctl.driver import Driver, DriverError, Status
+from rtctl.model import kernels as mk
+from rtctl.trajectory import Reference
+
+from .limits import Limiter
+from .safety import SensorChecks, open_loop_settle_current_ma
+from .states import SENSOR_FAULTS, TRANSITIONS, Fault, State
+from .telemetry import EventLog, Ring, TelemetryWriter
+from .timing import Histogram, PeriodTimer, RtSetup, restore_realtime, setup_realtime
+
+__all__ = ["Executive", "Request"]
+
+_BAD_STATUS = Status.BRIDGE_WATCHDOG | Status.BRIDGE_FAULT | Status.SUPPLY_LOW | Status.SENSOR_FAULT
+
+
+class Request:
+    """An in-process command for the loop (same shape as the service bridge's ``Command``)."""
+
+    __slots__ = ("name", "args", "source", "result")
+
+    def __init__(self, name: str, args: Mapping[str, Any] | None = None, source: str = "local") -> None:
+        self.name, self.args, self.source = name, dict(args or {}), source
+        self.result: tuple[bool, str] | None = None
+
+    def accept(self, detail: str = "") -> None:
+        if self.result is None:
+            self.result = (True, detail)
+
+    def refuse(self, reason: str) -> None:
+        if self.result is None:
+            self.result = (False, reason)
+
+
+class _TimingView(Mapping):
+    """Timing percentiles computed when read (by a service thread), never on the loop."""
+
+    def __init__(self, ex: "Executive") -> None:
+        self._ex = ex
+
+    def _d(self) -> dict[str, Any]:
+        return self._ex.timing_summary()
+
+    def __getitem__(self, key: str) -> Any:
+        return self._d()[key]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._d())
+
+    def __len__(self) -> int:
+        return len(self._d())
+
+
+class Executive:
+    """The control executive over a driver, a controller and a platform model.
+
+    ``controller``: ``update(t_s, lengths_m, reference, load_pressures_pa) -> currents_ma`` (its
+    ``valve_null_ma`` and ``terms`` are used when present). ``source``: a setpoint source with
+    ``sample(t_s, out_pose) -> bool`` and ``done(t_s) -> bool`` (time from the start of ENGAGED).
+    ``bridge``: the service bridge (``poll_commands``, ``beat``, ``publish_status``) or None.
+    ``clock``: monotonic seconds, used by ``run`` only; ``step`` receives its time.
+    """
+
+    def __init__(self, config: Any, driver: Driver, controller: Any, platform: Any, *, source: Any = None,
+                 bridge: Any = None, clock: Callable[[], float] = time.perf_counter,
+                 blackbox_dir: str | None = None, log_stream: Any = None) -> None:
+        ex, sf, g = config.executive, config.safety, config.geometry
+        self.config = config
+        self.driver = driver
+        self.controller = controller
+        self.platform = platform
+        self.source = source
+        self.bridge = bridge
+        self.clock = clock
+        self.period_s = ex.period_s
+        self.state = State.POWER_UP
+        self.fault = Fault.NONE
+        self.fault_cause = ""
+        self.fault_log: list[tuple[float, str, str]] = []
+        self.warnings: list[str] = []
+        self.handler_errors: list[str] = []
+        self.cycle = 0
+        self.t_s = 0.0
+        self.t_state_s = 0.0
+        self.settled = False
+        self.sensors_trusted = False
+        self.script: Any = None
+        self.finished = threading.Event()
+        self.stop_requested = threading.Event()
+        self._requests: deque[Request] = deque()
+
+        # geometry and kinematics (preallocated for the compiled kernels)
+        self.A = np.ascontiguousarray(platform.A)
+        self.B = np.ascontiguousarray(platform.B)
+        self._lmin, self._lmax = g.length_min_m, g.length_max_m
+        self._fk_tol, self._fk_iter, self._fk_cond = config.fk.tolerance_m, config.fk.max_iterations, \
+            config.fk.max_condition_number
+        self._work = mk.new_work()
+        self._units = np.zeros((3, 6))
+        self._ra = np.zeros((3, 6))
+        self._J = np.zeros((6, 6))
+        self._tmp6 = np.zeros(6)
+        self.pose = np.zeros(6)             # FK of the measured lengths
+        self._pose_guess = np.zeros(6)
+        self.neutral_pose = np.array(ex.neutral_pose_m_rad, dtype=float)
+        self.neutral_lengths = platform.inverse_kinematics(self.neutral_pose)
+        self.park_lengths = np.full(6, g.neutral_leg_length_m + ex.park_stroke_m)
+        self.park_pose = self._fk_or_raise(self.park_lengths, "executive.park_stroke_m")
+
+        # limits
+        lim = config.control.limits
+        margin = lim.stroke_margin_m
+        pose_lim = np.array(sf.pose_limit_m_rad, dtype=float)
+        self._pose_v = np.array([lim.linear_velocity_mps] * 3 + [lim.angular_velocity_radps] * 3)
+        self._pose_a = np.array([lim.linear_acceleration_mps2] * 3 + [lim.angular_acceleration_radps2] * 3)
+        self.pose_limiter = Limiter(-pose_lim, pose_lim, self._pose_v, self._pose_a)
+        self._leg_v = {"track": sf.leg_velocity_max_mps, "engage": sf.engage_velocity_mps,
+                       "settle": sf.settle_velocity_mps}
+        self._leg_a = {"track": sf.leg_acceleration_max_mps2, "engage": sf.engage_acceleration_mps2,
+                       "settle": sf.settle_acceleration_mps2}
+        self.leg_limiter = Limiter(np.full(6, self._lmin + margin), np.full(6, self._lmax - margin),
+                                   np.full(6, sf.leg_velocity_max_mps), np.full(6, sf.leg_acceleration_max_mps2))
+        self._leg_mode = "track"
+        self.leg_target = self.park_lengths.copy()
+        self.pose_target = np.zeros(6)
+        self.reference = Reference()
+        self.follow_max_m = sf.following_error_max_m
+        self.max_current_ma = sf.max_current_ma
+        self.stale_max = sf.stale_frames_max
+        self.stale_count = 0
+        self.good_frames = 0
+        self.checks = SensorChecks(config, self.period_s)
+        self.retract_ma = open_loop_settle_current_ma(config)
+        null = getattr(controller, "valve_null_ma", None)
+        self.valve_null_ma = np.zeros(6) if null is None else np.asarray(null, dtype=float)
+        self.currents_ma = np.zeros(6)
+        self.meas_lengths = np.zeros(6)
+        self.meas_pressures = np.zeros(6)
+        self._settle_open_loop = False
+        self._settle_done = False
+        self._settle_until_s = 0.0
+        self._source_t0 = 0.0
+        self._source_active = False
+
+        # timing and telemetry
+        self.lateness = Histogram()
+        self.compute = Histogram()
+        self.control_compute = Histogram()   # compute less the simulated plant's own step
+        self.overruns = 0
+        self.skipped_periods = 0
+        self.consecutive_overruns = 0
+        self.max_consecutive_overruns = 0
+        self.overrun_limit = ex.overrun_fault_count
+        tel = config.telemetry
+        self.ring = Ring(int(math.ceil(tel.ring_s / self.period_s)))
+        self._bb_rows = int(math.ceil(tel.blackbox_s / self.period_s))
+        self._sl = self.ring.slices
+        self.events = EventLog(tel.event_queue_size)
+        self.writer = TelemetryWriter(self.ring, self.events, blackbox_dir or tel.blackbox_dir,
+                                      json_output=tel.log_json, stream=log_stream)
+        self.rt: RtSetup | None = None
+        self._shut = False
+        self._started = False
+
+    # ------------------------------------------------------------------ setup and shutdown
+    def _fk_or_raise(self, lengths: np.ndarray, key: str) -> np.ndarray:
+        out = np.zeros(6)
+        _, _, status = mk.fk_into(self.A, self.B, lengths, np.zeros(6), self._lmin, self._lmax, self._fk_tol,
+                                  self._fk_iter, self._fk_cond, out, self._work)
+        if status != mk.FK_OK:
+            from rtctl.config import ConfigError
+            raise ConfigError(key, f"no pose has every leg at {lengths[0]:.4f} m ({mk.FK_STATUS_NAMES[status]})")
+        return out
+
+    def start(self) -> None:
+        """Bring the driver up, compile/warm every kernel, start the writer thread: ready to run."""
+        if self._started:
+            return
+        self.writer.start()
+        self.driver.open()
+        self.driver.configure()
+        self.driver.activate()
+        self.driver.enable_valves(False)
+        self._warm_up()
+        self._started = True
+        self._event("ready", cycle=0, warnings=list(self.warnings))
+
+    def _warm_up(self) -> None:
+        """Run every compiled kernel once (numba compiles or loads its cache) before the loop starts."""
+        ref = Reference(self.neutral_pose.copy(), np.zeros(6), np.zeros(6))
+        self.controller.update(0.0, self.neutral_lengths.copy(), ref, np.zeros(6))
+        if hasattr(self.controller, "reset"):
+            self.controller.reset()
+        lim = Limiter(np.zeros(1), np.ones(1), np.ones(1), np.ones(1))
+        lim.step(np.ones(1), self.period_s)
+        self.checks.check(self.neutral_lengths, 0.0, self.currents_ma, self.valve_null_ma)
+        self.checks.reset()
+        self._ik_jac(self.neutral_pose)
+        mk.solve_into(self._J, self._tmp6, np.zeros(6), self._work)
+
+    def request(self, name: str, **args: Any) -> Request:
+        """Queue a command for the loop (engage, park, reset, estop, fault, record); see ``Request``."""
+        r = Request(name, args)
+        self._requests.append(r)
+        return r
+
+    def shutdown(self) -> None:
+        """Valves off, driver down, telemetry flushed. Runs once; each handler isolated."""
+        if self._shut:
+            return
+        self._shut = True
+        self._run_handlers((("valves off", lambda: self.driver.enable_valves(False)),
+                            ("driver deactivate", self.driver.deactivate),
+                            ("driver close", self.driver.close),
+                            ("event", lambda: self._event("shutdown", state=self.state.name)),
+                            ("telemetry", self.writer.stop)))
+
+    def _run_handlers(self, handlers: tuple[tuple[str, Callable[[], Any]], ...]) -> None:
+        for name, fn in handlers:
+            try:
+                fn()
+            except Exception as exc:  # noqa: BLE001 - one failing handler must not skip the others
+                self.handler_errors.append(f"{name}: {type(exc).__name__}: {exc}")
+
+    # ------------------------------------------------------------------ events and state
+    def _event(self, name: str, **fields: Any) -> None:
+        self.events.push(name, self.t_s, **fields)
+
+    def _goto(self, new: State, cause: str) -> None:
+        old = self.state
+        if new not in TRANSITIONS[old]:
+            raise AssertionError(f"transition {old.name} -> {new.name} is not allowed")  # a bug, not input
+        self.state = new
+        self.t_state_s = self.t_s
+        self._event("state", old=old.name, new=new.name, cause=cause)
+
+    def trip(self, fault: Fault, cause: str) -> None:
+        """Enter FAULT (latched). Black box first, then the state, then the settle; each isolated."""
+        if self.state is State.FAULT:
+            self.fault_log.append((self.t_s, fault.name, cause))
+            self._event("fault_while_faulted", level="warning", fault=fault.name, cause=cause)
+            return
+        self.fault, self.fault_cause = fault, cause
+        self.fault_log.append((self.t_s, fault.name, cause))
+        meta = {"fault": fault.name, "cause": cause, "t_s": self.t_s, "state": self.state.name, "cycle": self.cycle}
+        self._run_handlers((("black box", lambda: self.writer.blackbox(self.ring.last(self._bb_rows), meta)),
+                            ("state", lambda: self._goto(State.FAULT, f"{fault.name}: {cause}")),
+                            ("event", lambda: self._event("fault", level="error", fault=fault.name, cause=cause)),
+                            ("settle", lambda: self._begin_settle(fault))))
+
+    def _begin_settle(self, fault: Fault) -> None:
+        self._source_active = False
+        self._settle_done = False
+        action = self.config.executive.estop_action if fault is Fault.ESTOP else "settle"
+        if fault is Fault.DRIVER or not self.driver.valves_enabled:
+            self._finish_settle()
+            return
+        if action == "disable":
+            self._finish_settle()
+        elif action == "null":
+            self.currents_ma[:] = self.valve_null_ma
+            self._settle_done = True  # held at null, amplifiers on, until reset
+        elif fault in SENSOR_FAULTS or not self.sensors_trusted:
+            self._settle_open_loop = True
+            drop = float(np.max(self.leg_limiter.x - self.park_lengths))
+            self._settle_until_s = self.t_s + max(drop, 0.0) / self.config.safety.settle_velocity_mps
+        else:
+            self._settle_open_loop = False
+            self._set_leg_mode("settle")
+            self.leg_target[:] = self.park_lengths
+
+    def _finish_settle(self) -> None:
+        self.currents_ma[:] = 0.0
+        try:
+            if self.driver.state.value == "active":
+                self.driver.write(self.currents_ma)
+        finally:
+            self.driver.enable_valves(False)
+            self._settle_done = True
+            self._event("settled", open_loop=self._settle_open_loop)
+
+    def _set_leg_mode(self, mode: str) -> None:
+        self._leg_mode = mode
+        self.leg_limiter.v_max[:] = self._leg_v[mode]
+        self.leg_limiter.a_max[:] = self._leg_a[mode]
+
+    # ------------------------------------------------------------------ commands
+    def refusal(self, name: str) -> str | None:
+        """None when the current state allows command ``name``, else the reason."""
+        s = self.state
+        if name == "engage":
+            if s is not State.IDLE or not self.settled:
+                return (f"ENGAGE is accepted only from IDLE with the platform settled "
+                        f"(state {s.name}{', not settled' if s is State.IDLE else ''})")
+        elif name == "park":
+            if s not in (State.ENGAGING, State.ENGAGED) and not (s is State.IDLE and not self.settled):
+                return f"PARK is accepted in ENGAGING or ENGAGED, or in IDLE when not settled (state {s.name})"
+        elif name == "reset":
+            if s is not State.FAULT:
+                return f"RESET is accepted only in FAULT (state {s.name})"
+            why = self._reset_blocker()
+            if why:
+                return f"RESET refused: {why}"
+        elif name in ("estop", "fault", "record"):
+            return None
+        else:
+            return f"unknown command {name!r}"
+        return None
+
+    def _reset_blocker(self) -> str:
+        if not self._settle_done:
+            return "the fault settle is still running"
+        if self.driver.health.faulted:
+            return f"the driver is faulted ({self.driver.fault_reason})"
+        if self._last_frame_fault is not Fault.NONE:
+            return f"the cause is still present: {self._last_frame_fault.name}: {self._last_frame_cause}"
+        return ""
+
+    def _apply(self, cmd: Any) -> None:
+        name = cmd.name
+        why = self.refusal(name)
+        if why is not None:
+            cmd.refuse(why)
+            self._event("command_refused", command=name, reason=why, source=getattr(cmd, "source", ""))
+            return
+        if name == "engage":
+            self._engage()
+        elif name == "park":
+            self._park("park command")
+        elif name == "reset":
+            self._reset()
+        elif name == "estop":
+            self.trip(Fault.ESTOP, f"e-stop command from {getattr(cmd, 'source', 'local')}")
+        elif name == "fault":
+            self.trip(Fault.REQUESTED, f"fault stop requested by {getattr(cmd, 'source', 'local')}")
+        elif name == "record":
+            cmd.accept("recording is handled by the telemetry writer")  # service threads call it directly
+            return
+        cmd.accept(self.state.name)
+
+    def _engage(self) -> None:
+        if hasattr(self.controller, "reset"):
+            self.controller.reset(self.pose.copy())
+        self.leg_limiter.reset(self.meas_lengths)
+        self._set_leg_mode("engage")
+        self.leg_target[:] = self.neutral_lengths
+        self.driver.enable_valves(True)
+        self._goto(State.ENGAGING, "engage command")
+
+    def _park(self, cause: str) -> None:
+        if self.state is State.IDLE:
+            if hasattr(self.controller, "reset"):
+                self.controller.reset(self.pose.copy())
+            self.leg_limiter.reset(self.meas_lengths)
+            self.driver.enable_valves(True)
+        self._source_active = False
+        self._set_leg_mode("engage")
+        self.leg_target[:] = self.park_lengths
+        self._goto(State.PARKING, cause)
+
+    def _reset(self) -> None:
+        if self.driver.state.value == "faulted":
+            self.driver.reset_health()
+            self.driver.activate()
+        self.fault, self.fault_cause = Fault.NONE, ""
+        self._settle_open_loop = False
+        self.checks.reset()
+        self._goto(State.IDLE, "reset command")
+
+    # ------------------------------------------------------------------ kinematics helpers
+    def _ik_jac(self, pose: np.ndarray) -> None:
+        mk.ik_into(self.A, self.B, pose, self._tmp6, self._units, self._ra)
+        mk.jacobian_into(self._units, self._ra, self._J)
+
+    def _reference_from_legs(self) -> None:
+        """Reference pose = FK(commanded legs), velocity = J⁻¹·l̇ (the leg limiter has the last word)."""
+        ref = self.reference
+        _, _, status = mk.fk_into(self.A, self.B, self.leg_limiter.x, ref.pose, self._lmin, self._lmax,
+                                  self._fk_tol, self._fk_iter, self._fk_cond, self._pose_guess, self._work)
+        if status == mk.FK_OK:
+            ref.pose[:] = self._pose_guess
+        self._ik_jac(ref.pose)
+        mk.solve_into(self._J, self.leg_limiter.v, ref.velocity, self._work)
+        ref.acceleration[:] = 0.0
+
+    # ------------------------------------------------------------------ one cycle
+    _last_frame_fault = Fault.NONE
+    _last_frame_cause = ""
+
+    def step(self, t_s: float, lateness_s: float = 0.0) -> None:
+        """One control cycle at loop time ``t_s`` (s since the loop started)."""
+        t_start = self.clock()
+        self.t_s = t_s
+        # 1. commands
+        q = self._requests
+        while q:
+            self._apply(q.popleft())
+        if self.bridge is not None:
+            for cmd in self.bridge.poll_commands():
+                self._apply(cmd)
+        if self.script is not None:
+            self.script.poll(self)
+
+        # 2. read
+        frame_fault, cause = Fault.NONE, ""
+        m = None
+        try:
+            m = self.driver.read()
+        except DriverError as exc:
+            frame_fault, cause = Fault.DRIVER, str(exc)
+        fresh = m is not None and m.fresh
+        if m is not None:
+            self.meas_lengths[:] = m.lengths_m
+            self.meas_pressures[:] = m.load_pressures_pa
+            if m.estop:
+                frame_fault, cause = Fault.ESTOP, "e-stop input active"
+            elif m.status & _BAD_STATUS:
+                frame_fault, cause = Fault.BRIDGE, f"bridge status {Status(m.status & _BAD_STATUS)!r}"
+        # 3. plausibility, staleness, hard limits, FK
+        if frame_fault is Fault.NONE:
+            if fresh:
+                self.stale_count = 0
+                f, c = self.checks.check(self.meas_lengths, m.time_s, self.currents_ma, self.valve_null_ma)
+                if f is Fault.NONE:
+                    _, _, status = mk.fk_into(self.A, self.B, self.meas_lengths, self.pose, self._lmin, self._lmax,
+                                              self._fk_tol, self._fk_iter, self._fk_cond, self._pose_guess,
+                                              self._work)
+                    if status == mk.FK_OK:
+                        self.pose[:] = self._pose_guess
+                    else:
+                        f, c = Fault.FK, f"forward kinematics failed: {mk.FK_STATUS_NAMES[status]}"
+                frame_fault, cause = f, c
+            else:
+                self.stale_count += 1
+                if self.stale_count > self.stale_max:
+                    frame_fault = Fault.STALE_FRAMES
+                    cause = f"{self.stale_count} consecutive reads without a fresh frame (safety.stale_frames_max)"
+        self._last_frame_fault, self._last_frame_cause = frame_fault, cause
+        self.sensors_trusted = frame_fault is Fault.NONE and fresh
+        self.settled = bool(np.max(np.abs(self.meas_lengths - self.park_lengths)) <= self.config.executive.settled_tolerance_m)
+
+        # 4. state logic and reference
+        st = self.state
+        if st is State.POWER_UP:
+            self.good_frames = self.good_frames + 1 if self.sensors_trusted else 0
+            if self.good_frames >= self.config.executive.powerup_frames:
+                self._goto(State.IDLE, f"{self.good_frames} plausible frames")
+            elif t_s > self.config.executive.powerup_timeout_s:
+                self.trip(Fault.POWER_UP, f"no {self.config.executive.powerup_frames} consecutive plausible "
+                          f"frames within {self.config.executive.powerup_timeout_s:g} s (last: {frame_fault.name} {cause})")
+        elif frame_fault is not Fault.NONE and st is not State.FAULT and not (st is State.IDLE and frame_fault is Fault.HARD_LIMIT):
+            self.trip(frame_fault, cause)
+        st = self.state
+        active = st in (State.ENGAGING, State.ENGAGED, State.PARKING) or (
+            st is State.FAULT and not self._settle_done)
+        if active:
+            self._command(t_s)
+        else:
+            self.currents_ma[:] = 0.0
+        # 5. output
+        if self.driver.valves_enabled:
+            try:
+                self.driver.write(self.currents_ma)
+            except DriverError as exc:
+                self.trip(Fault.DRIVER, f"write failed: {exc}")
+        self._record(t_s, lateness_s, fresh, t_start)
+        self.cycle += 1
+        if self.bridge is not None:
+            self.bridge.beat()
+            if self.cycle % 50 == 0:
+                self._publish()
+
+    def _command(self, t_s: float) -> None:
+        """Reference, controller and output clamp for the active states (and the fault settle)."""
+        st = self.state
+        lim = self.leg_limiter
+        if st is State.FAULT and self._settle_open_loop:
+            if t_s >= self._settle_until_s:
+                self._finish_settle()
+                return
+            self.currents_ma[:] = self.valve_null_ma + self.retract_ma
+            return
+        if st is State.ENGAGED:
+            if self._source_active:
+                ok = self.source.sample(t_s - self._source_t0, self.pose_target)
+                if not ok:
+                    self.pose_target[:] = self.pose_limiter.x
+            self.pose_limiter.step(self.pose_target, self.period_s)
+            self.reference.pose[:] = self.pose_limiter.x
+            self.reference.velocity[:] = self.pose_limiter.v
+            self.reference.acceleration[:] = self.pose_limiter.a
+            mk.ik_into(self.A, self.B, self.pose_limiter.x, self.leg_target, self._units, self._ra)
+            lim.step(self.leg_target, self.period_s)
+            if lim.limited_mask:  # the stroke guard changed the command: keep pose and legs consistent
+                self._reference_from_legs()
+                self.pose_limiter.x[:] = self.reference.pose
+                self.pose_limiter.v[:] = self.reference.velocity
+                self.pose_limiter.a[:] = 0.0
+        else:
+            if st is State.FAULT and self._leg_mode == "settle":
+                fast = float(np.max(np.abs(lim.v))) > self._leg_v["settle"]
+                lim.a_max[:] = self._leg_a["track"] if fast else self._leg_a["settle"]
+            lim.step(self.leg_target, self.period_s)
+            self._reference_from_legs()
+            if lim.at_rest_on(self.leg_target):
+                if st is State.ENGAGING:
+                    self.pose_limiter.reset(self.reference.pose)
+                    self.pose_target[:] = self.reference.pose
+                    self._set_leg_mode("track")
+                    self._source_t0 = t_s
+                    self._source_active = self.source is not None
+                    self._goto(State.ENGAGED, "neutral reached")
+                elif st is State.PARKING and self.settled:
+                    self._finish_settle()
+                    self._goto(State.IDLE, "settled position reached")
+                    return
+                elif st is State.FAULT and self.settled:
+                    self._finish_settle()
+                    return
+        if st in (State.ENGAGING, State.ENGAGED, State.PARKING):
+            err = float(np.max(np.abs(lim.x - self.meas_lengths)))
+            if err > self.follow_max_m:
+                self.trip(Fault.FOLLOWING_ERROR, f"following error {err * 1e3:.2f} mm above "
+                          f"safety.following_error_max_m = {self.follow_max_m * 1e3:g} mm")
+                return
+            limit_s = self.config.executive.engage_timeout_s if st is State.ENGAGING else self.config.executive.park_timeout_s
+            if st is not State.ENGAGED and t_s - self.t_state_s > limit_s:
+                self.trip(Fault.TIMEOUT, f"{st.name} took longer than {limit_s:g} s")
+                return
+        try:
+            out = self.controller.update(t_s, self.meas_lengths, self.reference, self.meas_pressures)
+        except Exception as exc:  # noqa: BLE001 - a controller bug is a fault, not a crash of the loop
+            self.trip(Fault.CONTROLLER, f"controller raised {type(exc).__name__}: {exc}")
+            return
+        np.clip(out, -self.max_current_ma, self.max_current_ma, out=self.currents_ma)
+        if not np.all(np.isfinite(self.currents_ma)):
+            self.currents_ma[:] = self.valve_null_ma
+            self.trip(Fault.CONTROLLER, "controller returned a non-finite current")
+
+    def source_done(self) -> bool:
+        """True once the setpoint source has run to its end (or there is none)."""
+        if self.source is None or self.state is not State.ENGAGED:
+            return self.source is None
+        return bool(self.source.done(self.t_s - self._source_t0))
+
+    # ------------------------------------------------------------------ telemetry
+    def _record(self, t_s: float, lateness_s: float, fresh: bool, t_start: float) -> None:
+        row = self.ring.next_row()
+        sl = self._sl
+        row[0] = t_s
+        row[1] = self.cycle
+        row[2] = self.state
+        row[3] = self.fault
+        row[4] = lateness_s * 1e6
+        row[7] = fresh
+        row[sl["ref_pose"]] = self.reference.pose
+        row[sl["ref_velocity"]] = self.reference.velocity
+        row[sl["cmd_lengths_m"]] = self.leg_limiter.x
+        row[sl["meas_lengths_m"]] = self.meas_lengths
+        row[sl["pressures_pa"]] = self.meas_pressures
+        row[sl["pose"]] = self.pose
+        row[sl["currents_ma"]] = self.currents_ma
+        plant_s = getattr(self.driver, "last_step_s", 0.0)
+        compute_s = self.clock() - t_start
+        row[5] = compute_s * 1e6
+        row[6] = plant_s * 1e6
+        self.ring.commit()
+        self.lateness.add(lateness_s * 1e6)
+        self.compute.add(compute_s * 1e6)
+        self.control_compute.add((compute_s - plant_s) * 1e6)
+
+    def timing_summary(self) -> dict[str, Any]:
+        """Percentiles of wake lateness and compute (µs) and the overrun counts (off the loop)."""
+        return {"lateness_us": self.lateness.summary(), "compute_us": self.compute.summary(),
+                "control_compute_us": self.control_compute.summary(), "overruns": self.overruns,
+                "skipped_periods": self.skipped_periods, "max_consecutive_overruns": self.max_consecutive_overruns,
+                "overrun_fault": any(f == Fault.OVERRUN.name for _, f, _ in self.fault_log),
+                "period_us": self.period_s * 1e6, "cycles": self.cycle}
+
+    def status(self) -> dict[str, Any]:
+        """A status dict for reports and the service (off the loop)."""
+        return {"state": self.state.name, "fault": self.fault.name, "fault_cause": self.fault_cause,
+                "faults": [f"{t:.3f} s {f}: {c}" for t, f, c in self.fault_log], "settled": self.settled,
+                "pose": self.pose.tolist(), "cycle": self.cycle, "timing": self.timing_summary(),
+                "health": {**self.driver.health.as_dict(), "events_dropped": self.events.dropped,
+                           "records_lost": self.writer.records_lost},
+                "warnings": list(self.warnings), "handler_errors": list(self.handler_errors)}
+
+    def _publish(self) -> None:
+        try:
+            from rtctl.service.bridge import StatusSnapshot
+        except ImportError:
+            return
+        self.bridge.publish_status(StatusSnapshot(
+            state=self.state.name, settled=self.settled, faults=(self.fault.name,) if self.fault else (),
+            fault_cause=self.fault_cause, pose=tuple(self.pose), cycle=self.cycle, uptime_s=self.t_s,
+            timing=_TimingView(self), health=self.driver.health.as_dict(), warnings=tuple(self.warnings),
+            recording=str(self.writer.recording) if self.writer.recording else None,
+            setpoint_source=type(self.source).__name__ if self.source is not None else ""))
+
+    # ------------------------------------------------------------------ real time
+    def run(self, duration_s: float | None = None, until: Callable[["Executive"], bool] | None = None) -> None:
+        """Run in real time on the calling thread until ``duration_s``, ``until(self)`` or ``stop()``.
+
+        The real-time setup applies to this thread; its failures become warnings (and events).
+        """
+        ex = self.config.executive
+        self.start()
+        self.rt = setup_realtime(ex.rt_priority, ex.cpu_affinity, ex.lock_memory, ex.freeze_gc,
+                                 ex.timer_slack_ns, ex.switch_interval_s)
+        for w in self.rt.warnings:
+            self.warnings.append(w)
+            self._event("realtime_warning", level="warning", warning=w)
+        self._event("realtime", applied=list(self.rt.applied))
+        timer = PeriodTimer(self.period_s, ex.spin_margin_s, clock=self.clock)
+        t0 = self.clock()
+        timer.start(t0)
+        try:
+            while not self.stop_requested.is_set():
+                late = timer.wait()
+                now = self.clock()
+                t = timer.next_s - t0
+                self.step(t, late)
+                missed = timer.advance(self.clock())
+                if missed:
+                    self.overruns += 1
+                    self.skipped_periods += missed
+                    self.consecutive_overruns += 1
+                    if self.consecutive_overruns > self.max_consecutive_overruns:
+                        self.max_consecutive_overruns = self.consecutive_overruns
+                    if self.consecutive_overruns >= self.overrun_limit and self.state is not State.FAULT:
+                        self.trip(Fault.OVERRUN, f"{self.consecutive_overruns} consecutive overruns "
+                                  f"(executive.overrun_fault_count = {self.overrun_limit})")
+                else:
+                    self.consecutive_overruns = 0
+                if duration_s is not None and now - t0 >= duration_s:
+                    break
+                if until is not None and until(self):
+                    break
+        finally:
+            restore_realtime(self.rt)
+            self.finished.set()
+
+    def stop(self) -> None:
+        self.stop_requested.set()

@@ -1,0 +1,52 @@
+"""Machine states and fault codes of the executive, modelled on motion-base host interfaces
+(IDLE, ENGAGED, PARKING, FAULT; see shared/notes/field-notes.md)."""
+
+from __future__ import annotations
+
+import enum
+
+__all__ = ["State", "Fault", "TRANSITIONS", "SENSOR_FAULTS"]
+
+
+class State(enum.IntEnum):
+    POWER_UP = 0   # driver up, waiting for plausible frames; valves disabled
+    IDLE = 1       # valves at null and disabled, platform settled (or settling by leakage)
+    ENGAGING = 2   # smooth rise to the neutral pose under velocity and acceleration limits
+    ENGAGED = 3    # tracking the setpoint source
+    PARKING = 4    # smooth descent to the settled position, then valves null and disabled
+    FAULT = 5      # latched; controlled settle; left only by an explicit reset once the cause is gone
+
+
+#: Allowed transitions (FAULT is reachable from every state).
+TRANSITIONS: dict[State, frozenset[State]] = {
+    State.POWER_UP: frozenset({State.IDLE, State.FAULT}),
+    State.IDLE: frozenset({State.ENGAGING, State.PARKING, State.FAULT}),  # PARKING: not settled
+    State.ENGAGING: frozenset({State.ENGAGED, State.PARKING, State.FAULT}),
+    State.ENGAGED: frozenset({State.PARKING, State.FAULT}),
+    State.PARKING: frozenset({State.IDLE, State.FAULT}),
+    State.FAULT: frozenset({State.IDLE}),
+}
+
+
+class Fault(enum.IntEnum):
+    NONE = 0
+    ESTOP = 1             # the e-stop input is active
+    DRIVER = 2            # the driver failed or its error bucket filled
+    STALE_FRAMES = 3      # too many consecutive reads without a fresh frame
+    SENSOR_RANGE = 4      # a reading is not finite or sits at a rail of the transducer range
+    SENSOR_RATE = 5       # a reading changed faster than any leg can move
+    SENSOR_STUCK = 6      # a reading froze while its valve was commanded
+    FK = 7                # forward kinematics did not converge
+    HARD_LIMIT = 8        # a measured leg is beyond the stroke
+    FOLLOWING_ERROR = 9   # |commanded - measured| leg length above its limit
+    OVERRUN = 10          # too many consecutive loop overruns
+    BRIDGE = 11           # the bridge reports a fault (its watchdog, supply low, a sensor input)
+    TIMEOUT = 12          # ENGAGING or PARKING took too long
+    CONTROLLER = 13       # the controller raised or returned a non-finite current
+    REQUESTED = 14        # an operator or signal asked for a fault stop
+    POWER_UP = 15         # no plausible frames within the power-up timeout
+
+
+#: Faults after which the measured lengths cannot be trusted: the settle runs open loop.
+SENSOR_FAULTS = frozenset({Fault.DRIVER, Fault.STALE_FRAMES, Fault.SENSOR_RANGE, Fault.SENSOR_RATE,
+                           Fault.SENSOR_STUCK, Fault.FK, Fault.POWER_UP})

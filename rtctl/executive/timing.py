@@ -1,0 +1,188 @@
+"""Time for the loop: absolute-deadline period timer with hybrid sleep, latency histograms, and the
+real-time setup of the loop thread (SCHED_FIFO, mlockall, affinity, timer slack, gc).
+
+Only the executive knows time; everything here takes its clock as an argument for tests.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import gc
+import os
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["Histogram", "PeriodTimer", "RtSetup", "setup_realtime", "restore_realtime"]
+
+
+class Histogram:
+    """Fixed 1 µs bins up to ``max_us`` (larger values go to the last bin; the true max is kept).
+
+    ``add`` does one integer index, no allocation. Percentiles are bin upper edges: exact to 1 µs.
+    """
+
+    def __init__(self, max_us: int = 20000) -> None:
+        self.bins = np.zeros(max_us + 1, dtype=np.int64)
+        self.max_us = max_us
+        self.count = 0
+        self.max = 0.0
+        self.total = 0.0
+
+    def add(self, value_us: float) -> None:
+        if value_us < 0.0:
+            value_us = 0.0
+        i = int(value_us)
+        self.bins[i if i < self.max_us else self.max_us] += 1
+        self.count += 1
+        self.total += value_us
+        if value_us > self.max:
+            self.max = value_us
+
+    def reset(self) -> None:
+        self.bins[:] = 0
+        self.count = 0
+        self.max = 0.0
+        self.total = 0.0
+
+    def percentile(self, q: float) -> float:
+        """The q-th percentile (0..100) in µs: the upper edge of the bin holding it (0 if empty)."""
+        if self.count == 0:
+            return 0.0
+        rank = q / 100.0 * self.count
+        cum = np.cumsum(self.bins)
+        i = int(np.searchsorted(cum, max(rank, 1.0) - 1e-9))
+        if i >= self.max_us:
+            return self.max
+        return float(min(i + 1, self.max))
+
+    def summary(self) -> dict[str, float]:
+        """``{"p50", "p99", "p99.9", "max", "mean", "count"}`` in µs (count: samples)."""
+        return {"p50": self.percentile(50), "p99": self.percentile(99), "p99.9": self.percentile(99.9),
+                "max": round(self.max, 3), "mean": round(self.total / self.count, 3) if self.count else 0.0,
+                "count": self.count}
+
+
+class PeriodTimer:
+    """Deadlines at ``t0 + k·period``: ``next += period``; an overrun skips the missed periods.
+
+    ``wait()`` sleeps until ``spin_margin_s`` before the deadline, then spins on the clock (margin 0:
+    pure sleep) and returns the wake lateness in s. ``advance(now)`` moves to the next deadline after
+    a cycle and returns how many periods were skipped (0 on time); skipped periods are never run.
+    """
+
+    def __init__(self, period_s: float, spin_margin_s: float = 0.0,
+                 clock: Callable[[], float] = time.perf_counter,
+                 sleep: Callable[[float], None] = time.sleep) -> None:
+        self.period_s = float(period_s)
+        self.spin_margin_s = float(spin_margin_s)
+        self.clock = clock
+        self.sleep = sleep
+        self.next_s = 0.0
+        self.overruns = 0
+        self.skipped = 0
+
+    def start(self, now: float | None = None) -> None:
+        self.next_s = (self.clock() if now is None else now) + self.period_s
+
+    def wait(self) -> float:
+        clock = self.clock
+        deadline = self.next_s
+        remaining = deadline - clock()
+        if remaining > self.spin_margin_s:
+            self.sleep(remaining - self.spin_margin_s)
+        if self.spin_margin_s > 0.0:
+            now = clock()
+            while now < deadline:
+                now = clock()
+        else:
+            now = clock()
+        return now - deadline
+
+    def advance(self, now: float) -> int:
+        self.next_s += self.period_s
+        if now < self.next_s:
+            return 0
+        missed = int((now - self.next_s) // self.period_s) + 1
+        self.next_s += missed * self.period_s
+        self.overruns += 1
+        self.skipped += missed
+        return missed
+
+
+@dataclass
+class RtSetup:
+    """What the real-time setup achieved; ``warnings`` go to the log and the status."""
+
+    warnings: list[str] = field(default_factory=list)
+    applied: list[str] = field(default_factory=list)
+    gc_was_enabled: bool = True
+    switch_interval_s: float = 0.005
+
+
+_PR_SET_TIMERSLACK = 29
+_MCL_CURRENT, _MCL_FUTURE = 1, 2
+
+
+def _libc() -> ctypes.CDLL | None:
+    name = ctypes.util.find_library("c")
+    try:
+        return ctypes.CDLL(name or "libc.so.6", use_errno=True)
+    except OSError:
+        return None
+
+
+def setup_realtime(priority: int, cpus: tuple[int, ...] | None, lock_memory: bool, freeze_gc: bool,
+                   timer_slack_ns: int, switch_interval_s: float) -> RtSetup:
+    """Apply the real-time settings to the calling thread; each failure is a warning, never a raise."""
+    res = RtSetup(gc_was_enabled=gc.isenabled(), switch_interval_s=sys.getswitchinterval())
+    libc = _libc()
+    if priority > 0:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            res.applied.append(f"SCHED_FIFO priority {priority}")
+        except (OSError, AttributeError) as exc:
+            res.warnings.append(f"SCHED_FIFO priority {priority} refused ({exc}); the loop runs with normal "
+                                "scheduling and its timing will suffer (needs CAP_SYS_NICE/LimitRTPRIO; "
+                                "kernels with RT group scheduling refuse it inside a systemd service)")
+    if cpus:
+        try:
+            os.sched_setaffinity(0, set(cpus))
+            res.applied.append(f"CPU affinity {sorted(cpus)}")
+        except (OSError, ValueError) as exc:
+            res.warnings.append(f"CPU affinity {sorted(cpus)} refused ({exc})")
+    if lock_memory:
+        if libc is None:
+            res.warnings.append("mlockall unavailable: no libc")
+        elif libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) != 0:
+            err = ctypes.get_errno()
+            res.warnings.append(f"mlockall failed ({os.strerror(err)}); page faults may stall the loop "
+                                "(needs CAP_IPC_LOCK/LimitMEMLOCK)")
+        else:
+            res.applied.append("mlockall")
+    if timer_slack_ns > 0:
+        if libc is None or libc.prctl(_PR_SET_TIMERSLACK, ctypes.c_ulong(timer_slack_ns), 0, 0, 0) != 0:
+            err = ctypes.get_errno() if libc is not None else 0
+            res.warnings.append(f"PR_SET_TIMERSLACK {timer_slack_ns} ns failed ({os.strerror(err)})")
+        else:
+            res.applied.append(f"timer slack {timer_slack_ns} ns")
+    if freeze_gc:
+        gc.collect()
+        gc.freeze()
+        gc.disable()
+        res.applied.append("gc frozen and disabled")
+    sys.setswitchinterval(switch_interval_s)
+    return res
+
+
+def restore_realtime(res: RtSetup) -> None:
+    """Undo what affects the whole process (gc, switch interval) when the loop stops."""
+    sys.setswitchinterval(res.switch_interval_s)
+    if "gc frozen and disabled" in res.applied:
+        gc.unfreeze()
+        if res.gc_was_enabled:
+            gc.enable()

@@ -1,0 +1,79 @@
+"""Test helper: the executive on the simulated plant, stepped in virtual time (no sleeping)."""
+
+from __future__ import annotations
+
+import io
+import json
+from typing import Any
+
+import numpy as np
+
+from rtctl import config
+from rtctl.control import make_controller
+from rtctl.executive.loop import Executive
+from rtctl.executive.states import State
+from rtctl.model import Platform
+from sim_backend.driver import SimDriver
+from sim_backend.plant import HydraulicPlant
+
+#: Faster engage/park than the default so that tests stay short.
+FAST = {"safety": {"engage_velocity_mps": 0.35, "engage_acceleration_mps2": 1.5},
+        "executive": {"powerup_frames": 20}}
+
+
+def merge(a: dict, b: dict) -> dict:
+    out = dict(a)
+    for k, v in b.items():
+        out[k] = merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+class Rig:
+    """Plant + SimDriver + PDGC + Executive; ``run(seconds)`` steps the loop in virtual time and keeps
+    the true leg lengths and velocities of every cycle in ``truth_lengths`` / ``truth_velocities``."""
+
+    def __init__(self, tmp_path, override: dict | None = None, seed: int = 3, controller: Any = None,
+                 source: Any = None) -> None:
+        self.cfg = config.load_dict(merge(FAST, override or {}))
+        self.platform = Platform(self.cfg)
+        self.plant = HydraulicPlant(self.cfg, seed=seed)
+        self.plant.reset()
+        null = self.plant.truth.valve_null_bias_ma  # stands in for the calibration file
+        self.controller = controller or make_controller(self.cfg, platform=self.platform, valve_null_ma=null)
+        self.driver = SimDriver(self.cfg, self.plant, period_s=self.cfg.executive.period_s)
+        self.log = io.StringIO()
+        self.bb_dir = tmp_path / "bb"
+        self.ex = Executive(self.cfg, self.driver, self.controller, self.platform, source=source,
+                            blackbox_dir=str(self.bb_dir), log_stream=self.log)
+        self.ex.start()
+        self.k = 0
+        self.truth_lengths: list[np.ndarray] = []
+        self.truth_velocities: list[np.ndarray] = []
+        self.states: list[State] = []
+
+    def run(self, seconds: float, until: Any = None) -> None:
+        dt = self.cfg.executive.period_s
+        for _ in range(int(round(seconds / dt))):
+            self.ex.step(self.k * dt)
+            self.k += 1
+            tr = self.plant.truth
+            self.truth_lengths.append(np.array(tr.lengths_m))
+            self.truth_velocities.append(np.array(tr.leg_velocities_mps))
+            self.states.append(self.ex.state)
+            if until is not None and until(self.ex):
+                return
+
+    def engage(self) -> None:
+        self.run(0.05)
+        assert self.ex.state is State.IDLE, self.ex.status()
+        r = self.ex.request("engage")
+        self.run(5.0, until=lambda ex: ex.state is not State.ENGAGING and ex.state is not State.IDLE)
+        assert r.result == (True, "ENGAGING"), r.result
+        assert self.ex.state is State.ENGAGED, self.ex.status()
+
+    def events(self) -> list[dict]:
+        self.ex.writer.flush()
+        return [json.loads(line) for line in self.log.getvalue().splitlines() if line.strip()]
+
+    def close(self) -> None:
+        self.ex.shutdown()
