@@ -13,6 +13,7 @@ from rtctl.control import ClassicalPID, PDGC, make_controller
 from rtctl.trajectory import Reference
 
 CFG = config.load()
+RAW = {"control": {"dac_noise_shaping": False}}  # exact currents, no D/A rounding
 A_M2 = CFG.hydraulics.piston_area_m2
 NULL = np.array([0.3, -0.2, 0.5, -0.6, 0.1, 0.0])
 
@@ -34,7 +35,7 @@ def _rot(r, p, y):
 
 def test_pdgc_static_balance_and_inverse_servo_round_trip() -> None:
     cfg = config.load_dict({"legs": {"cylinder_mass_kg": 0.0, "rod_mass_kg": 0.0,
-                                     "cylinder_inertia_kgm2": 0.0, "rod_inertia_kgm2": 0.0}})
+                                     "cylinder_inertia_kgm2": 0.0, "rod_inertia_kgm2": 0.0}, **RAW})
     c = PDGC(cfg, valve_null_ma=NULL)
     pose = np.array([0.01, -0.02, 0.05, 0.03, -0.02, 0.1])
     lengths = c.platform.inverse_kinematics(pose)
@@ -60,7 +61,7 @@ def test_pdgc_static_balance_and_inverse_servo_round_trip() -> None:
 
 
 def test_pdgc_velocity_compensation_is_the_flow_for_the_leg_rate() -> None:
-    c = PDGC(CFG)
+    c = PDGC(config.load_dict(RAW))
     pose = np.zeros(6)
     lengths = c.platform.inverse_kinematics(pose)
     vel = np.array([0.0, 0.0, 0.05, 0.0, 0.1, 0.0])
@@ -89,7 +90,8 @@ def test_pid_windup_bounded_and_recovers_at_once() -> None:
 
 
 def test_pid_integral_clamped_when_not_saturated() -> None:
-    cfg = config.load_dict({"control": {"pid": {"integral_gain_per_s2": 50.0, "integral_limit_ma": 1.0}}})
+    cfg = config.load_dict({"control": {"pid": {"integral_gain_per_s2": 50.0, "integral_limit_ma": 1.0},
+                                        "dac_noise_shaping": False}})
     c = ClassicalPID(cfg)
     l0 = c.platform.inverse_kinematics(np.zeros(6))
     for k in range(5000):
@@ -118,3 +120,19 @@ def test_controllers_share_interface_and_reject_bad_null() -> None:
         PDGC(CFG, valve_null_ma=[0, 0, 99, 0, 0, 0])
     with pytest.raises(ValueError, match="unknown controller"):
         make_controller(CFG, "lqr")
+
+
+def test_dac_noise_shaping_keeps_the_mean_current() -> None:
+    """On the D/A grid every cycle, yet the mean over many cycles is the unrounded current."""
+    raw = ClassicalPID(config.load_dict({"control": {"dac_noise_shaping": False, "pid": {"integral_gain_per_s2": 0.0}}}))
+    shaped = ClassicalPID(config.load_dict({"control": {"pid": {"integral_gain_per_s2": 0.0}}}))
+    lsb = CFG.valve.rated_current_ma / 2 ** (CFG.sensors.dac_bits - 1)
+    l0 = shaped.platform.inverse_kinematics(np.zeros(6)) - np.linspace(1e-6, 3e-5, 6)
+    total = np.zeros(6)
+    for k in range(1000):
+        out = shaped.update(k * 1e-3, l0, Reference())
+        np.testing.assert_allclose(out / lsb, np.round(out / lsb), atol=1e-9)
+        total += out
+    want = raw.update(0.0, l0, Reference())
+    assert np.max(np.abs(want / lsb - np.round(want / lsb))) > 0.1  # plain rounding would be off
+    np.testing.assert_allclose(total / 1000, want, atol=lsb / 500)

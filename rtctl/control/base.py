@@ -18,7 +18,7 @@ from rtctl.trajectory import Reference
 
 from . import kernels as ck
 
-__all__ = ["Controller", "ControlTerms", "check_null"]
+__all__ = ["Controller", "ControlTerms", "check_null", "dac_lsb_ma"]
 
 
 class ControlTerms:
@@ -59,6 +59,13 @@ def check_null(valve_null_ma: np.ndarray | None, config: RigConfig) -> np.ndarra
         if not np.isfinite(v) or abs(v) > rated:
             raise ConfigError(f"valve_null_ma[{i}]", f"{v!r} mA is outside ± valve.rated_current_ma = {rated:g} mA")
     return arr
+
+
+def dac_lsb_ma(config: RigConfig) -> float:
+    """The D/A step in mA for noise shaping, or 0 when ``control.dac_noise_shaping`` is off."""
+    if not config.control.dac_noise_shaping:
+        return 0.0
+    return config.valve.rated_current_ma / 2.0 ** (config.sensors.dac_bits - 1)
 
 
 class Controller(ABC):

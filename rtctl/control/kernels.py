@@ -5,14 +5,15 @@ reads exactly what produced the output. Rows (all mA unless marked):
 
 ====  ============================================================================
 P     k_p·e through the flow gain
-D     k_d·ė through the flow gain (PDGC: ė = l̇_des − l̇; PID: −k_d·l̇, on the measurement)
+D     k_d·ė through the flow gain (PDGC: ė = l̇_des − l̇, plus the dynamic pressure feedback
+      −K_pf·(p_L − low-pass(p_L)); PID: −k_d·l̇, on the measurement)
 I     integral (PID only; 0 for PDGC)
 GRAV  PDGC: the current whose flow feeds the leakage under the modelled load, (K_c + C_te)·F/A,
       plus the compressibility flow (V_t/4E)·d(F/A)/dt when inverse dynamics is on (eq. 20)
 VEL   PDGC: velocity compensation, the current whose flow is A·l̇_des (eq. 20's A·s·L)
 BIAS  the calibrated valve null
 TOTAL the sum before saturation
-OUT   the output, TOTAL clipped to ± rated current
+OUT   the output: TOTAL clipped to ± rated current, then noise-shaped to the D/A grid (if on)
 FORCE N: the modelled actuator force F (gravity or full inverse dynamics) (PDGC)
 ERR   m: e = l_des − l
 LDES  m: desired leg lengths, IK of the reference (eq. 1)
@@ -34,7 +35,8 @@ from numba import njit
 
 from rtctl.model import kernels as mk
 
-__all__ = ["N_TERMS", "TERM_NAMES", "N_STATE", "MIN_DROP_FRACTION", "pdgc_step", "pid_step",
+__all__ = ["N_TERMS", "TERM_NAMES", "N_STATE", "MIN_DROP_FRACTION", "pdgc_step", "pid_step", "shape_output",
+           "pressure_feedback_flow",
            "PDGC_PARAMS", "PID_PARAMS", "current_for_flow_ma"]
 
 T_P, T_D, T_I, T_GRAV, T_VEL, T_BIAS, T_TOTAL, T_OUT, T_FORCE, T_ERR, T_LDES, T_LVEL = range(12)
@@ -48,16 +50,56 @@ MIN_DROP_FRACTION = 0.05
 PDGC_PARAMS = ("kp", "kd", "area", "leakage", "capacitance", "flow_per_ma", "rated_drop", "supply_drop",
                "rated_ma", "vel_ff", "leak_comp", "inv_dyn", "payload_est", "viscous", "lpf_hz",
                "payload_tau_s", "payload_speed_mps", "lmin", "lmax", "fk_tol", "fk_maxit", "fk_maxcond",
-               "mass_kg", "ixx", "iyy", "izz")
+               "mass_kg", "ixx", "iyy", "izz", "dac_lsb_ma", "pf_gain", "pf_hz")
 # Layout of the PID parameter vector (built by rtctl.control.pid).
-PID_PARAMS = ("kp", "ki", "kd", "area", "flow_per_ma_fixed", "rated_ma", "lpf_hz", "i_limit_ma")
+PID_PARAMS = ("kp", "ki", "kd", "area", "flow_per_ma_fixed", "rated_ma", "lpf_hz", "i_limit_ma", "dac_lsb_ma",
+              "pf_gain", "pf_hz")
 
 # State vector: [0] cycles run, [1] last time, [2] payload factor, [3] last gravity-term flow
 # valid, [6:12] last measured lengths, [12:18] last F/A (Pa), [18:24] integral (PID, mA),
-# [24:30] FK pose (warm start)
-N_STATE = 30
+# [24:30] FK pose (warm start), [30:36] D/A noise-shaping carry (mA), [36:42] low-passed
+# measured load pressure (Pa, for the dynamic pressure feedback)
+N_STATE = 42
 S_N, S_T, S_PAYLOAD, S_FA_VALID = 0, 1, 2, 3
-S_L, S_FA, S_INT, S_POSE = 6, 12, 18, 24
+S_L, S_FA, S_INT, S_POSE, S_CARRY, S_PLP = 6, 12, 18, 24, 30, 36
+
+
+@njit(cache=True)
+def pressure_feedback_flow(state, i, p_meas, dt, gain, corner_hz):
+    """Dynamic pressure feedback flow −K_pf·(p_L − low-pass(p_L)) of leg i, m³/s.
+
+    Damps the oil-column resonance like a larger K_c would, but high-passed at ``corner_hz`` so
+    that it leaves the static load (and so the steady state) alone.
+    """
+    if gain <= 0.0:
+        return 0.0
+    if state[S_N] < 1.0:
+        state[S_PLP + i] = p_meas
+    elif dt > 0.0:
+        state[S_PLP + i] += (1.0 - math.exp(-2.0 * math.pi * corner_hz * dt)) * (p_meas - state[S_PLP + i])
+    return -gain * (p_meas - state[S_PLP + i])
+
+
+@njit(cache=True)
+def shape_output(terms, state, rated_ma, lsb_ma):
+    """Saturate TOTAL at ± rated into OUT, then (lsb_ma > 0) first-order noise shaping for the D/A.
+
+    A 12-bit D/A over ± 40 mA steps by 0.0195 mA, about 0.35 mm/s of leg velocity: a plain
+    rounding leaves the position loop a dead band of ~lsb/k_p. Error diffusion rounds to the D/A
+    grid and carries the rounding error to the next cycle, so the mean current over a few cycles
+    is the wanted one; the valve (120 Hz) and the oil column filter the 1 kHz alternation.
+    """
+    for i in range(6):
+        want = min(max(terms[T_TOTAL, i], -rated_ma), rated_ma)
+        if lsb_ma > 0.0:
+            v = want + state[S_CARRY + i]
+            q = math.floor(v / lsb_ma + 0.5) * lsb_ma
+            q = min(max(q, -rated_ma), rated_ma)
+            c = v - q
+            state[S_CARRY + i] = min(max(c, -lsb_ma), lsb_ma)
+            terms[T_OUT, i] = q
+        else:
+            terms[T_OUT, i] = want
 
 
 @njit(cache=True)
@@ -158,6 +200,8 @@ def pdgc_step(P, A, B, params, params_legs, params_unit, state, null_ma, t_s, le
         fa = force[i] / area
         q_p = area * kp * e
         q_d = area * kd * (ldot_des[i] - terms[T_LVEL, i])
+        if have_p:
+            q_d += pressure_feedback_flow(state, i, p_meas[i], dt, P[27], P[28])
         q_vel = area * ldot_des[i] if P[9] > 0.5 else 0.0
         q_grav = leak * fa if P[10] > 0.5 else 0.0
         if P[11] > 0.5 and state[S_FA_VALID] > 0.5 and dt > 0.0:
@@ -174,9 +218,8 @@ def pdgc_step(P, A, B, params, params_legs, params_unit, state, null_ma, t_s, le
         terms[T_GRAV, i] = q_grav * g
         terms[T_VEL, i] = q_vel * g
         terms[T_BIAS, i] = null_ma[i]
-        total = q * g + null_ma[i]
-        terms[T_TOTAL, i] = total
-        terms[T_OUT, i] = min(max(total, -rated_ma), rated_ma)
+        terms[T_TOTAL, i] = q * g + null_ma[i]
+    shape_output(terms, state, rated_ma, P[26])
     state[S_FA_VALID] = 1.0
     state[S_N] += 1.0
     state[S_T] = t_s
@@ -184,7 +227,7 @@ def pdgc_step(P, A, B, params, params_legs, params_unit, state, null_ma, t_s, le
 
 
 @njit(cache=True)
-def pid_step(P, A, B, state, null_ma, t_s, lengths, ref_pose, ref_vel, terms, work):
+def pid_step(P, A, B, state, null_ma, t_s, lengths, p_meas, have_p, ref_pose, ref_vel, terms, work):
     """One cycle of the classical joint-space PID (no model): fixed linear flow gain.
 
     Integral with anti-windup: clamped to ± i_limit and frozen while the output is saturated in
@@ -204,7 +247,10 @@ def pid_step(P, A, B, state, null_ma, t_s, lengths, ref_pose, ref_vel, terms, wo
         e = ldes[i] - lengths[i]
         terms[T_ERR, i] = e
         p_ma = area * kp * e * g
-        d_ma = -area * kd * terms[T_LVEL, i] * g
+        q_d = -area * kd * terms[T_LVEL, i]
+        if have_p:
+            q_d += pressure_feedback_flow(state, i, p_meas[i], dt, P[9], P[10])
+        d_ma = q_d * g
         integ = state[S_INT + i]
         trial = integ + area * ki * e * dt * g
         trial = min(max(trial, -i_lim), i_lim)
@@ -221,7 +267,7 @@ def pid_step(P, A, B, state, null_ma, t_s, lengths, ref_pose, ref_vel, terms, wo
         terms[T_BIAS, i] = null_ma[i]
         terms[T_FORCE, i] = 0.0
         terms[T_TOTAL, i] = total
-        terms[T_OUT, i] = min(max(total, -rated_ma), rated_ma)
+    shape_output(terms, state, rated_ma, P[8])
     state[S_N] += 1.0
     state[S_T] = t_s
     return 0

@@ -32,7 +32,7 @@ from rtctl.model import kernels as mk
 from rtctl.trajectory import Reference
 
 from . import kernels as ck
-from .base import Controller
+from .base import Controller, dac_lsb_ma
 
 __all__ = ["PDGC"]
 
@@ -60,6 +60,8 @@ class PDGC(Controller):
             "fk_maxit": float(config.fk.max_iterations), "fk_maxcond": config.fk.max_condition_number,
             "mass_kg": config.platform.mass_kg, "ixx": config.platform.inertia_kgm2[0],
             "iyy": config.platform.inertia_kgm2[1], "izz": config.platform.inertia_kgm2[2],
+            "dac_lsb_ma": dac_lsb_ma(config), "pf_gain": config.control.pressure_feedback_m3_per_s_pa,
+            "pf_hz": config.control.pressure_feedback_hz,
         }
         self._p = np.array([values[k] for k in ck.PDGC_PARAMS])
         self._nominal = mk.dynamics_params(config)

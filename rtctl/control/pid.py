@@ -22,7 +22,7 @@ from rtctl.model import Platform
 from rtctl.trajectory import Reference
 
 from . import kernels as ck
-from .base import Controller
+from .base import Controller, dac_lsb_ma
 
 __all__ = ["ClassicalPID"]
 
@@ -38,12 +38,16 @@ class ClassicalPID(Controller):
         k0 = v.flow_per_ma_at_rated_drop * math.sqrt((h.supply_pressure_pa - h.return_pressure_pa) / v.rated_drop_pa)
         values = {"kp": c.proportional_gain_per_s, "ki": c.integral_gain_per_s2, "kd": c.derivative_gain,
                   "area": h.piston_area_m2, "flow_per_ma_fixed": k0, "rated_ma": v.rated_current_ma,
-                  "lpf_hz": c.derivative_filter_hz, "i_limit_ma": c.integral_limit_ma}
+                  "lpf_hz": c.derivative_filter_hz, "i_limit_ma": c.integral_limit_ma,
+                  "dac_lsb_ma": dac_lsb_ma(config), "pf_gain": config.control.pressure_feedback_m3_per_s_pa,
+                  "pf_hz": config.control.pressure_feedback_hz}
         self._p = np.array([values[k] for k in ck.PID_PARAMS])
         super().__init__(config, platform, valve_null_ma)
 
     def update(self, t_s: float, measured_lengths_m: np.ndarray, reference: Reference,
                load_pressures_pa: np.ndarray | None = None) -> np.ndarray:
+        have_p = load_pressures_pa is not None
         ck.pid_step(self._p, self.A, self.B, self._state, self.valve_null_ma, t_s, measured_lengths_m,
+                    load_pressures_pa if have_p else self._no_pressure, have_p,
                     reference.pose, reference.velocity, self.terms.array, self._work)
         return self.terms.output_ma

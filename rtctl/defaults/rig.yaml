@@ -87,6 +87,12 @@ control:
     angular_velocity_radps: 0.5        # per component of omega (about 29 deg/s)
     linear_acceleration_mps2: 10.0     # about 1 g
     angular_acceleration_radps2: 5.0
+  dac_noise_shaping: true      # round to the D/A grid with error diffusion (both controllers)
+  # Dynamic pressure feedback (both controllers): flow -K_pf * (p_L - lowpass(p_L)). It damps the
+  # oil-column resonance (zeta_h ~ 0.05 from friction and leakage alone) to ~0.3, which is what
+  # lets the position loop run at 25 1/s; high-passed, so the static load is left alone.
+  pressure_feedback_m3_per_s_pa: 2.0e-11
+  pressure_feedback_hz: 0.5
 
 fk:
   tolerance_m: 1.0e-10         # stop when max |delta l| <= tolerance
