@@ -32,12 +32,13 @@ import math
 import numpy as np
 from numba import njit
 
-from rtctl.model.kernels import dynamics_into, euler_rates_into, ik_into, solve_into
+from rtctl.model.kernels import dynamics_into, euler_rates_into, ik_into, jacobian_into, solve_into
 
 from .hydraulics import end_stop_force, friction_force, spool_acceleration, valve_flow
 from .sensors import dac_quantise_ma
 
-__all__ = ["N_STATE", "N_HP", "N_GP", "new_scratch", "rhs_into", "step_into", "legs_into"]
+__all__ = ["N_STATE", "N_HP", "N_GP", "new_scratch", "rhs_into", "step_into", "legs_into",
+           "legs_kinematics_into"]
 
 # state layout
 S_POSE, S_VEL, S_P, S_X, S_XD, S_E = 0, 6, 12, 18, 24, 30
@@ -185,10 +186,11 @@ def _clamp_spools(y, hp):
 
 
 @njit(cache=True)
-def step_into(y, currents_ma, command_ma, hp, gp, dyn, A, B, dt_s, n_sub, w):
+def step_into(y, currents_ma, command_ma, hp, gp, dyn, A, B, dt_s, n_sub, w, legs):
     """Advance ``y`` by dt_s in n_sub RK4 sub-steps, holding the D/A output of ``currents_ma``.
 
-    ``command_ma`` receives the quantised currents. Returns 0, or i + 1 when currents_ma[i] is
+    ``command_ma`` receives the quantised currents, ``legs`` (2, 6) the leg lengths (m) and leg
+    velocities (m/s) at the end of the step. Returns 0, or i + 1 when currents_ma[i] is
     not finite (nothing advanced), or −1 when the state became non-finite (the state is kept
     as it was before the failing sub-step).
     """
@@ -229,12 +231,29 @@ def step_into(y, currents_ma, command_ma, hp, gp, dyn, A, B, dt_s, n_sub, w):
         for j in range(N_STATE):
             y[j] = yt[j]
         _clamp_spools(y, hp)
+    legs_kinematics_into(y, A, B, w, legs)
     return 0
 
 
 @njit(cache=True)
+def legs_kinematics_into(y, A, B, w, legs):
+    """legs[0] = leg lengths (m), legs[1] = leg velocities (m/s) at state y."""
+    units = w[_W_UNITS:_W_UNITS + 18].reshape((3, 6))
+    ra = w[_W_RA:_W_RA + 18].reshape((3, 6))
+    J = w[_W_J:_W_J + 36].reshape((6, 6))
+    ik_into(A, B, y[S_POSE:S_POSE + 6], legs[0], units, ra)
+    jacobian_into(units, ra, J)
+    for i in range(6):
+        v = 0.0
+        for j in range(6):
+            v += J[i, j] * y[S_VEL + j]
+        legs[1, i] = v
+
+
+@njit(cache=True)
 def legs_into(y, hp, gp, dyn, A, B, w, lengths_out, ldot_out, force_out):
-    """Leg lengths (m), velocities (m/s) and net leg forces (N) at state y (zero command)."""
+    """Leg lengths (m), velocities (m/s) and net leg forces (N) at state y (a full evaluation of
+    the equations: for the truth, not the fast path)."""
     dy = w[_W_K:_W_K + N_STATE]
     u = w[_W_U:_W_U + 6]
     for i in range(6):

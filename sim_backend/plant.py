@@ -153,7 +153,10 @@ class HydraulicPlant:
         self._y = np.zeros(kn.N_STATE)
         self._w = kn.new_scratch()
         self._command = np.zeros(6)
-        self._legs = np.zeros((3, 6))
+        self._kin = np.zeros((2, 6))       # leg lengths, leg velocities: kept current by step()
+        self._kin_lengths = self._kin[0]
+        self._pressures = self._y[kn.S_P:kn.S_P + 6]
+        self._legs = np.zeros((3, 6))      # truth's scratch: lengths, velocities, forces
         self._meas = Measurement()
         self.time_s = 0.0
         self.faults: list[Fault] = []
@@ -201,7 +204,7 @@ class HydraulicPlant:
         self._command[:] = self._hp[:, kn.H_BIAS]
         self.time_s = 0.0
         self._codes[:] = 0
-        self._update_legs()
+        kn.legs_kinematics_into(self._y, self._A, self._B, self._w, self._kin)
         self._energy0 = self._stored_energy()
 
     # --- the fast path ----------------------------------------------------------------------
@@ -217,28 +220,25 @@ class HydraulicPlant:
             raise ValueError(f"currents_ma: expected 6 valve currents in mA, got shape {cur.shape}")
         n = math.ceil(dt_s / self.substep_s - 1e-9)
         status = kn.step_into(self._y, cur, self._command, self._hp, self._gp, self._dyn, self._A, self._B,
-                              dt_s, n, self._w)
+                              dt_s, n, self._w, self._kin)
         if status > 0:
             raise ValueError(f"currents_ma[{status - 1}] (valve {status - 1}) is {cur[status - 1]!r}: must be finite")
         if status < 0:
             raise FloatingPointError(f"plant state became non-finite at t = {self.time_s:.6f} s (a bug or an "
                                      "unstable configuration: try a smaller sim.substep_s)")
         self.time_s += dt_s
-        self._updated = False
 
     def measure(self) -> Measurement:
         """Leg lengths and load pressures as the A/D boards read them now. The returned object is
         the plant's own, overwritten by the next call: copy what you keep."""
-        if not self._updated:
-            self._update_legs()
         i = self._noise_i
         if i >= _NOISE_BLOCK:
             self._noise_rng.standard_normal(out=self._normals)
             self._noise_rng.random(out=self._uniforms)
             i = 0
         self._noise_i = i + 1
-        measure_into(self._legs[0], self._y[kn.S_P:kn.S_P + 6], self._offsets, self._noise_sigma,
-                     self._normals[i], self._uniforms[i], self._ranges, self._bits, self._channel_state,
+        measure_into(self._kin_lengths, self._pressures, self._offsets, self._noise_sigma,
+                     self._normals, self._uniforms, i, self._ranges, self._bits, self._channel_state,
                      self._spike, self._codes, self._reading)
         m = self._meas
         m.lengths_m[:] = self._reading[:6]
@@ -247,16 +247,11 @@ class HydraulicPlant:
         m.fresh = True
         return m
 
-    def _update_legs(self) -> None:
-        kn.legs_into(self._y, self._hp, self._gp, self._dyn, self._A, self._B, self._w,
-                     self._legs[0], self._legs[1], self._legs[2])
-        self._updated = True
-
     # --- truth and energy -------------------------------------------------------------------
     @property
     def truth(self) -> PlantTruth:
-        if not self._updated:
-            self._update_legs()
+        kn.legs_into(self._y, self._hp, self._gp, self._dyn, self._A, self._B, self._w,
+                     self._legs[0], self._legs[1], self._legs[2])
         y = self._y
         return PlantTruth(
             time_s=self.time_s, pose=y[kn.S_POSE:kn.S_POSE + 6].copy(), velocity=y[kn.S_VEL:kn.S_VEL + 6].copy(),
@@ -269,9 +264,7 @@ class HydraulicPlant:
         y = self._y
         pose, vel = y[kn.S_POSE:kn.S_POSE + 6], y[kn.S_VEL:kn.S_VEL + 6]
         oil = float(np.sum(y[kn.S_P:kn.S_P + 6] ** 2 / (2.0 * self._hp[:, kn.H_STIFF])))
-        if not self._updated:
-            self._update_legs()
-        l = self._legs[0]
+        l = self._kin[0]
         pen = np.maximum(l - self._hp[:, kn.H_LMAX], 0.0) + np.maximum(self._hp[:, kn.H_LMIN] - l, 0.0)
         spring = float(np.sum(0.5 * self._hp[:, kn.H_KSTOP] * pen**2))
         kin, pot = mk.energies(self._dyn, self._A, self._B, np.ascontiguousarray(pose), np.ascontiguousarray(vel))
@@ -316,7 +309,6 @@ class HydraulicPlant:
             self._hp[fault.index, kn.H_LEAK_EXT] = fault.value
         elif k == "payload_change":
             self._set_payload(fault.value, fault.com_offset_m)
-            self._updated = False
         else:  # pragma: no cover - Fault's constructors admit only the kinds above
             raise ValueError(f"inject: unknown fault kind {k!r}")
         self.faults.append(fault)
@@ -330,4 +322,3 @@ class HydraulicPlant:
         if any(f.kind == "payload_change" for f in self.faults):
             self._set_payload(*self._true_payload)
         self.faults = []
-        self._updated = False

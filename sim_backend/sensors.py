@@ -66,13 +66,14 @@ def adc_value(code: int, lo: float, hi: float, bits: int) -> float:
 
 @njit(cache=True)
 def measure_into(true_lengths: np.ndarray, true_pressures: np.ndarray, offsets: np.ndarray,
-                 noise_sigma: np.ndarray, normals: np.ndarray, uniforms: np.ndarray,
+                 noise_sigma: np.ndarray, normals: np.ndarray, uniforms: np.ndarray, row: int,
                  ranges: np.ndarray, bits: np.ndarray, channel_state: np.ndarray,
                  spike: np.ndarray, codes: np.ndarray, out: np.ndarray) -> None:
     """Readings of the 12 channels (6 lengths, then 6 pressures) into ``out`` (12,).
 
-    offsets, noise_sigma, normals, uniforms, spike (amplitude, probability), codes (last codes,
-    updated): per channel. ranges: (12, 2) [lo, hi]; bits: (12,) ints; channel_state: CH_*.
+    offsets, noise_sigma, spike (amplitude, probability), codes (last codes, updated): per
+    channel; normals, uniforms: (n, 12) blocks of random draws, of which row ``row`` is used.
+    ranges: (12, 2) [lo, hi]; bits: (12,) ints; channel_state: CH_*.
     """
     for k in range(12):
         truth = true_lengths[k] if k < 6 else true_pressures[k - 6]
@@ -87,8 +88,8 @@ def measure_into(true_lengths: np.ndarray, true_pressures: np.ndarray, offsets: 
         elif state == CH_DROPPED_FULL:
             code = (1 << b) - 1
         else:
-            v = truth + offsets[k] + noise_sigma[k] * normals[k]
-            if state == CH_SPIKING and uniforms[k] < spike[k, 1]:
+            v = truth + offsets[k] + noise_sigma[k] * normals[row, k]
+            if state == CH_SPIKING and uniforms[row, k] < spike[k, 1]:
                 v += spike[k, 0]
             code = adc_code(v, lo, hi, b)
         codes[k] = code
