@@ -51,7 +51,7 @@ class FakeLoop:
         elif name == "park" and self.state != "PARKING":
             self._go("PARKING", now)
         elif name in ("estop", "fault"):
-            self.faults = ("estop",) if name == "estop" else ("shutdown_abort",)
+            self.faults = ("ESTOP",) if name == "estop" else ("REQUESTED",)
             self._go("FAULT", now)
         elif name == "reset":
             self.faults = ()
@@ -95,7 +95,7 @@ class FakeLoop:
         self.stalled.set()
         time.sleep(3 * self.period_s)
         self.state, self._since = state, time.monotonic() + 3600.0
-        self.faults = ("estop",) if state == "FAULT" else ()
+        self.faults = ("ESTOP",) if state == "FAULT" else ()
         self.stalled.clear()
         assert self.wait_state(state)
 

@@ -75,7 +75,7 @@ def test_status_carries_state_faults_timing_health_calibration(rig) -> None:
     assert request(path, {"cmd": "estop"})["ok"]
     assert loop.wait_state("FAULT")
     a = request(path, {"cmd": "status"})
-    assert a["ok"] and a["status"]["state"] == "FAULT" and a["status"]["faults"] == ["estop"]
+    assert a["ok"] and a["status"]["state"] == "FAULT" and a["status"]["faults"] == ["ESTOP"]
     assert a["status"]["timing"]["lateness_us"]["p99.9"] == 90.0
     assert a["status"]["health"] == {"sensor_rejects": 0} and a["status"]["calibration"] == "none"
     assert a["service"]["host_stream"] == {"accepted": 0}
@@ -243,3 +243,30 @@ def test_socket_mode_config_is_checked(tmp_path, mode, ok) -> None:
     else:
         with pytest.raises(config.ConfigError, match="service.socket_mode"):
             _cfg(tmp_path, socket_mode=mode)
+
+
+def test_record_handler_answers_on_the_service_thread(tmp_path) -> None:
+    calls = []
+
+    def record(action, path):
+        calls.append((action, path))
+        if path == "/nope":
+            raise PermissionError("read-only file system")
+        return (True, f"recording to {path}") if action == "start" else (False, "not recording")
+
+    cfg = _cfg(tmp_path)
+    bridge = ServiceBridge()
+    server = ControlServer(cfg, bridge, record=record)
+    server.start()
+    try:
+        a = request(cfg.socket_path, {"cmd": "record", "action": "start", "path": "/data/r1"})
+        assert a == {"ok": True, "cmd": "record", "detail": "recording to /data/r1"}
+        a = request(cfg.socket_path, {"cmd": "record", "action": "stop"})
+        assert a == {"ok": False, "cmd": "record", "error": "not recording"}
+        a = request(cfg.socket_path, {"cmd": "record", "action": "start", "path": "/nope"})
+        assert not a["ok"] and "read-only file system" in a["error"]
+        assert bridge.pending() == 0  # nothing went to the loop
+    finally:
+        server.stop()
+        bridge.close()
+    assert calls == [("start", "/data/r1"), ("stop", None), ("start", "/nope")]

@@ -46,10 +46,10 @@ def test_command_round_trip_and_every_single_bit_flip_is_caught() -> None:
 
 
 def test_reply_round_trip_carries_state_faults_and_pose() -> None:
-    data = hp.encode_reply("FAULT", ["estop", "stroke_hard_limit", "mystery"], 9, 3, 55, 4, POSE, flags=1)
+    data = hp.encode_reply("FAULT", ["ESTOP", "HARD_LIMIT", "mystery"], 9, 3, 55, 4, POSE, flags=1)
     r = hp.decode_reply(data)
     assert r.state == hp.STATE_CODES["FAULT"]
-    assert r.fault_bits == (1 << hp.FAULT_BITS["estop"]) | (1 << hp.FAULT_BITS["stroke"]) | (1 << 31)
+    assert r.fault_bits == (1 << hp.FAULT_BITS["ESTOP"]) | (1 << hp.FAULT_BITS["HARD_LIMIT"]) | (1 << 31)
     assert (r.sequence, r.reply_sequence, r.timestamp_us, r.dropped, r.flags, r.pose) == (9, 3, 55, 4, 1, POSE)
 
 

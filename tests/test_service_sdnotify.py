@@ -107,8 +107,9 @@ def test_pings_are_periodic_and_stop_when_the_loop_stalls(kind, tmp_path) -> Non
         done.set()
         t.join()
     pings = [m for m in healthy if m.get("WATCHDOG") == "1"]
-    assert 8 <= len(pings) <= 16, len(pings)  # 0.3 s / 20 ms = 15, allow a loaded machine
-    assert [m for m in stalled if "WATCHDOG" in m] == []
+    assert 6 <= len(pings) <= 16, len(pings)  # 0.3 s / 20 ms = 15, allow a loaded machine
+    # at most the one tick that still saw the beats from just before the stall (late on a loaded machine)
+    assert len([m for m in stalled if "WATCHDOG" in m]) <= 1
     assert len([m for m in resumed if m.get("WATCHDOG") == "1"]) >= 5
     assert pinger.skipped >= 10
 

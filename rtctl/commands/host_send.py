@@ -15,7 +15,7 @@ from rtctl import config
 from rtctl.service import hostproto as hp
 from rtctl.service.hostsend import HostSender
 
-_FAULTS = {b: w for w, b in hp.FAULT_BITS.items()}
+_FAULTS = {b: name for name, b in hp.FAULT_BITS.items()}
 
 
 def register(sub: argparse._SubParsersAction) -> None:

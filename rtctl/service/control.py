@@ -109,14 +109,20 @@ def _bind_unix(path: str, mode: int, group: str | None) -> socket.socket:
 
 
 class ControlServer:
-    """The control-socket server thread. ``extra_status()`` adds service-side counters to ``status``."""
+    """The control-socket server thread. ``extra_status()`` adds service-side counters to ``status``.
+
+    ``record(action, path) -> (accepted, detail or reason)``, when given, answers ``record`` on this
+    thread (files are opened off the loop); without it ``record`` goes to the loop like the others.
+    """
 
     def __init__(self, cfg: ServiceConfig, bridge: ServiceBridge,
                  extra_status: Callable[[], dict[str, Any]] | None = None,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic,
+                 record: Callable[[str, str | None], tuple[bool, str]] | None = None) -> None:
         self.cfg = cfg
         self.bridge = bridge
         self.extra_status = extra_status
+        self.record = record
         self.clock = clock
         self.path = cfg.socket_path
         self.counters = {"clients": 0, "clients_refused": 0, "requests": 0, "bad_requests": 0,
@@ -307,6 +313,13 @@ class ControlServer:
         if unknown:
             return self._bad(c, f"{cmd}: unknown field {unknown[0]!r}", cmd)
         assert cmd in COMMANDS
+        if cmd == "record" and self.record is not None:
+            try:
+                ok, text = self.record(args["action"], args["path"])
+            except Exception as exc:  # a failing file system must not kill the server thread
+                ok, text = False, f"record {args['action']} failed: {exc}"
+            return self._send(c, {"ok": True, "cmd": cmd, "detail": text} if ok
+                              else {"ok": False, "cmd": cmd, "error": text})
         try:
             c.pending = self.bridge.submit(cmd, args, source="socket")
         except QueueFull as exc:

@@ -46,10 +46,12 @@ REPLY_SIZE = _REPLY.size + _CRC.size
 STATE_CODES = {"POWER_UP": 0, "IDLE": 1, "ENGAGING": 2, "ENGAGED": 3, "PARKING": 4, "FAULT": 5}
 STATE_UNKNOWN = 255
 
-#: Latched fault bits in the reply, keyed by a word found in the executive's fault name.
+#: Latched fault bits in the reply, by the executive's fault name (rtctl.executive.states.Fault).
+#: The numbers are the wire format: never renumber, only add.
 FAULT_BITS = {
-    "estop": 0, "overrun": 1, "host": 2, "stroke": 3, "following": 4, "sensor": 5, "fk": 6,
-    "driver": 7, "velocity": 8, "acceleration": 9, "stale": 10,
+    "ESTOP": 0, "OVERRUN": 1, "DRIVER": 2, "HARD_LIMIT": 3, "FOLLOWING_ERROR": 4, "SENSOR_RANGE": 5,
+    "SENSOR_RATE": 6, "SENSOR_STUCK": 7, "FK": 8, "STALE_FRAMES": 9, "BRIDGE": 10, "TIMEOUT": 11,
+    "CONTROLLER": 12, "REQUESTED": 13, "POWER_UP": 14,
 }
 FAULT_OTHER_BIT = 31
 
@@ -133,15 +135,10 @@ def decode_reply(data: bytes) -> HostReply:
 
 
 def fault_bits(faults: Iterable[str]) -> int:
-    """The reply's fault word: one bit per known fault kind, bit 31 for any other fault."""
+    """The reply's fault word: one bit per fault name of :data:`FAULT_BITS`, bit 31 for any other."""
     bits = 0
     for name in faults:
-        low = name.lower()
-        hit = [b for word, b in FAULT_BITS.items() if word in low]
-        if not hit:
-            bits |= 1 << FAULT_OTHER_BIT
-        for b in hit:
-            bits |= 1 << b
+        bits |= 1 << FAULT_BITS.get(name, FAULT_OTHER_BIT)
     return bits
 
 

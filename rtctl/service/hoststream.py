@@ -26,7 +26,7 @@ from rtctl.config.schema import HostStreamConfig
 from . import hostproto as hp
 from .bridge import QueueFull, ServiceBridge
 
-__all__ = ["HostPoseSource", "HostStreamReceiver", "DROP_REASONS"]
+__all__ = ["HostPoseSource", "HostSetpointSource", "HostStreamReceiver", "DROP_REASONS"]
 
 DROP_REASONS = ("foreign_source", "malformed", "bad_crc", "non_finite", "out_of_range", "duplicate",
                 "out_of_order")
@@ -92,6 +92,25 @@ class HostPoseSource:
                 out[i] = pa[i]
             self.holding = True
         return True
+
+
+class HostSetpointSource:
+    """The executive's setpoint-source face of a :class:`HostPoseSource`.
+
+    The executive passes time since ENGAGED; host poses live on the monotonic clock the receiver
+    stamps them with, so this reads that clock (one call, no allocation) instead. The stream never
+    ends by itself: ``done`` is always False (a silent host leads to PARK, see the receiver).
+    """
+
+    def __init__(self, source: HostPoseSource, clock: Callable[[], float] = time.monotonic) -> None:
+        self.poses = source
+        self.clock = clock
+
+    def sample(self, t_s: float, out: MutableSequence[float]) -> bool:
+        return self.poses.sample(self.clock(), out)
+
+    def done(self, t_s: float) -> bool:
+        return False
 
 
 class HostStreamReceiver:
@@ -178,7 +197,7 @@ class HostStreamReceiver:
     def reply(self) -> bytes:
         snap = self.bridge.snapshot()
         self._reply_seq += 1
-        flags = (1 if snap is not None and snap.setpoint_source == "host" else 0) | (2 if self.source.holding else 0)
+        flags = (1 if snap is not None and "host" in snap.setpoint_source.lower() else 0) | (2 if self.source.holding else 0)
         return hp.encode_reply(
             snap.state if snap else "POWER_UP", snap.faults if snap else (), self._last_seq or 0, self._reply_seq,
             int(self.clock() * 1e6), self.dropped, snap.pose if snap else (0.0,) * 6, flags)
