@@ -82,7 +82,7 @@ class CalibrationSession:
         self.progress = progress
         self.progress_hz = progress_hz
         # PDGC's valve-drop model from the measured load pressures (True) or from its own F/A
-        self.use_measured_pressure = False
+        self.use_measured_pressure = True
         self._now = now or (lambda: _dt.datetime.now(_dt.timezone.utc))
         self.platform = Platform(config)
         self.controller = make_controller(config, "pdgc", self.platform, previous_null_ma)

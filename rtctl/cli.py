@@ -20,6 +20,7 @@ COMMAND_MODULES = [
     "rtctl.commands.check_config",
     "rtctl.commands.control",
     "rtctl.commands.host_send",
+    "rtctl.commands.calibrate",
 ]
 
 

@@ -1,0 +1,121 @@
+"""``rtctl calibrate [--config FILE] [--out FILE]``: find the servovalve nulls and write them.
+
+Engages the rig named by the config (``driver.backend``: the in-process simulated rig, the CAN or
+the serial bridge), holds the calibration poses, finds each valve's null current by flow balance
+(rtctl/control/null_calibration.py), parks, prints a table per valve (null, uncertainty, change from
+the previous calibration) and writes the calibration file. Exit 0 on success; 2 when the run is
+refused (bad config or arguments) or aborted (a fault, a leg out of its window, the time bound, a
+result less certain than ``calibration.max_uncertainty_ma``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from rtctl import config as rtconfig
+from rtctl.calibration import Calibration, CalibrationError, load_calibration, save_calibration
+
+DEFAULT_OUT = "rtctl-calibration.yaml"
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("calibrate", help="find the servovalve nulls (zero bias) and write a calibration file")
+    p.add_argument("--config", metavar="FILE", help="rig config (merged over the built-in default)")
+    p.add_argument("--out", metavar="FILE",
+                   help=f"calibration file to write (default: control.calibration_file, else {DEFAULT_OUT})")
+    p.add_argument("--previous", metavar="FILE",
+                   help="earlier calibration to compare with (default: the file at --out, if any)")
+    p.add_argument("--seed", type=int, default=0, help="simulated rig only: the plant's seed (default 0)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines, only the summary")
+    p.set_defaults(func=run)
+
+
+def _open_driver(cfg: rtconfig.RigConfig, seed: int):
+    """(driver, realtime) for ``driver.backend``."""
+    backend = cfg.driver.backend
+    if backend == "sim":
+        from sim_backend.driver import SimDriver
+
+        return SimDriver(cfg, seed=seed, period_s=cfg.executive.period_s), False
+    if backend == "can":
+        from drivers.can_bridge import CanBridgeDriver
+
+        return CanBridgeDriver(cfg), True
+    from drivers.serial_bridge import SerialBridgeDriver
+
+    return SerialBridgeDriver(cfg), True
+
+
+def _previous(path: Path | None, cfg: rtconfig.RigConfig, quiet: bool) -> Calibration | None:
+    if path is None or not path.exists():
+        return None
+    try:  # any age will do for a comparison
+        return load_calibration(path, cfg, max_age_s=math.inf)
+    except CalibrationError as exc:
+        if not quiet:
+            print(f"note: previous calibration not used: {exc}", file=sys.stderr)
+        return None
+
+
+def _progress(quiet: bool):
+    if quiet:
+        return None
+
+    def show(phase: str, fraction: float, nulls: np.ndarray) -> None:
+        vals = " ".join("   --   " if not np.isfinite(v) else f"{v:+8.4f}" for v in nulls)
+        print(f"  {phase:<9} {100 * fraction:5.1f} %   running null mA: {vals}", file=sys.stderr, flush=True)
+
+    return show
+
+
+def summary_table(cal: Calibration, previous: Calibration | None) -> str:
+    """The per-valve table printed at the end (also used by the README)."""
+    lines = ["valve  null mA   ±U mA (k=2)  leakage m³/(s·Pa)  previous mA  change mA"]
+    for i in range(6):
+        leak = "-" if cal.leakage_m3_per_s_pa is None else f"{cal.leakage_m3_per_s_pa[i]:.3e}"
+        if previous is not None:
+            prev, change = f"{previous.valve_null_ma[i]:+.4f}", f"{cal.valve_null_ma[i] - previous.valve_null_ma[i]:+.4f}"
+        else:
+            prev = change = "-"
+        lines.append(f"{i:>5}  {cal.valve_null_ma[i]:+.4f}   {cal.valve_null_uncertainty_ma[i]:.4f}       "
+                     f"{leak:>17}  {prev:>11}  {change:>9}")
+    if cal.length_offsets_m is not None:
+        offs = " ".join(f"{1e6 * v:+.1f}" for v in cal.length_offsets_m)
+        lines.append(f"length transducer zeros (µm): {offs}")
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    from rtctl.calibration_run import CalibrationSession
+
+    cfg = rtconfig.load(args.config)  # ConfigError -> exit 2
+    out = Path(args.out or cfg.control.calibration_file or DEFAULT_OUT)
+    if out.exists() and out.is_dir():
+        raise rtconfig.ConfigError("--out", f"{out} is a directory")
+    if not out.parent.exists():
+        raise rtconfig.ConfigError("--out", f"directory {out.parent} does not exist")
+    previous = _previous(Path(args.previous) if args.previous else out, cfg, args.quiet)
+    driver, realtime = _open_driver(cfg, args.seed)
+    backend = cfg.driver.backend
+    if not args.quiet:
+        print(f"rtctl calibrate: rig {cfg.rig_id}, backend {backend}; hold pose {list(cfg.calibration.hold_pose_m_rad)}, "
+              f"{len(cfg.calibration.load_poses_m_rad)} load poses", file=sys.stderr)
+    session = CalibrationSession(cfg, driver, backend=backend, realtime=realtime, progress=_progress(args.quiet),
+                                 previous_null_ma=None if previous is None else previous.valve_null_ma)
+    result = session.run()
+    if not args.quiet:
+        for line in result.events:
+            print(f"  - {line}", file=sys.stderr)
+    if not result.ok:
+        print(f"rtctl calibrate: aborted: {result.reason}", file=sys.stderr)
+        return 2
+    assert result.calibration is not None
+    print(summary_table(result.calibration, previous))
+    save_calibration(result.calibration, out)
+    print(f"wrote {out} (calibration phase {result.calibration_time_s:.1f} s of rig time)")
+    return 0

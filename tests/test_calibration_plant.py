@@ -1,0 +1,129 @@
+"""Null calibration against the simulated plant, and what it buys PDGC (issue 8, item 5).
+
+The plant draws each valve's hidden null bias from its seed (±2 % of rated current); only the
+test reads it back (``plant.truth``) to judge the result.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from rtctl import cli, config
+from rtctl.calibration import load_calibration
+from rtctl.calibration_run import CalibrationSession
+from rtctl.control import make_controller
+from rtctl.model import Platform
+from rtctl.trajectory import SCurveMove
+from sim_backend.driver import SimDriver
+from sim_backend.plant import HydraulicPlant
+
+TOL_MA = 0.0005 * 40.0  # 0.05 % of rated current
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return config.load()
+
+
+@pytest.fixture(scope="module")
+def seeded_run(cfg):
+    plant = HydraulicPlant(cfg, seed=11)
+    plant.reset()
+    res = CalibrationSession(cfg, SimDriver(cfg, plant)).run()
+    return plant, res
+
+
+def test_seeded_biases_found_within_tolerance(cfg, seeded_run) -> None:
+    plant, res = seeded_run
+    assert res.ok, res.reason
+    truth = plant.truth.valve_null_bias_ma
+    assert np.max(np.abs(truth)) > 0.2 * 0.02 * cfg.valve.rated_current_ma   # a real bias to find
+    assert np.all(np.abs(truth) <= 0.02 * cfg.valve.rated_current_ma)
+    err = res.calibration.valve_null_ma - truth
+    assert np.max(np.abs(err)) <= TOL_MA, err
+    assert res.calibration_time_s <= 60.0
+    # the stated uncertainty is honest (covers the error) and within the acceptance limit
+    assert np.all(np.abs(err) <= res.calibration.valve_null_uncertainty_ma), (err, res.calibration.valve_null_uncertainty_ma)
+    assert np.all(res.calibration.valve_null_uncertainty_ma <= cfg.calibration.max_uncertainty_ma)
+    # the session parked: the platform is back where it started, at rest
+    assert np.max(np.abs(plant.truth.pose - plant.settled_pose())) < 2e-3
+    assert np.max(np.abs(plant.truth.leg_velocities_mps)) < 1e-3
+
+
+def _steady_state_error(cfg, seed: int, null_ma: np.ndarray | None) -> np.ndarray:
+    """Mean |true pose − reference| over 2–3 s after a 0.02 m heave move from neutral (the
+    controllers issue's steady-state measure), PDGC with the given valve null."""
+    plant = HydraulicPlant(cfg, seed=seed)
+    plant.reset(np.zeros(6))
+    plat = Platform(cfg)
+    ctl = make_controller(cfg, "pdgc", plat, null_ma)
+    ctl.reset(np.zeros(6))
+    target = np.array([0.0, 0.0, 0.02, 0.0, 0.0, 0.0])
+    q, v, a = SCurveMove(np.zeros(6), target, move_s=0.5).sample_many(np.arange(3000) * 1e-3)
+    from rtctl.trajectory import Reference
+
+    ref, errs = Reference(), []
+    for k in range(3000):
+        m = plant.measure()
+        ref.pose, ref.velocity, ref.acceleration = q[k], v[k], a[k]
+        plant.step(ctl.update(k * 1e-3, m.lengths_m, ref, m.load_pressures_pa), 1e-3)
+        if k >= 2000:
+            errs.append(np.abs(plant.truth.pose - target))
+    return np.mean(errs, axis=0)
+
+
+def test_calibration_gives_pdgc_its_steady_state_bounds(cfg, seeded_run) -> None:
+    _, res = seeded_run
+    with_cal = _steady_state_error(cfg, 11, res.calibration.valve_null_ma)
+    without = _steady_state_error(cfg, 11, None)
+    lin, ang = 0.05e-3, math.radians(0.005)
+    assert np.all(with_cal[:3] <= lin) and np.all(with_cal[3:] <= ang), with_cal
+    assert np.any(without[:3] > lin) or np.any(without[3:] > ang), without
+    assert np.max(without[:3]) > 3 * np.max(with_cal[:3])
+
+
+def test_cli_calibrate_writes_a_loadable_file(tmp_path, cfg, capsys) -> None:
+    out = tmp_path / "cal.yaml"
+    assert cli.main(["calibrate", "--out", str(out), "--seed", "5", "--quiet"]) == 0
+    cal = load_calibration(out, cfg)
+    truth = HydraulicPlant(cfg, seed=5).truth.valve_null_bias_ma
+    assert np.max(np.abs(cal.valve_null_ma - truth)) <= TOL_MA
+    table = capsys.readouterr().out
+    assert "valve  null mA" in table and f"{cal.valve_null_ma[3]:+.4f}" in table
+    # a second run compares with the first: the change column is filled
+    assert cli.main(["calibrate", "--out", str(out), "--seed", "5", "--quiet"]) == 0
+    table = capsys.readouterr().out
+    first = table.splitlines()[1].split()
+    assert first[0] == "0" and len(first) == 6 and abs(float(first[5])) < TOL_MA
+
+
+def test_cli_abort_exits_2_and_writes_nothing(tmp_path, capsys) -> None:
+    # a window far too tight for the hold: the first measurement outside it aborts, then parks
+    f = tmp_path / "rig.yaml"
+    f.write_text("calibration:\n  window_m: 1.0e-5\n")
+    out = tmp_path / "cal.yaml"
+    assert cli.main(["calibrate", "--config", str(f), "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "aborted: leg" in err and "calibration.window_m" in err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--out", "/nonexistent-dir/cal.yaml"], "does not exist"),
+    (["--config", "/nonexistent.yaml"], "cannot read config file"),
+])
+def test_cli_refuses_bad_arguments(args, words, capsys) -> None:
+    assert cli.main(["calibrate", *args, "--quiet"]) == 2
+    assert words in capsys.readouterr().err
+
+
+def test_cli_refuses_too_uncertain_result(tmp_path, capsys) -> None:
+    f = tmp_path / "rig.yaml"
+    f.write_text("calibration:\n  max_uncertainty_ma: 1.0e-5\n  measure_s: 1.0\n  settle_s: 0.2\n  move_time_s: 1.0\n")
+    out = tmp_path / "cal.yaml"
+    assert cli.main(["calibrate", "--config", str(f), "--out", str(out), "--quiet"]) == 2
+    assert "exceeds calibration.max_uncertainty_ma" in capsys.readouterr().err
+    assert not out.exists()
