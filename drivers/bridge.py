@@ -1,0 +1,228 @@
+"""Host side of the bridge protocol, common to the CAN and serial transports.
+
+A :class:`BridgeDriver` is a :class:`rtctl.driver.Driver` (the contract's policy lives there); it
+adds what both bridges share: scaling codes ↔ SI, the command sequence, matching each feedback to
+the command it answers, the start-up handshake, the bridge heartbeat, and mapping wire errors to
+the contract's health counters. A transport subclass supplies four small hooks:
+``_link_open``, ``_link_close``, ``_link_send(msg)`` and ``_link_poll(timeout_s)`` (which feeds
+received frames to :meth:`_on_frame_error`, :meth:`_on_status` and returns a completed
+:class:`Feedback` or None).
+
+Exchange (docs/bridge-protocol.md): each ``write()`` sends one command with a new sequence number;
+the bridge answers it with one feedback set of the same sequence number; the next ``read()`` waits
+(at most the read budget) for that answer. A read with no command outstanding first repeats the
+last command (null and disabled before the first write), so reads work while INACTIVE too.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from rtctl.driver import Driver, DriverInitError, DriverOperationError, ErrorKind, Measurement, Status
+
+from .messages import FLAG_ESTOP, PROTOCOL_VERSION, STATUS_FLAG_MASK, Command, ConfigMessage, Feedback, StatusReport
+from .scaling import Scaling
+from .wire import ProtocolError
+
+__all__ = ["BridgeDriver", "ERROR_KINDS"]
+
+# how a malformed frame is counted: anything garbled is a CRC error; unknown ids are ignored
+ERROR_KINDS = {"crc": ErrorKind.CRC, "framing": ErrorKind.CRC, "length": ErrorKind.CRC, "value": ErrorKind.CRC,
+               "incomplete": ErrorKind.FRAME_LOST, "bus": ErrorKind.BUS}
+
+
+class BridgeDriver(Driver):
+    """Base of the CAN and serial bridge drivers. ``config``: a RigConfig (``driver``, ``valve``,
+    ``sensors`` sections). ``seq_modulo``: the transport's sequence-number range."""
+
+    transport = "bridge"
+    seq_modulo = 256
+
+    def __init__(self, config, *, clock: Callable[[], float] = time.monotonic) -> None:
+        dc = config.driver
+        super().__init__(read_budget_s=dc.read_budget_ms * 1e-3, error_limit=dc.error_limit, clock=clock)
+        self.config = config
+        self.scaling = Scaling.from_config(config)
+        self.watchdog_ms = dc.hardware_watchdog_ms
+        self.reply_timeout_s = dc.reply_timeout_ms * 1e-3
+        self._cmd = Command(0, False, [self.scaling.null_code] * 6)
+        self._enable = False
+        self._seq = 0
+        self._awaiting = -1          # seq of the command whose answer the next read waits for
+        self._timed_out = -1         # seq a read gave up on: its answer, if it comes, is late
+        self._last_fb_seq = -1
+        self._sent_at = 0.0
+        self.bridge_status = StatusReport()
+        self.status_time_s = -1.0    # host clock of the newest heartbeat
+        self.rtt_s = 0.0             # command sent → its feedback received, newest
+        self.foreign_frames = 0      # unknown ids (other nodes on the bus): ignored
+        self.duplicates = 0
+        self.stale_replies = 0       # answers to commands superseded before a read
+        self.last_error = ""
+        self._linked = False
+        self._fb = Feedback()
+        self._fb_time = 0.0
+
+    # ---- hooks for transports -------------------------------------------------------------
+    def _link_open(self) -> None:
+        raise NotImplementedError
+
+    def _link_close(self) -> None:
+        raise NotImplementedError
+
+    def _link_send(self, msg: Command | ConfigMessage) -> None:
+        raise NotImplementedError
+
+    def _link_poll(self, timeout_s: float) -> Feedback | None:
+        """Wait up to ``timeout_s`` for frames; return a completed feedback as soon as one is."""
+        raise NotImplementedError
+
+    # ---- called by transports -------------------------------------------------------------
+    def _on_frame_error(self, kind: str, message: str) -> None:
+        if kind == "id":
+            self.foreign_frames += 1
+            return
+        self.last_error = message
+        self._count_error(ERROR_KINDS.get(kind, ErrorKind.BUS))
+
+    def _on_protocol_error(self, exc: ProtocolError) -> None:
+        self._on_frame_error(exc.kind, str(exc))
+
+    def _on_status(self, status: StatusReport) -> None:
+        self.status_time_s = self.clock()
+
+    # ---- lifecycle hooks ------------------------------------------------------------------
+    def _do_open(self) -> None:
+        self._link_open()
+        self._linked = True
+
+    def _do_configure(self) -> None:
+        """Send the watchdog time; the bridge must echo it in a heartbeat within the reply timeout."""
+        want = int(round(self.watchdog_ms * 10))
+        self.status_time_s = -1.0
+        t_end = self.clock() + self.reply_timeout_s
+        next_send = 0.0
+        while True:
+            now = self.clock()
+            if now >= next_send:
+                self._link_send(ConfigMessage(want, PROTOCOL_VERSION))
+                next_send = now + 0.05
+            self._link_poll(min(0.01, max(t_end - now, 0.0)))
+            st = self.bridge_status
+            if self.status_time_s >= 0 and st.watchdog_ms_x10 == want and st.version == PROTOCOL_VERSION:
+                self._exchange_null()    # and the first command round trip, off the cyclic path
+                return
+            if self.clock() >= t_end:
+                seen = ("no heartbeat" if self.status_time_s < 0 else
+                        f"heartbeat with watchdog {st.watchdog_ms_x10 / 10:g} ms, version {st.version}")
+                raise DriverInitError(f"{self.transport} bridge did not confirm the config (watchdog "
+                                      f"{want / 10:g} ms, version {PROTOCOL_VERSION}) within "
+                                      f"{self.reply_timeout_s * 1e3:g} ms: {seen}")
+
+    def _do_activate(self) -> None:
+        self._exchange_null()
+
+    def _exchange_null(self) -> None:
+        """One null, disabled command must be answered within the reply timeout."""
+        self._enable = False
+        self._cmd.codes[:] = [self.scaling.null_code] * 6
+        self._send_cmd()
+        t_end = self.clock() + self.reply_timeout_s
+        while self.clock() < t_end:
+            if self._wait_answer(min(0.01, t_end - self.clock())):
+                return
+        raise DriverInitError(f"{self.transport} bridge did not answer a command within "
+                              f"{self.reply_timeout_s * 1e3:g} ms")
+
+    def _do_deactivate(self) -> None:
+        self._awaiting = -1
+
+    def _do_close(self) -> None:
+        self._linked = False
+        self._link_close()
+
+    # ---- cyclic hooks ---------------------------------------------------------------------
+    def _do_read(self, out: Measurement, timeout_s: float) -> bool:
+        if self._awaiting < 0:
+            self._send_cmd()        # nothing outstanding: poll by repeating the last command
+        if not self._wait_answer(timeout_s):
+            self._timed_out = self._awaiting
+            return False
+        fb = self._fb
+        s = self.scaling
+        lc, pc = fb.length_codes, fb.pressure_codes
+        lengths, pressures = out.lengths_m, out.load_pressures_pa
+        for k in range(6):
+            lengths[k] = s.code_to_length(lc[k], k)
+            pressures[k] = s.code_to_pressure(pc[k], k)
+        out.time_s = self._fb_time
+        out.seq = fb.seq
+        out.status = Status(fb.flags & STATUS_FLAG_MASK)
+        out.estop = bool(fb.flags & FLAG_ESTOP)
+        return True
+
+    def _wait_answer(self, timeout_s: float) -> bool:
+        """Poll until the answer to ``_awaiting`` arrives (True) or ``timeout_s`` runs out."""
+        t_end = self.clock() + timeout_s
+        while True:
+            fb = self._link_poll(max(t_end - self.clock(), 0.0))
+            if fb is not None:
+                now = self.clock()
+                if fb.seq == self._awaiting:
+                    self._fb, self._fb_time = fb, now
+                    self.rtt_s = now - self._sent_at
+                    self._awaiting = -1
+                    self._last_fb_seq = fb.seq
+                    return True
+                if fb.seq == self._last_fb_seq:
+                    self.duplicates += 1
+                elif fb.seq == self._timed_out:
+                    self._timed_out = -1
+                    self.last_error = f"late answer to command {fb.seq}"
+                    self._count_error(ErrorKind.LATE)
+                else:
+                    self.stale_replies += 1
+            elif self.clock() >= t_end:
+                return False
+
+    def _do_write(self, currents_ma: np.ndarray) -> None:
+        s = self.scaling
+        codes = self._cmd.codes
+        try:
+            for k in range(6):
+                codes[k] = s.current_to_code(float(currents_ma[k]), k)
+        except ValueError as exc:
+            codes[:] = [s.null_code] * 6
+            self._enable = False
+            self._send_cmd()
+            self.last_error = f"{exc}; valves nulled and disabled"
+            raise DriverOperationError(self.last_error) from exc
+        self._send_cmd()
+
+    def _do_enable_valves(self, on: bool) -> None:
+        self._enable = on
+        if not on and self._linked:
+            self._send_cmd()        # disabling takes effect now, not at the next write
+
+    def _send_cmd(self) -> None:
+        self._seq = (self._seq + 1) % self.seq_modulo
+        cmd = self._cmd
+        cmd.seq, cmd.enable = self._seq, self._enable
+        self._sent_at = self.clock()
+        self._awaiting = self._seq
+        self._link_send(cmd)
+
+    # ---- reporting ------------------------------------------------------------------------
+    def stats(self) -> dict[str, float | int | str]:
+        """Health counters, bridge heartbeat and link figures, for status output and logs."""
+        st = self.bridge_status
+        age = self.clock() - self.status_time_s if self.status_time_s >= 0 else -1.0
+        return {**self.health.as_dict(), "foreign_frames": self.foreign_frames, "duplicates": self.duplicates,
+                "stale_replies": self.stale_replies, "rtt_us": round(self.rtt_s * 1e6, 1),
+                "bridge_commands_received": st.commands_received, "bridge_frame_errors": st.frame_errors,
+                "bridge_watchdog_trips": st.watchdog_trips, "bridge_flags": st.flags,
+                "heartbeat_age_s": round(age, 4), "last_error": self.last_error}
+

@@ -1,0 +1,179 @@
+"""The bridge emulator: a simulated plant in real time behind the bridge protocol, with the
+bridge's own hardware watchdog (docs/bridge-protocol.md). ``rtctl bridge-sim`` runs it as a
+separate process; tests may run it on a thread.
+
+Each host command is answered at once: the plant is advanced to the present holding the previous
+currents, the new command is applied, the A/D boards are sampled and one feedback set goes out with
+the command's sequence number. Between commands the plant keeps running in real time, and a
+heartbeat (status with counters) goes out every 10 ms.
+
+Watchdog: once the host has enabled the valves, a gap of more than the watchdog time (from the
+config, or as the host's CONFIG message sets it) between valid commands nulls the currents,
+disables the amplifiers and latches the BRIDGE_WATCHDOG flag. A command with the enable bit clear
+re-arms it; a later enable powers the valves again.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from drivers.messages import FLAG_ESTOP, PROTOCOL_VERSION, Command, ConfigMessage, Feedback, StatusReport
+from drivers.scaling import Scaling
+from rtctl.driver import Status
+
+from .bridge_links import BridgeLink
+
+__all__ = ["BridgeEmulator", "STATUS_PERIOD_S"]
+
+STATUS_PERIOD_S = 0.010
+TICK_S = 0.001
+
+
+class BridgeEmulator:
+    """``plant``: an object with ``step(currents_ma, dt_s)`` and ``measure()`` (HydraulicPlant).
+    ``max_step_s`` caps one plant step (after a stall of this process)."""
+
+    def __init__(self, config, link: BridgeLink, plant, *, clock: Callable[[], float] = time.monotonic,
+                 max_step_s: float = 0.02) -> None:
+        self.link = link
+        self.plant = plant
+        self.clock = clock
+        self.max_step_s = max_step_s
+        self.scaling = Scaling.from_config(config, corrections=False)
+        self.watchdog_s = config.driver.hardware_watchdog_ms * 1e-3
+        self.currents_ma = np.zeros(6)      # what the D/A puts out now
+        self.enabled = False
+        self.tripped = False
+        self.estop = False
+        self.extra_flags = Status.NONE      # flags a test wants to raise (SUPPLY_LOW, ...)
+        self.commands = 0
+        self.watchdog_trips = 0
+        self.last_cmd_seq = 0
+        self.events: list[tuple[float, str]] = []   # (run time s, what): for logs and tests
+        self.stop_event = threading.Event()
+        self._armed = False
+        self._last_cmd_t = 0.0
+        self._plant_t = clock()
+        self._next_status = self._plant_t
+        self._t0 = self._plant_t
+        self._status = StatusReport()
+        self._fb = Feedback()
+        self._null = np.zeros(6)
+
+    # ---- the loop ---------------------------------------------------------------------------
+    def run(self, duration_s: float | None = None) -> None:
+        """Serve until ``stop_event`` is set, ``duration_s`` has passed, or a crash fault fires."""
+        t_end = None if duration_s is None else self.clock() + duration_s
+        while not self.stop_event.is_set():
+            now = self.clock()
+            if t_end is not None and now >= t_end:
+                break
+            if self.link.fault.mode == "crash" and self.link.fault.active(now - self.link.t0):
+                self._event("crash (injected): the bridge stops")
+                raise BridgeCrash("injected crash")
+            self.poll(min(TICK_S, max(self._next_status - now, 0.0)))
+
+    def poll(self, timeout_s: float) -> None:
+        """One pass: serve host messages arriving within ``timeout_s``, advance, watchdog, heartbeat."""
+        for msg in self.link.recv(timeout_s):
+            if isinstance(msg, Command):
+                self._on_command(msg)
+            else:
+                self._on_config(msg)
+        now = self.clock()
+        self._advance(now)
+        if self._armed and not self.tripped and now - self._last_cmd_t > self.watchdog_s:
+            self._trip(now)
+        if now >= self._next_status:
+            self._next_status = max(self._next_status + STATUS_PERIOD_S, now)
+            self.link.send_status(self._status_report())
+
+    def _on_command(self, cmd: Command) -> None:
+        now = self.clock()
+        self._advance(now)
+        if self._armed and not self.tripped and now - self._last_cmd_t > self.watchdog_s:
+            self._trip(now)                  # the gap already exceeded the watchdog: trip first
+        self._last_cmd_t = now
+        self.commands += 1
+        self.last_cmd_seq = cmd.seq
+        if not cmd.enable:
+            if self.tripped:
+                self._event("watchdog re-armed by a disabled command")
+            self.tripped = False
+            self._armed = False
+        elif not self.tripped:
+            self._armed = True
+        self.enabled = cmd.enable and not self.tripped
+        if self.enabled:
+            s = self.scaling
+            for k in range(6):
+                self.currents_ma[k] = s.code_to_current(cmd.codes[k])
+        else:
+            self.currents_ma[:] = 0.0
+        self._reply(cmd.seq)
+
+    def _on_config(self, msg: ConfigMessage) -> None:
+        if msg.version != PROTOCOL_VERSION:
+            self._event(f"config refused: protocol version {msg.version}, this bridge speaks {PROTOCOL_VERSION}")
+            self.extra_flags |= Status.BRIDGE_FAULT
+        else:
+            self.watchdog_s = msg.watchdog_ms_x10 * 1e-4
+            self._event(f"config: watchdog {self.watchdog_s * 1e3:g} ms")
+        self.link.send_status(self._status_report())
+
+    def _trip(self, now: float) -> None:
+        self.tripped = True
+        self.enabled = False
+        self.currents_ma[:] = 0.0
+        self.watchdog_trips += 1
+        self._event(f"watchdog: no command for {1e3 * (now - self._last_cmd_t):.1f} ms "
+                    f"(limit {1e3 * self.watchdog_s:g} ms): valves nulled and disabled")
+
+    def _advance(self, now: float) -> None:
+        dt = now - self._plant_t
+        if dt <= 0.0:
+            return
+        self._plant_t = now
+        self.plant.step(self.currents_ma if self.enabled else self._null, min(dt, self.max_step_s))
+
+    def _flags(self) -> int:
+        f = int(self.extra_flags)
+        if self.enabled:
+            f |= Status.VALVES_ENABLED
+        if self.tripped:
+            f |= Status.BRIDGE_WATCHDOG
+        if self.estop:
+            f |= FLAG_ESTOP
+        return f
+
+    def _reply(self, seq: int) -> None:
+        m = self.plant.measure()
+        s = self.scaling
+        fb = self._fb
+        for k in range(6):
+            fb.length_codes[k] = s.length_to_code(m.lengths_m[k])
+            fb.pressure_codes[k] = s.pressure_to_code(m.load_pressures_pa[k])
+        fb.seq, fb.flags = seq, self._flags()
+        self.link.send_feedback(fb)
+
+    def _status_report(self) -> StatusReport:
+        st = self._status
+        st.counter = (st.counter + 1) & 0xFFFF
+        st.flags = self._flags()
+        st.commands_received = self.commands
+        st.frame_errors = self.link.frame_errors
+        st.watchdog_trips = self.watchdog_trips
+        st.last_cmd_seq = self.last_cmd_seq
+        st.watchdog_ms_x10 = int(round(self.watchdog_s * 1e4))
+        return st
+
+    def _event(self, what: str) -> None:
+        self.events.append((round(self.clock() - self._t0, 4), what))
+
+
+class BridgeCrash(RuntimeError):
+    """The injected crash fault: the emulator stops serving."""

@@ -1,0 +1,90 @@
+"""Shared pieces of the bridge tests: a fast test plant, emulated bridges, a host loop."""
+
+from __future__ import annotations
+
+import gc
+import time
+import types
+
+import numpy as np
+import pytest
+
+from drivers import create_driver
+from sim_backend.bridge_harness import EmulatedBridge, realtime_priority
+from sim_backend.bridge_net import ensure_loopback_multicast
+
+K_MPS_PER_MA = 1e-3   # test plant: leg speed per mA
+
+
+class LinearPlant:
+    """Each leg moves at K·current (m/s per mA); load pressure 1e5 Pa per mA. Lengths start at 1.8 m."""
+
+    def __init__(self, config=None) -> None:
+        self.l = np.full(6, 1.8)
+        self.last = np.zeros(6)
+        self.t = 0.0
+        self.meas = types.SimpleNamespace(lengths_m=self.l, load_pressures_pa=np.zeros(6), time_s=0.0)
+
+    def reset(self, pose=None) -> None:
+        self.__init__()
+
+    def step(self, currents_ma, dt_s: float) -> None:
+        self.last[:] = currents_ma
+        self.l += K_MPS_PER_MA * self.last * dt_s
+        self.t += dt_s
+
+    def measure(self):
+        self.meas.load_pressures_pa[:] = 1e5 * self.last
+        self.meas.time_s = self.t
+        return self.meas
+
+
+def linear_plant(config) -> LinearPlant:
+    return LinearPlant(config)
+
+
+# Timing on the shared 2-core CI machine: generous watchdog and budgets where timing is not the point
+RELAXED = {"driver": {"hardware_watchdog_ms": 50.0, "read_budget_ms": 3.0, "error_limit": 40}}
+
+
+def need_multicast() -> None:
+    why = ensure_loopback_multicast()
+    if why is not None:
+        pytest.skip(f"emulated CAN needs loopback multicast: {why}")
+
+
+def emulated(transport: str, override=None, plant=linear_plant, **kw) -> EmulatedBridge:
+    if transport.startswith("can"):
+        need_multicast()
+    return EmulatedBridge(override if override is not None else RELAXED, transport.split("-")[0], plant,
+                          fd=transport == "can-fd", **kw)
+
+
+def host_driver(bridge: EmulatedBridge):
+    return create_driver(bridge.config)
+
+
+def run_cycles(drv, n: int, current_ma: float | np.ndarray = 0.0, period_s: float = 1e-3, stop_on_error=True):
+    """A 1 kHz host loop (read, write); returns (fresh reads, the exception that ended it or None)."""
+    fresh = 0
+    cur = np.broadcast_to(np.asarray(current_ma, dtype=float), (6,)).copy()
+    t_next = time.monotonic()
+    for _ in range(n):
+        try:
+            fresh += drv.read().fresh
+            drv.write(cur)
+        except Exception as exc:  # noqa: BLE001 - returned to the test, which checks its type
+            if stop_on_error:
+                return fresh, exc
+        t_next += period_s
+        time.sleep(max(0.0, t_next - time.monotonic()))
+    return fresh, None
+
+
+@pytest.fixture(scope="session", autouse=False)
+def rt_host():
+    """The host loop's process at real-time priority with gc frozen, as the executive runs."""
+    realtime_priority(30)
+    gc.collect()
+    gc.freeze()
+    yield

@@ -1,0 +1,200 @@
+"""One contract suite, run against every backend: the in-process simulated driver, the CAN bridge
+and the serial bridge against the emulated bridge (as python-can runs its tests per interface)."""
+
+from __future__ import annotations
+
+import contextlib
+import time
+
+import numpy as np
+import pytest
+
+from bridge_rig import K_MPS_PER_MA, LinearPlant, emulated, host_driver, rt_host, run_cycles  # noqa: F401
+from rtctl.config import load_dict
+from rtctl.driver import (DriverError, DriverInitError, DriverOperationError, DriverState, Measurement,
+                          Status)
+from sim_backend.bridge_faults import WireFault
+from sim_backend.driver import SimDriver
+
+BACKENDS = ["sim", "can", "serial", "can-fd"]
+
+
+class Rig:
+    """A driver plus the means to reach behind it: silence the bridge, raise its e-stop input."""
+
+    def __init__(self, backend: str, drv, bridge=None, plant=None) -> None:
+        self.backend, self.drv, self.bridge, self.plant = backend, drv, bridge, plant
+
+    def silence(self) -> None:
+        if self.bridge is None:
+            self.drv.inject_stale_frames(10 ** 6)
+        else:
+            self.bridge.set_fault(WireFault("silent"))
+
+    def estop(self, on: bool) -> None:
+        if self.bridge is None:
+            self.drv.estop = on
+        else:
+            self.bridge.set_estop(on)
+
+    def bridge_currents(self) -> np.ndarray:
+        if self.bridge is None:
+            return np.array(self.plant.last)
+        return np.array(self.bridge.state()["currents_ma"])
+
+
+@pytest.fixture(params=BACKENDS)
+def rig(request, rt_host):
+    backend = request.param
+    if backend == "sim":
+        plant = LinearPlant()
+        drv = SimDriver(None, plant, realtime=True, read_budget_s=3e-3, error_limit=40)
+        yield Rig(backend, drv, plant=plant)
+        drv.close()
+        return
+    with emulated(backend) as br:
+        drv = host_driver(br)
+        yield Rig(backend, drv, bridge=br)
+        drv.close()
+
+
+def _up(drv) -> None:
+    drv.open()
+    drv.configure()
+    drv.activate()
+
+
+def test_lifecycle_and_states(rig) -> None:
+    drv = rig.drv
+    with pytest.raises(DriverOperationError, match="read needs the driver"):
+        drv.read()
+    drv.open()
+    drv.configure()
+    assert drv.state is DriverState.INACTIVE
+    m = drv.read()                       # reads work while inactive
+    assert isinstance(m, Measurement) and m.fresh and m.lengths_m.shape == (6,)
+    assert np.allclose(m.lengths_m, 1.8, atol=1e-4)
+    with pytest.raises(DriverOperationError, match="write needs the driver active"):
+        drv.write(np.zeros(6))
+    drv.activate()
+    drv.enable_valves(True)
+    drv.write(np.zeros(6))
+    assert drv.read().fresh
+    drv.deactivate()
+    assert drv.state is DriverState.INACTIVE and not drv.valves_enabled
+    drv.close()
+    drv.close()
+    assert drv.state is DriverState.CLOSED
+
+
+def test_currents_reach_the_plant_only_when_enabled(rig) -> None:
+    drv = rig.drv
+    _up(drv)
+    l0 = drv.read().lengths_m.copy()
+    run_cycles(drv, 100, 10.0)                       # amplifiers still disabled
+    assert np.allclose(drv.read().lengths_m, l0, atol=5e-5)
+    drv.enable_valves(True)
+    currents = np.array([10.0, -10.0, 5.0, 0.0, 20.0, -20.0])
+    t0 = time.monotonic()
+    fresh, exc = run_cycles(drv, 300, currents)
+    elapsed = time.monotonic() - t0
+    assert exc is None and fresh >= 270
+    m = drv.read()
+    assert m.status & Status.VALVES_ENABLED
+    moved = m.lengths_m - l0
+    # independent of the driver: the plant integrates K*I over the wall time the currents were on
+    assert moved == pytest.approx(K_MPS_PER_MA * currents * elapsed, abs=1e-4 + 0.15 * K_MPS_PER_MA * 20 * elapsed)
+    assert np.all(np.sign(moved[currents != 0]) == np.sign(currents[currents != 0]))
+    assert rig.bridge_currents() == pytest.approx(currents, abs=0.02)   # within one D/A LSB
+    drv.enable_valves(False)
+    drv.read()
+    assert rig.bridge_currents() == pytest.approx(np.zeros(6), abs=1e-9)
+
+
+def test_sequence_numbers_advance_and_estop_is_reported(rig) -> None:
+    drv = rig.drv
+    _up(drv)
+    seqs = []
+    for _ in range(20):
+        m = drv.read()
+        drv.write(np.zeros(6))
+        seqs.append(m.seq)
+    assert len(set(seqs)) == len(seqs)
+    assert not drv.read().estop
+    rig.estop(True)
+    drv.write(np.zeros(6))
+    assert drv.read().estop
+    rig.estop(False)
+
+
+def test_silent_bridge_reads_are_bounded_then_fault_with_safe_outputs(rig) -> None:
+    drv = rig.drv
+    _up(drv)
+    drv.enable_valves(True)
+    run_cycles(drv, 50, 5.0)
+    rig.silence()
+    drv.read()                           # the answer to the last command may be on its way already
+    drv.write(np.full(6, 5.0))
+    t0 = time.monotonic()
+    m = drv.read()
+    took = time.monotonic() - t0
+    assert not m.fresh and took < drv.read_budget_s + 0.01
+    fresh, exc = run_cycles(drv, 200, 5.0)
+    assert isinstance(exc, DriverOperationError) and "error bucket full" in str(exc)
+    assert drv.state is DriverState.FAULTED and not drv.valves_enabled
+    assert drv.health.late_frames >= drv.health.error_limit // 2
+    with pytest.raises(DriverOperationError, match="faulted"):
+        drv.write(np.zeros(6))
+
+
+def test_every_error_is_a_driver_error(rig) -> None:
+    drv = rig.drv
+    _up(drv)
+    with pytest.raises(DriverError):
+        drv.activate()                   # wrong state
+    drv.enable_valves(True)
+    if rig.backend != "sim":             # the simulated driver hands NaN to the plant, which refuses it
+        run_cycles(drv, 5, 8.0)
+        drv.write(np.array([0, 0, np.nan, 0, 0, 0.0]))   # the contract counts it, never raises past write
+        assert drv.health.bus_errors == 1 and "valve 2: current nan mA is not finite" in drv.last_error
+        m = drv.read()
+        assert m.fresh and not m.status & Status.VALVES_ENABLED
+        assert rig.bridge_currents() == pytest.approx(np.zeros(6))
+
+
+@pytest.mark.parametrize("override, match", [
+    ({"driver": {"backend": "serial", "serial": {"port": "/nonexistent/tty"}}}, "cannot open serial port '/nonexistent/tty'"),
+    ({"driver": {"backend": "can", "can": {"interface": "no_such_interface"}}}, "cannot open CAN interface 'no_such_interface'"),
+])
+def test_open_failures_are_init_errors(override, match) -> None:
+    from drivers import create_driver
+
+    drv = create_driver(load_dict(override))
+    with pytest.raises(DriverInitError, match=match):
+        drv.open()
+
+
+@pytest.mark.parametrize("transport", ["can", "serial"])
+def test_configure_fails_clearly_without_a_bridge(transport) -> None:
+    from drivers import create_driver
+    from sim_backend.bridge_harness import hil_override
+
+    with contextlib.ExitStack() as stack:
+        if transport == "serial":
+            import os
+            import pty
+            master, slave = pty.openpty()
+            stack.callback(os.close, master)
+            stack.callback(os.close, slave)
+            cfg = load_dict(hil_override("serial", pty_path=os.ttyname(slave),
+                                         extra={"driver": {"reply_timeout_ms": 50.0}}))
+        else:
+            from bridge_rig import need_multicast
+            need_multicast()
+            cfg = load_dict(hil_override("can", port=59999, extra={"driver": {"reply_timeout_ms": 50.0}}))
+        drv = create_driver(cfg)
+        drv.open()
+        stack.callback(drv.close)
+        with pytest.raises(DriverInitError, match=f"{'CAN' if transport == 'can' else 'serial'} bridge did not "
+                                                  r"confirm the config \(watchdog 5 ms, version 1\) within 50 ms: no heartbeat"):
+            drv.configure()
