@@ -21,6 +21,7 @@ COMMAND_MODULES = [
     "rtctl.commands.control",
     "rtctl.commands.host_send",
     "rtctl.commands.calibrate",
+    "rtctl.commands.run",
 ]
 
 

@@ -1,0 +1,225 @@
+"""``rtctl run [--config FILE] [--duration S]``: the executive on the rig the config names.
+
+With no config: the embedded simulated rig (the plant in-process, stepped in real time by the
+simulated driver): engage, a short paper-like motion sequence (or ``--trajectory FILE.csv``), park;
+then a summary (timing percentiles, tracking errors, faults) and plots of the run in ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import threading
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rtctl import config as rconfig
+from rtctl.cli import UsageError
+
+__all__ = ["register", "build_executive", "make_driver", "summarize"]
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("run", help="run the controller: engage, a motion sequence, park (default: simulated rig)")
+    p.add_argument("--config", help="rig config YAML (merged over the built-in default); default: simulated rig")
+    p.add_argument("--duration", type=float, default=None, help="stop (parking first) after this many seconds")
+    p.add_argument("--trajectory", help="CSV reference to play while engaged (t, surge, sway, heave, roll, "
+                   "pitch, yaw; s, m, deg) instead of the built-in sequence")
+    p.add_argument("--calibration", help="valve null calibration file (overrides control.calibration_file)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the simulated plant (default 0)")
+    p.add_argument("--out", default="rtctl-run", help="folder for the recording, summary.json and plots")
+    p.add_argument("--no-plots", action="store_true", help="do not write PNG figures")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.set_defaults(func=run)
+
+
+def make_driver(cfg: Any, *, seed: int = 0, realtime: bool = True) -> tuple[Any, Any]:
+    """The driver the config names, and the in-process plant (None for hardware backends)."""
+    backend = cfg.driver.backend
+    budget = cfg.driver.read_budget_ms * 1e-3
+    if backend == "sim":
+        from sim_backend.driver import SimDriver
+        from sim_backend.plant import HydraulicPlant
+
+        plant = HydraulicPlant(cfg, seed=seed)
+        plant.reset()
+        return SimDriver(cfg, plant, period_s=cfg.executive.period_s, realtime=realtime, read_budget_s=budget,
+                         error_limit=cfg.driver.error_limit), plant
+    if backend == "can":
+        from drivers.can_bridge import CanBridgeDriver
+
+        return CanBridgeDriver(cfg), None
+    if backend == "serial":
+        from drivers.serial_bridge import SerialBridgeDriver
+
+        return SerialBridgeDriver(cfg), None
+    raise UsageError(f"driver.backend {backend!r} is not supported by rtctl run")
+
+
+def _valve_null(cfg: Any, plant: Any, path: str | None) -> tuple[np.ndarray | None, str]:
+    from rtctl.calibration import calibration_for_run
+
+    cal = calibration_for_run(cfg, simulated=plant is not None, path=path)
+    if cal is not None:
+        return cal.valve_null_ma, f"calibration file ({cal.method}, {cal.created_utc:%Y-%m-%d})"
+    if plant is not None:
+        # No calibration file: the simulated rig's seeded null bias stands in for `rtctl calibrate`.
+        return plant.truth.valve_null_bias_ma, "simulated plant's seeded null bias (no calibration file)"
+    return None, "none"
+
+
+def build_executive(cfg: Any, *, seed: int = 0, realtime: bool = True, trajectory: str | None = None,
+                    calibration: str | None = None, blackbox_dir: str | None = None, log_stream: Any = None,
+                    script: bool = True) -> tuple[Any, Any, str]:
+    """(executive, plant or None, calibration note), with the script and setpoint source set."""
+    from rtctl.control import make_controller
+    from rtctl.executive.loop import Executive
+    from rtctl.executive.setpoints import Script, csv_source, paper_sequence, sequence_source
+    from rtctl.model import Platform
+
+    platform = Platform(cfg)
+    driver, plant = make_driver(cfg, seed=seed, realtime=realtime)
+    null, note = _valve_null(cfg, plant, calibration)
+    controller = make_controller(cfg, platform=platform, valve_null_ma=null)
+    try:
+        source = csv_source(trajectory, cfg, platform) if trajectory else \
+            sequence_source(paper_sequence(cfg), cfg, platform, "paper sequence")
+    except (ValueError, OSError) as exc:
+        raise UsageError(str(exc)) from exc
+    ex = Executive(cfg, driver, controller, platform, source=source, blackbox_dir=blackbox_dir,
+                   log_stream=log_stream)
+    if script:
+        ex.script = Script()
+    return ex, plant, note
+
+
+def run(args: argparse.Namespace) -> int:
+    cfg = rconfig.load(args.config)
+    if args.duration is not None and not args.duration > 0:
+        raise UsageError(f"--duration must be positive seconds, got {args.duration!r}")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    ex, plant, note = build_executive(cfg, seed=args.seed, trajectory=args.trajectory,
+                                      calibration=args.calibration, blackbox_dir=str(out / "blackbox"),
+                                      log_stream=sys.stdout)
+    ex.start()
+    rec = ex.writer.start_recording(out / "run")
+    parked_for_duration = threading.Event()
+
+    def until(e: Any) -> bool:
+        if e.script.finished:
+            return True
+        if args.duration is not None and e.t_s >= args.duration and not parked_for_duration.is_set():
+            parked_for_duration.set()
+            e.request("park")
+        return False
+
+    def on_signal(signum: int, frame: Any) -> None:
+        if parked_for_duration.is_set():
+            ex.request("fault")
+        parked_for_duration.set()
+        ex.request("park")
+
+    old = signal.signal(signal.SIGINT, on_signal)
+    try:
+        limit = (args.duration or 0.0) + cfg.executive.park_timeout_s + 30.0 + ex.source.duration_s * 2
+        ex.run(duration_s=limit, until=until)
+    finally:
+        signal.signal(signal.SIGINT, old)
+        ex.writer.stop_recording()
+        ex.shutdown()
+    summary = summarize(ex, rec, note)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    if not args.no_plots:
+        summary["plots"] = write_plots(rec, out)
+    _print(summary, args.json)
+    return 0 if not summary["faults"] else 1
+
+
+def summarize(ex: Any, recording: Path, calibration_note: str) -> dict[str, Any]:
+    """Timing percentiles, tracking errors while ENGAGED (reference vs FK of the measured legs), faults."""
+    from rtctl.executive.states import State
+    from rtctl.executive.telemetry import load_recording
+
+    d = load_recording(recording)
+    engaged = d["state"] == State.ENGAGED
+    err = (d["ref_pose"] - d["pose"])[engaged] if engaged.any() else np.zeros((0, 6))
+    axes = ("surge_m", "sway_m", "heave_m", "roll_rad", "pitch_rad", "yaw_rad")
+    tracking = {"rms": {a: float(np.sqrt(np.mean(err[:, i] ** 2))) if err.size else 0.0 for i, a in enumerate(axes)},
+                "max": {a: float(np.max(np.abs(err[:, i]))) if err.size else 0.0 for i, a in enumerate(axes)}}
+    return {"outcome": ex.script.outcome if ex.script else "", "final_state": ex.state.name,
+            "duration_s": float(d["t_s"][-1]) if d["t_s"].size else 0.0, "timing": ex.timing_summary(),
+            "tracking_engaged": tracking, "faults": [f"{t:.3f} s {f}: {c}" for t, f, c in ex.fault_log],
+            "warnings": list(ex.warnings), "driver_health": ex.driver.health.as_dict(),
+            "events_dropped": ex.events.dropped, "records_lost": ex.writer.records_lost,
+            "blackboxes": [str(p) for p in ex.writer.blackboxes], "calibration": calibration_note,
+            "recording": str(recording)}
+
+
+def write_plots(recording: Path, out: Path) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from rtctl.executive.telemetry import load_recording
+
+    d = load_recording(recording)
+    t = d["t_s"]
+    names = ("surge [mm]", "sway [mm]", "heave [mm]", "roll [deg]", "pitch [deg]", "yaw [deg]")
+    scale = np.array([1e3] * 3 + [np.degrees(1.0)] * 3)
+    fig, axs = plt.subplots(6, 1, figsize=(10, 12), sharex=True)
+    for i, ax in enumerate(axs):
+        ax.plot(t, d["ref_pose"][:, i] * scale[i], label="reference")
+        ax.plot(t, d["pose"][:, i] * scale[i], "--", label="measured (FK)")
+        ax.set_ylabel(names[i])
+    axs[0].legend(loc="upper right")
+    axs[-1].set_xlabel("t [s]")
+    fig.tight_layout()
+    p1 = out / "pose.png"
+    fig.savefig(p1, dpi=90)
+    plt.close(fig)
+    fig, axs = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
+    axs[0].plot(t, d["meas_lengths_m"])
+    axs[0].set_ylabel("leg lengths [m]")
+    axs[1].plot(t, d["currents_ma"])
+    axs[1].set_ylabel("valve currents [mA]")
+    axs[2].plot(t, d["lateness_us"], label="wake lateness")
+    axs[2].plot(t, d["compute_us"], label="compute")
+    axs[2].set_ylabel("[µs]")
+    axs[2].set_yscale("log")
+    axs[2].legend(loc="upper right")
+    axs[-1].set_xlabel("t [s]")
+    fig.tight_layout()
+    p2 = out / "legs_timing.png"
+    fig.savefig(p2, dpi=90)
+    plt.close(fig)
+    return [str(p1), str(p2)]
+
+
+def _print(s: dict[str, Any], as_json: bool) -> None:
+    if as_json:
+        print(json.dumps(s, indent=2))
+        return
+    t = s["timing"]
+    print(f"\nrun: {s['outcome'] or s['final_state']} after {s['duration_s']:.2f} s; calibration: {s['calibration']}",
+          file=sys.stderr)
+    for key in ("lateness_us", "compute_us", "control_compute_us"):
+        h = t[key]
+        print(f"  {key:19s} p50 {h['p50']:8.1f}  p99 {h['p99']:8.1f}  p99.9 {h['p99.9']:8.1f}  max {h['max']:9.1f}",
+              file=sys.stderr)
+    print(f"  overruns {t['overruns']} (skipped periods {t['skipped_periods']}, longest run "
+          f"{t['max_consecutive_overruns']}), cycles {t['cycles']}", file=sys.stderr)
+    tr = s["tracking_engaged"]
+    print("  tracking while engaged (max |ref - FK|): " + ", ".join(
+        f"{k.rsplit('_', 1)[0]} {v * (1e3 if k.endswith('_m') else 57.29578):.3f}{' mm' if k.endswith('_m') else '°'}"
+        for k, v in tr["max"].items()), file=sys.stderr)
+    print(f"  faults: {s['faults'] or 'none'}", file=sys.stderr)
+    for w in s["warnings"]:
+        print(f"  warning: {w}", file=sys.stderr)
+    for p in s.get("plots", []):
+        print(f"  plot: {p}", file=sys.stderr)

@@ -1,0 +1,126 @@
+"""Setpoint sources for the ENGAGED state, and the internal script (engage → motions → park).
+
+A source has ``sample(t_s, out_pose) -> bool`` (writes the pose for time ``t_s`` since ENGAGED began;
+False when it has nothing) and ``done(t_s) -> bool``. The sampled sources here read precomputed,
+limit-checked samples (:func:`rtctl.control.limits.sample_and_check`), so the loop only indexes an
+array.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rtctl.control.limits import ReferenceSamples, sample_and_check
+from rtctl.trajectory import SCurveMove, SineComponent, SumOfSines, Trajectory, load_csv
+
+__all__ = ["SampledSource", "csv_source", "sequence_source", "paper_sequence", "Script"]
+
+
+class SampledSource:
+    """Plays back checked samples taken every ``period_s``; holds the last one after the end."""
+
+    def __init__(self, samples: ReferenceSamples, period_s: float, name: str = "sampled") -> None:
+        self.pose = np.ascontiguousarray(samples.pose)
+        self.period_s = float(period_s)
+        self.n = self.pose.shape[0]
+        self.duration_s = (self.n - 1) * self.period_s
+        self.name = name
+
+    def sample(self, t_s: float, out: np.ndarray) -> bool:
+        k = int(t_s / self.period_s + 0.5)
+        if k < 0:
+            k = 0
+        elif k >= self.n:
+            k = self.n - 1
+        out[:] = self.pose[k]
+        return True
+
+    def done(self, t_s: float) -> bool:
+        return t_s >= self.duration_s
+
+
+class _Concat(Trajectory):
+    """Segments one after another (each defined from its own t = 0)."""
+
+    def __init__(self, segments: Sequence[Trajectory]) -> None:
+        self.segments = list(segments)
+        self.starts = np.cumsum([0.0] + [s.duration_s for s in self.segments[:-1]])
+        self.duration_s = float(sum(s.duration_s for s in self.segments))
+
+    def euler(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        q, qd, qdd = (np.zeros((t.shape[0], 6)) for _ in range(3))
+        idx = np.clip(np.searchsorted(self.starts, t, side="right") - 1, 0, len(self.segments) - 1)
+        for i, seg in enumerate(self.segments):
+            m = idx == i
+            if m.any():
+                q[m], qd[m], qdd[m] = seg.euler(t[m] - self.starts[i])
+        return q, qd, qdd
+
+
+def sequence_source(segments: Sequence[Trajectory], config: Any, platform: Any, name: str = "script") -> SampledSource:
+    """Segments in order, sampled at the loop period and checked against the limits (raises
+    :class:`rtctl.control.limits.ReferenceLimitError` naming time and axis)."""
+    traj = _Concat(segments)
+    period = config.executive.period_s
+    samples = sample_and_check(traj, platform, config.geometry, config.control.limits, period)
+    return SampledSource(samples, period, name)
+
+
+def csv_source(path: str | Path, config: Any, platform: Any) -> SampledSource:
+    """CSV playback (columns t, surge, sway, heave, roll, pitch, yaw; s, m, degrees)."""
+    traj = load_csv(path)
+    period = config.executive.period_s
+    samples = sample_and_check(traj, platform, config.geometry, config.control.limits, period)
+    return SampledSource(samples, period, f"csv:{Path(path).name}")
+
+
+def paper_sequence(config: Any, scale: float = 1.0) -> list[Trajectory]:
+    """A short paper-like motion sequence about the neutral pose: S-curve steps of 0.02 m in heave and
+    surge and 2° in roll and yaw (there and back), then 1 Hz heave and 1 Hz roll sines (0.01 m, 1°)."""
+    lim = config.control.limits
+    v = (lim.linear_velocity_mps * 0.5, lim.angular_velocity_radps * 0.5)
+    a = (lim.linear_acceleration_mps2 * 0.2, lim.angular_acceleration_radps2 * 0.2)
+    deg = math.radians(1.0)
+    segs: list[Trajectory] = []
+    for axis, amp in ((2, 0.02), (0, 0.02), (3, 2 * deg), (5, 2 * deg)):
+        end = np.zeros(6)
+        end[axis] = amp * scale
+        segs.append(SCurveMove(None, end, 0.0, max_velocity=v, max_acceleration=a, hold_after_s=0.6))
+        segs.append(SCurveMove(end, np.zeros(6), 0.0, max_velocity=v, max_acceleration=a,
+                               hold_after_s=0.4))
+    segs.append(SumOfSines([SineComponent(2, 0.01 * scale, 1.0)], duration_s=3.0, ramp_s=0.5))
+    segs.append(SumOfSines([SineComponent(3, 1.0 * deg * scale, 1.0)], duration_s=3.0, ramp_s=0.5))
+    return segs
+
+
+class Script:
+    """The internal script: ENGAGE once settled in IDLE, run the source once ENGAGED, PARK when the
+    source is done, finish back in IDLE. ``poll`` runs on the loop thread once per cycle (cheap)."""
+
+    def __init__(self) -> None:
+        self.phase = "engage"
+        self.finished = False
+        self.outcome = ""
+
+    def poll(self, ex: Any) -> None:
+        from .states import State
+
+        st = ex.state
+        if self.phase == "engage":
+            if st is State.IDLE and ex.settled:
+                ex.request("engage")
+                self.phase = "run"
+        elif self.phase == "run":
+            if st is State.ENGAGED and ex.source_done():
+                ex.request("park")
+                self.phase = "park"
+        if self.phase in ("run", "park"):
+            if st is State.IDLE:  # parked (by the script, an operator or a duration limit)
+                self.phase, self.finished, self.outcome = "done", True, "parked"
+        if st is State.FAULT and not self.finished:
+            self.phase, self.finished, self.outcome = "done", True, f"fault: {ex.fault.name}: {ex.fault_cause}"
