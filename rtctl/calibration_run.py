@@ -4,12 +4,13 @@ This is the session behind ``rtctl calibrate``. It drives any backend of :mod:`r
 (the in-process simulated rig, the CAN or serial bridge) through one loop per control period:
 read → (transducer zero) → controller (PDGC) → calibrator dither → write. Phases:
 
-1. ``zero``     (only with ``calibration.reference_lengths_m``): valves at the previous nulls,
-   platform resting at its surveyed settled position; the transducer offsets are averaged.
+1. ``zero``     (only with ``calibration.reference_lengths_m``, the surveyed leg lengths of the
+   position the platform rests at, e.g. on its reference stops): valves still disabled, the
+   transducers are averaged over ``calibration.sensor_zero_s``; offset = mean − surveyed.
 2. ``engage``   S-curve from the measured start pose to the hold pose under the configured
    velocity/acceleration limits.
 3. ``calibrate`` :class:`rtctl.control.null_calibration.NullCalibrator` (its own schedule).
-4. ``park``     S-curve back to the start pose, then valves to the calibrated null and disabled.
+4. ``park``     S-curve back to the start pose with the calibrated nulls; valves disabled.
 
 Any fault — a driver error, an e-stop, the calibrator's window or time bound, a non-converging
 forward kinematics — aborts to a controlled park from where the platform is (a settle), and the
@@ -197,10 +198,10 @@ class CalibrationSession:
                 d.configure()
             if d.state is DriverState.INACTIVE:
                 d.activate()
-            start_pose = self._measured_pose()
-            self._log(f"start pose {np.round(start_pose, 4).tolist()}")
             if self.config.calibration.reference_lengths_m is not None:
                 res.sensor_zero = self._zero()
+            start_pose = self._measured_pose()
+            self._log(f"start pose {np.round(start_pose, 4).tolist()}")
             d.enable_valves(True)
             self.controller.reset(start_pose)
             hold = self.calibrator.hold_pose
@@ -237,10 +238,14 @@ class CalibrationSession:
                 self._log(f"close failed: {exc}")
 
     def _zero(self) -> SensorZero:
+        """Average the transducers over ``sensor_zero_s`` at the start, valves disabled: the
+        platform must rest at the surveyed position (on its stops), so that nothing moves it."""
         est = SensorZeroEstimator(self.config)
-        n = int(math.ceil(self.config.calibration.sensor_zero_s / self.period_s))
+        n = max(2, int(round(self.config.calibration.sensor_zero_s / self.period_s)))
         deadline = time.monotonic()
-        while est.samples < n:
+        for _ in range(20 * n):
+            if est.samples >= n:
+                break
             deadline = self._pace(deadline)
             m = self._read()
             if m is not None:

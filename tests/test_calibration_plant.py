@@ -127,3 +127,26 @@ def test_cli_refuses_too_uncertain_result(tmp_path, capsys) -> None:
     assert cli.main(["calibrate", "--config", str(f), "--out", str(out), "--quiet"]) == 2
     assert "exceeds calibration.max_uncertainty_ma" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_transducer_zeros_at_the_surveyed_settled_position(cfg) -> None:
+    settled = cfg.geometry.neutral_leg_length_m + cfg.sim.settled_stroke_m
+    zc = config.load_dict({
+        "sim": {"length_offset_scatter_m": 2e-4},
+        # The simulated rig rests on its oil columns, not on stops: with the valves disabled it
+        # starts to creep after ~10 ms, so the zeros are averaged over the first 10 samples.
+        "calibration": {"reference_lengths_m": [settled] * 6, "sensor_zero_s": 0.01, "measure_s": 1.0,
+                        "settle_s": 0.2, "move_time_s": 1.0, "max_uncertainty_ma": 1.0},
+    })
+    plant = HydraulicPlant(zc, seed=3)
+    plant.reset()
+    res = CalibrationSession(zc, SimDriver(zc, plant)).run()
+    assert res.ok, res.reason
+    true_offsets = plant._offsets[:6]  # the plant's hidden per-sensor length offsets (test only)
+    assert np.max(np.abs(true_offsets)) > 5e-5
+    found = res.calibration.length_offsets_m
+    assert np.all(np.abs(found - true_offsets) <= res.calibration.length_offsets_uncertainty_m), (found, true_offsets)
+    assert np.max(np.abs(found - true_offsets)) < 1e-5
+    # corrected readings give the true lengths back
+    m = np.mean([plant.measure().lengths_m.copy() for _ in range(200)], axis=0)
+    np.testing.assert_allclose(res.calibration.correct_lengths(m), plant.truth.lengths_m, atol=1e-5)
