@@ -46,6 +46,7 @@ class CanBridgeDriver(BridgeDriver):
         self._own_bus = bus is None
         self._asm = cp.FeedbackAssembler()
         self._incomplete_seen = 0
+        self._dups_seen = 0
         self._msgs: list[can.Message] = []
 
     def _link_open(self) -> None:
@@ -97,6 +98,9 @@ class CanBridgeDriver(BridgeDriver):
                 except ProtocolError as exc:
                     self._on_protocol_error(exc)
                     done = False
+                if asm.duplicates != self._dups_seen:          # a repeated closing frame: harmless
+                    self.duplicates += asm.duplicates - self._dups_seen
+                    self._dups_seen = asm.duplicates
                 if asm.incomplete != self._incomplete_seen:
                     self._incomplete_seen = asm.incomplete
                     self._on_frame_error("incomplete", "CAN feedback set broken off (a frame was lost)")

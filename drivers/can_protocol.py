@@ -145,15 +145,42 @@ def _unpack3(v: int, out: list[int], base: int, width: int, shift0: int) -> None
         out[base + k] = (v >> (shift0 + k * width)) & mask
 
 
-class CommandAssembler:
+class _SetAssembler:
+    """Sequence bookkeeping of a two-frame set: the first frame opens it, the closing frame with the
+    same seq completes it. A repeated closing frame is a duplicate; anything else breaks the set."""
+
+    def __init__(self) -> None:
+        self._pending = -1
+        self._done = -1
+        self.incomplete = 0
+        self.duplicates = 0
+
+    def _open(self, seq: int) -> None:
+        if self._pending >= 0 and self._pending != seq:
+            self.incomplete += 1
+        self._pending = seq
+
+    def _close(self, seq: int) -> bool:
+        if self._pending == seq:
+            self._pending = -1
+            self._done = seq
+            return True
+        if seq == self._done:
+            self.duplicates += 1
+        else:
+            self.incomplete += 1
+            self._pending = -1
+        return False
+
+
+class CommandAssembler(_SetAssembler):
     """Bridge side: collects the frames of one command; ``feed`` returns True when ``cmd`` holds a
     complete, consistent command. ``incomplete`` counts sets that were broken off."""
 
     def __init__(self) -> None:
+        super().__init__()
         self.cmd = Command()
         self._part = [0] * 6
-        self._pending = -1
-        self.incomplete = 0
 
     def feed(self, can_id: int, data: bytes | bytearray) -> bool:
         check_frame(can_id, data, HOST_IDS)
@@ -171,34 +198,27 @@ class CommandAssembler:
         if (v >> 9) & 0x7 or (can_id == CMD_V345_ID and (v >> 8) & 1):
             raise ProtocolError("value", f"CAN id 0x{can_id:03X}: reserved bits set")
         if can_id == CMD_V345_ID:
-            if self._pending >= 0:
-                self.incomplete += 1
+            self._open(seq)
             _unpack3(v, self._part, 3, 12, 12)
-            self._pending = seq
             return False
-        # CMD_V012 closes the set
-        if self._pending != seq:
-            self.incomplete += 1
-            self._pending = -1
+        if not self._close(seq):     # CMD_V012 closes the set
             return False
         _unpack3(v, self._part, 0, 12, 12)
         self.cmd.codes[:] = self._part
         self.cmd.seq, self.cmd.enable = seq, bool((v >> 8) & 1)
-        self._pending = -1
         return True
 
 
-class FeedbackAssembler:
+class FeedbackAssembler(_SetAssembler):
     """Host side: collects the frames of one feedback set; ``feed`` returns True when ``fb`` holds
     a complete one. Pressure codes are kept from the newest pressure frame of each group.
     ``incomplete`` counts sets broken off; ``status`` holds the newest heartbeat and ``status_new``
     is set when one arrives."""
 
     def __init__(self) -> None:
+        super().__init__()
         self.fb = Feedback()
         self._part = [0] * 6
-        self._pending = -1
-        self.incomplete = 0
         self.status = StatusReport()
         self.status_new = False
 
@@ -227,18 +247,12 @@ class FeedbackAssembler:
             fb.pressures_seq = seq
             return False
         if can_id == FB_L345_ID:
-            if self._pending >= 0:
-                self.incomplete += 1
+            self._open(seq)
             _unpack3(v, self._part, 3, 16, 8)
-            self._pending = seq
             return False
-        # FB_L012 closes the set
-        if self._pending != seq:
-            self.incomplete += 1
-            self._pending = -1
+        if not self._close(seq):     # FB_L012 closes the set
             return False
         _unpack3(v, self._part, 0, 16, 16)
         fb.length_codes[:] = self._part
         fb.seq, fb.flags = seq, (v >> 8) & 0xFF
-        self._pending = -1
         return True

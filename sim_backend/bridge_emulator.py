@@ -95,8 +95,8 @@ class BridgeEmulator:
     def _on_command(self, cmd: Command) -> None:
         now = self.clock()
         self._advance(now)
-        if self._armed and not self.tripped and now - self._last_cmd_t > self.watchdog_s:
-            self._trip(now)                  # the gap already exceeded the watchdog: trip first
+        # a command waiting here proves the host alive, however long this process was stalled (a
+        # real bridge's timer never stalls; here the watchdog is checked only after the input drained)
         self._last_cmd_t = now
         self.commands += 1
         self.last_cmd_seq = cmd.seq

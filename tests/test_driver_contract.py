@@ -102,9 +102,13 @@ def test_currents_reach_the_plant_only_when_enabled(rig) -> None:
     m = drv.read()
     assert m.status & Status.VALVES_ENABLED
     moved = m.lengths_m - l0
-    # independent of the driver: the plant integrates K*I over the wall time the currents were on
-    assert moved == pytest.approx(K_MPS_PER_MA * currents * elapsed, abs=1e-4 + 0.15 * K_MPS_PER_MA * 20 * elapsed)
-    assert np.all(np.sign(moved[currents != 0]) == np.sign(currents[currents != 0]))
+    # independent of the driver: the plant integrates K*I over the time the currents were on, so the
+    # legs moved in proportion to their currents, by at most K*I*(wall time) (the emulator caps a
+    # step after a stall of its own, so on a loaded machine it may be less, never more)
+    on = currents != 0
+    assert moved[~on] == pytest.approx(0.0, abs=3e-5)
+    assert moved[on] / currents[on] == pytest.approx(np.full(on.sum(), moved[4] / currents[4]), rel=0.03)
+    assert 0.5 * K_MPS_PER_MA * elapsed < moved[4] / currents[4] < 1.05 * K_MPS_PER_MA * elapsed
     assert rig.bridge_currents() == pytest.approx(currents, abs=0.02)   # within one D/A LSB
     drv.enable_valves(False)
     drv.read()

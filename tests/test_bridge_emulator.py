@@ -1,0 +1,152 @@
+"""The bridge emulator's own logic on a manual clock: replies, watchdog timing and re-arming,
+config handshake, heartbeat, wire-fault manglers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bridge_rig import LinearPlant
+from drivers import serial_protocol as sp
+from drivers.messages import FLAG_ESTOP, Command, ConfigMessage, Feedback, StatusReport
+from drivers.scaling import Scaling
+from rtctl.config import load_dict
+from rtctl.driver import Status
+from sim_backend.bridge_emulator import BridgeEmulator
+from sim_backend.bridge_faults import WireFault
+from sim_backend.bridge_links import BridgeLink, SerialBridgeLink
+
+
+class Clock:
+    def __init__(self) -> None:
+        self.t = 100.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+class FakeLink(BridgeLink):
+    """Hands the emulator queued host messages and records what it sends."""
+
+    def __init__(self, clock) -> None:
+        super().__init__(clock=clock)
+        self.inbox: list = []
+        self.out: list = []
+
+    def _recv_raw(self, timeout_s: float) -> list:
+        msgs, self.inbox = self.inbox, []
+        return msgs
+
+    def _feedback_frames(self, fb):
+        return [Feedback(fb.seq, fb.flags, fb.length_codes, fb.pressure_codes)]
+
+    def _status_frames(self, st):
+        return [StatusReport(*st.as_tuple())]
+
+    def _send_raw(self, frame) -> None:
+        self.out.append(frame)
+
+
+@pytest.fixture
+def emu():
+    clock = Clock()
+    cfg = load_dict({"driver": {"hardware_watchdog_ms": 5.0}})
+    link = FakeLink(clock)
+    plant = LinearPlant()
+    e = BridgeEmulator(cfg, link, plant, clock=clock)
+    e.scaling_host = Scaling.from_config(cfg)
+    return e, link, clock, plant
+
+
+def _cmd(e, seq: int, enable: bool, ma: float) -> Command:
+    return Command(seq, enable, [e.scaling_host.current_to_code(ma)] * 6)
+
+
+def _feedbacks(link) -> list[Feedback]:
+    return [f for f in link.out if isinstance(f, Feedback)]
+
+
+def test_each_command_is_answered_with_its_seq_and_applied(emu) -> None:
+    e, link, clock, plant = emu
+    for k in range(1, 6):
+        link.inbox.append(_cmd(e, k, True, 10.0))
+        e.poll(0.0)
+        clock.t += 0.001
+    fbs = _feedbacks(link)
+    assert [f.seq for f in fbs] == [1, 2, 3, 4, 5]
+    assert all(f.flags & Status.VALVES_ENABLED for f in fbs)
+    assert e.currents_ma == pytest.approx(np.full(6, 10.0), abs=0.01)
+    # the plant ran 4 ms at ~10 mA (the first ms at 0): lengths moved K*I*t, visible in the codes
+    s = e.scaling
+    assert s.code_to_length(fbs[-1].length_codes[0]) - 1.8 == pytest.approx(1e-3 * 10.0 * 0.004, abs=2 * s.length_lsb_m)
+
+
+def test_watchdog_trips_after_its_time_and_rearms_on_a_disabled_command(emu) -> None:
+    e, link, clock, _ = emu
+    link.inbox.append(_cmd(e, 1, True, 10.0))
+    e.poll(0.0)
+    clock.t += 0.0049
+    e.poll(0.0)
+    assert e.enabled and not e.tripped          # 4.9 ms: still within 5 ms
+    clock.t += 0.0002
+    e.poll(0.0)
+    assert e.tripped and not e.enabled and np.all(e.currents_ma == 0.0) and e.watchdog_trips == 1
+    assert "watchdog: no command for 5.1 ms (limit 5 ms)" in e.events[-1][1]
+    link.inbox.append(_cmd(e, 2, True, 10.0))   # enabling again is refused while latched
+    e.poll(0.0)
+    assert not e.enabled and _feedbacks(link)[-1].flags & Status.BRIDGE_WATCHDOG
+    link.inbox.append(_cmd(e, 3, False, 0.0))   # the host acknowledges: re-armed
+    e.poll(0.0)
+    assert not e.tripped and not _feedbacks(link)[-1].flags & Status.BRIDGE_WATCHDOG
+    link.inbox.append(_cmd(e, 4, True, -5.0))
+    e.poll(0.0)
+    assert e.enabled and e.currents_ma == pytest.approx(np.full(6, -5.0), abs=0.01)
+
+
+def test_watchdog_idle_until_enabled_and_config_sets_its_time(emu) -> None:
+    e, link, clock, _ = emu
+    link.inbox.append(_cmd(e, 1, False, 10.0))
+    e.poll(0.0)
+    clock.t += 1.0
+    e.poll(0.0)
+    assert not e.tripped and np.all(e.currents_ma == 0.0)   # disabled: nothing to guard, nothing applied
+    link.inbox.append(ConfigMessage(200, 1))                 # 20 ms
+    e.poll(0.0)
+    st = [f for f in link.out if isinstance(f, StatusReport)][-1]
+    assert st.watchdog_ms_x10 == 200 and e.watchdog_s == pytest.approx(0.020)
+    link.inbox.append(_cmd(e, 2, True, 1.0))
+    e.poll(0.0)
+    clock.t += 0.015
+    e.poll(0.0)
+    assert not e.tripped
+    clock.t += 0.006
+    e.poll(0.0)
+    assert e.tripped
+    link.inbox.append(ConfigMessage(200, 9))
+    e.poll(0.0)
+    assert "protocol version 9" in e.events[-1][1] and e.extra_flags & Status.BRIDGE_FAULT
+
+
+def test_heartbeat_every_10_ms_and_estop_flag(emu) -> None:
+    e, link, clock, _ = emu
+    for _ in range(100):
+        e.poll(0.0)
+        clock.t += 0.001
+    beats = [f for f in link.out if isinstance(f, StatusReport)]
+    assert len(beats) == 10 and [b.counter for b in beats] == list(range(1, 11))
+    e.estop = True
+    link.inbox.append(_cmd(e, 7, False, 0.0))
+    e.poll(0.0)
+    assert _feedbacks(link)[-1].flags & FLAG_ESTOP and beats[-1].commands_received == 0
+
+
+def test_serial_fault_manglers_produce_the_named_decoder_errors() -> None:
+    link = SerialBridgeLink(-1)
+    frame = sp.encode_message(Feedback(3, 1, [5] * 6, [7] * 6))
+    for mangle, kind in ((link._wrong_length, "length"), (link._wrong_id, "id")):
+        d = sp.Deframer()
+        assert d.feed(mangle(frame)) == [] and d.errors[kind] == 1
+    with pytest.raises(ValueError, match="unknown wire fault 'bogus'"):
+        WireFault("bogus")
+    with pytest.raises(ValueError, match="rate must be within"):
+        WireFault("drop", rate=2.0)
