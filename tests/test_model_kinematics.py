@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 
 from rtctl import config
 from rtctl.model import ModelInputError, Platform
+from rtctl.model.workspace import dof_extents
 
 from model_poses import POSE_BOX, perturbed, random_poses
 
@@ -29,27 +30,41 @@ def _into_workspace(p: Platform, pose: np.ndarray) -> np.ndarray:
     return lo * pose
 
 
-def _pose_strategy():
-    return st.tuples(*[st.floats(-float(b), float(b), allow_nan=False) for b in POSE_BOX]).map(np.array)
+def _pose_strategy(box=POSE_BOX):
+    return st.tuples(*[st.floats(-float(b), float(b), allow_nan=False) for b in box]).map(np.array)
+
+
+# The whole workspace: the largest single-DOF excursions (≈ 0.79 / 0.67 / 0.43 m, 42° / 58° / 72°).
+WORKSPACE_BOX = np.abs(dof_extents(PLATFORM)).max(axis=1)
 
 
 @settings(max_examples=10_000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(_pose_strategy())
+@given(_pose_strategy(WORKSPACE_BOX))
 def test_ik_fk_round_trip_cold(raw) -> None:
+    """Cold start from pose 0 anywhere in the workspace (poses outside are pulled in to the stroke
+    boundary). Far from pose 0 the same six lengths can belong to another assembly of the
+    platform, and Newton may find that one: it must then be a true solution, and it may only
+    happen outside the central region of ±0.3 m / ±20° / ±25°."""
     pose = _into_workspace(PLATFORM, raw)
     lengths = PLATFORM.inverse_kinematics(pose)
-    result = PLATFORM.forward_kinematics(lengths)  # cold: from pose 0
+    result = PLATFORM.forward_kinematics(lengths)
     assert result.converged, result.message
     assert result.residual_m <= 1e-10
-    assert result.iterations <= 8
-    np.testing.assert_allclose(result.pose, pose, atol=1e-8)
+    np.testing.assert_allclose(PLATFORM.inverse_kinematics(result.pose), lengths, rtol=0, atol=1e-10)
+    if np.all(np.abs(pose) <= POSE_BOX):
+        assert result.iterations <= 8
+        np.testing.assert_allclose(result.pose, pose, atol=1e-8)
 
 
-@settings(max_examples=500, deadline=None)
+@settings(max_examples=1_000, deadline=None)
 @given(_pose_strategy(), st.tuples(*[st.floats(-1, 1)] * 6).map(np.array))
 def test_fk_warm_start_converges_in_two_iterations(raw, direction) -> None:
-    """One 1 ms step of a 1 Hz, 0.1 m / 5° sine moves at most 2π·0.1 m/s · 1 ms ≈ 0.63 mm."""
-    pose = _into_workspace(PLATFORM, raw) * 0.98
+    """Warm start from the pose one 1 ms step of a 1 Hz, 0.1 m / 5° sine earlier (at most
+    2π·0.1 m/s · 1 ms ≈ 0.63 mm and 0.03°), in the operating region (±0.3 m, ±20°, ±25° yaw,
+    pulled in to the stroke): the same pose in ≤ 2 Newton iterations (quadratic convergence of
+    the exact Euler-angle Newton step). At the far edge of the workspace (pitch ≈ 57°), where J is
+    poorly conditioned, a third iteration can be needed."""
+    pose = _into_workspace(PLATFORM, raw)
     step = direction * np.array([6.3e-4] * 3 + [math.radians(5) * 2 * math.pi * 1e-3] * 3)
     result = PLATFORM.forward_kinematics(PLATFORM.inverse_kinematics(pose), guess=pose - step)
     assert result.converged and result.iterations <= 2, result

@@ -240,6 +240,9 @@ class SimConfig:
     settled_stroke_m: float = num(-10.0, 10.0, unit="m")
     end_stop_stiffness_npm: float = num(1e4, 1e10, unit="N/m")
     end_stop_damping_nspm: float = num(0.0, 1e8, unit="N·s/m")
+    rotation_stop_rad: float = num(0.05, 1.5, unit="rad")   # platform rotation where the joints bottom out
+    rotation_stop_stiffness_nm_per_rad: float = num(1e3, 1e10, unit="N·m/rad")
+    rotation_stop_damping_nms_per_rad: float = num(0.0, 1e8, unit="N·m·s/rad")
 
 
 @dataclass(frozen=True)

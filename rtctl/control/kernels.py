@@ -201,7 +201,8 @@ def pdgc_step(P, A, B, params, params_legs, params_unit, state, null_ma, t_s, le
         q_p = area * kp * e
         q_d = area * kd * (ldot_des[i] - terms[T_LVEL, i])
         if have_p:
-            q_d += pressure_feedback_flow(state, i, p_meas[i], dt, P[27], P[28])
+            # on the pressure the model does not explain, so that it never fights the feed-forward
+            q_d += pressure_feedback_flow(state, i, p_meas[i] - fa, dt, P[27], P[28])
         q_vel = area * ldot_des[i] if P[9] > 0.5 else 0.0
         q_grav = leak * fa if P[10] > 0.5 else 0.0
         if P[11] > 0.5 and state[S_FA_VALID] > 0.5 and dt > 0.0:

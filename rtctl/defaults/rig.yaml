@@ -132,6 +132,12 @@ sim:
   settled_stroke_m: -0.35      # the settled (parked) position: every leg this far from neutral
   end_stop_stiffness_npm: 5.0e7
   end_stop_damping_nspm: 2.0e5
+  # The joints' angle limits: beyond this rotation of the platform from pose 0 (tilt or yaw; the
+  # axis-angle magnitude) a cushioned restoring moment acts, so that a runaway cannot turn the
+  # platform through a singularity while all legs are still inside their stroke.
+  rotation_stop_rad: 0.6       # about 34 deg; the experiments rotate a few degrees
+  rotation_stop_stiffness_nm_per_rad: 1.6e7   # ~ end-stop stiffness x (upper joint radius)^2
+  rotation_stop_damping_nms_per_rad: 6.0e4
 
 service:                       # operator interfaces of the daemon (rtctl/service/)
   socket_path: /run/rtctl/control.sock   # control socket (rtctl status/engage/park/...)

@@ -53,6 +53,8 @@ work) -> (iterations, residual_m, status)``
     and x untouched when singular). Uses work[0:42] only.
 ``energies(params, A, B, pose, vel) -> (kinetic_J, potential_J)``
     Body by body, from each of the 13 bodies' own velocity and height.
+``warm_up() -> float`` (plain Python)
+    Compiles or loads every kernel from the numba cache; call it before the daemon reports ready.
 
 Dynamics (13 bodies: platform with payload, six cylinders, six rods), checked by tests against
 energy conservation, finite differences of the potential energy and of body momenta:
@@ -82,7 +84,7 @@ __all__ = [
     "FK_MAX_ITERATIONS", "FK_DIVERGED", "FK_STATUS_NAMES", "dynamics_params", "new_work",
     "rotation_into", "ik_into", "jacobian_into", "euler_rates_into", "omega_into", "fk_into",
     "dynamics_into", "generalized_gravity_into", "gravity_forces_into", "inverse_dynamics_into",
-    "forward_dynamics_into", "solve_into", "solve_transposed_into", "energies",
+    "forward_dynamics_into", "solve_into", "solve_transposed_into", "energies", "warm_up",
 ]
 
 # Layout of the packed mass properties (dynamics_params).
@@ -692,3 +694,40 @@ def energies(params, A, B, pose, vel):
         kin += 0.5 * i_leg * nd2
         pot += mt * g0 * (B[2, i] + et * nz) + mu * g0 * (B[2, i] + lr * nz)
     return kin, pot
+
+
+def warm_up() -> float:
+    """Compile (or load from the numba cache) every kernel with the argument types the 1 kHz paths
+    use. Call before reporting ready; returns the seconds it took."""
+    import time
+
+    t0 = time.perf_counter()
+    a = np.zeros((3, 6))
+    b = np.zeros((3, 6))
+    for i in range(6):  # any non-degenerate layout will do
+        ang = i * math.pi / 3
+        a[0, i], a[1, i] = 0.5 * math.cos(ang + 0.3), 0.5 * math.sin(ang + 0.3)
+        b[0, i], b[1, i], b[2, i] = math.cos(ang), math.sin(ang), -1.5
+    params = np.zeros(N_PARAMS)
+    params[P_GRAVITY], params[P_MASS] = 9.81, 1.0
+    params[P_INERTIA:P_INERTIA + 3] = 1.0
+    pose, vel, out6 = np.zeros(6), np.zeros(6), np.zeros(6)
+    m66, j66, u36, r36, R = np.zeros((6, 6)), np.zeros((6, 6)), np.zeros((3, 6)), np.zeros((3, 6)), np.zeros((3, 3))
+    work = new_work()
+    rotation_into(pose, R)
+    ik_into(a, b, pose, out6, u36, r36)
+    jacobian_into(u36, r36, j66)
+    euler_rates_into(pose, vel[3:], out6[:3])
+    omega_into(pose, vel[3:], out6[:3])
+    lengths = np.empty(6)
+    ik_into(a, b, pose, lengths, u36, r36)
+    fk_into(a, b, lengths, pose, 0.0, 10.0, 1e-10, 10, 1e9, out6, work)
+    dynamics_into(params, a, b, pose, vel, m66, out6, j66)
+    generalized_gravity_into(params, a, b, pose, out6, j66)
+    gravity_forces_into(params, a, b, pose, out6, work)
+    inverse_dynamics_into(params, a, b, pose, vel, vel, out6, work)
+    forward_dynamics_into(params, a, b, pose, vel, vel, out6, work)
+    solve_into(m66 + np.eye(6), vel, out6, work)
+    solve_transposed_into(m66 + np.eye(6), vel, out6, work)
+    energies(params, a, b, pose, vel)
+    return time.perf_counter() - t0

@@ -1,0 +1,198 @@
+"""The experiments of the paper's section 4, in simulation: step, sine, robustness, trajectory.
+
+Each returns an :class:`ExperimentResult` with the summary (the content of ``summary.json``) and
+the traces. One DOF at a time, from the neutral pose 0, each run on a fresh plant of the same
+seed (so the same hidden null bias, friction and leakage scatter).
+
+Steps are S-curve moves at the reference limits of ``control.limits`` (a 20 mm step takes about
+90 ms at 10 m/s², a 2° step about 210 ms at 5 rad/s²): an ideal step would break the acceleration
+limit every reference is checked against. The steady-state error is measured, as in the issue,
+over 2–3 s after the step starts.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+
+from rtctl.config import RigConfig
+from rtctl.control.limits import sample_and_check
+from rtctl.model import Platform
+from rtctl.trajectory import AXES, SCurveMove, SineComponent, SumOfSines, Trajectory
+from sim_backend.plant import HydraulicPlant
+
+from . import metrics as mt
+from .runner import CALIBRATION_NOTE, Trace, run_closed_loop, write_truth_calibration
+
+__all__ = ["ExperimentResult", "STEP_AMPLITUDES", "SINES", "ROBUST_PAYLOAD_FACTOR", "Experiment"]
+
+STEP_AMPLITUDES = (0.02, 0.02, 0.02, math.radians(2.0), math.radians(2.0), math.radians(2.0))
+# (amplitude in m or rad, frequency in Hz) per DOF, as in the paper's Fig. 7
+SINES = ((0.01, 1.0), (0.01, 2.0), (0.01, 1.0), (math.radians(1.0), 1.0), (math.radians(1.0), 2.0),
+         (math.radians(1.0), 1.0))
+ROBUST_PAYLOAD_FACTOR = 1.12
+
+STEP_AT_S = 0.5        # hold before the step
+SINE_RAMP_S = 0.5      # raised-cosine fade-in of the sines
+SINE_SETTLE_S = 0.5    # after the ramp, before the analysis window
+
+
+@dataclass
+class ExperimentResult:
+    name: str
+    summary: dict
+    traces: list[Trace] = field(default_factory=list)
+
+
+class Experiment:
+    """Runs the experiments for a set of controller variants on one seed.
+
+    ``hold_s``: time after each step start (the window is [2, 3) s after it, clipped to the run);
+    ``sine_cycles_s``: length of the sine analysis window; ``dofs``: which DOFs to run.
+    """
+
+    def __init__(self, config: RigConfig, variants: Sequence[str], seed: int = 0, *,
+                 calibration_path: Path, hold_s: float = 3.0, sine_window_s: float = 2.0,
+                 dofs: Sequence[int] = range(6), ss_window_s: tuple[float, float] = (2.0, 3.0),
+                 progress: Callable[[int], None] | None = None) -> None:
+        self.config = config
+        self.variants = list(variants)
+        self.seed = int(seed)
+        self.hold_s = hold_s
+        self.sine_window_s = sine_window_s
+        self.dofs = list(dofs)
+        self.ss_window_s = ss_window_s
+        self.progress = progress
+        self.platform = Platform(config)
+        self.period_s = config.executive.period_s
+        self.valve_null_ma = write_truth_calibration(HydraulicPlant(config, seed=self.seed), config, calibration_path)
+
+    # --- planning (also used to size the progress bar) -----------------------------------------
+    def step_trajectory(self, dof: int) -> Trajectory:
+        end = np.zeros(6)
+        end[dof] = STEP_AMPLITUDES[dof]
+        lim = self.config.control.limits
+        return SCurveMove(None, end, STEP_AT_S, max_velocity=(lim.linear_velocity_mps, lim.angular_velocity_radps),
+                          max_acceleration=(lim.linear_acceleration_mps2, lim.angular_acceleration_radps2),
+                          hold_after_s=self.hold_s)
+
+    def step_duration_s(self) -> float:
+        return STEP_AT_S + self.hold_s
+
+    def sine_trajectory(self, dof: int) -> SumOfSines:
+        amp, f = SINES[dof]
+        return SumOfSines([SineComponent(dof, amp, f)], self.sine_duration_s(), ramp_s=SINE_RAMP_S)
+
+    def sine_duration_s(self) -> float:
+        return SINE_RAMP_S + SINE_SETTLE_S + self.sine_window_s
+
+    def cycles(self, name: str) -> int:
+        """Controller cycles the experiment ``name`` will run (for the progress bar)."""
+        per = {"step": self.step_duration_s(), "sine": self.sine_duration_s(),
+               "robustness": 2 * self.sine_duration_s() + self.step_duration_s()}[name]
+        return int(round(per / self.period_s + 1)) * len(self.dofs) * len(self.variants)
+
+    def _run(self, traj: Trajectory, variant: str, name: str, plant_config: RigConfig | None = None) -> Trace:
+        samples = sample_and_check(traj, self.platform, self.config.geometry, self.config.control.limits,
+                                   self.period_s)
+        return run_closed_loop(self.config, plant_config or self.config, variant, samples, self.valve_null_ma,
+                               self.seed, name, self.progress)
+
+    def _notes(self) -> list[str]:
+        return [CALIBRATION_NOTE]
+
+    def _summary(self, name: str, per_variant: dict[str, dict]) -> dict:
+        return {"experiment": name, "seed": self.seed, "period_s": self.period_s, "notes": self._notes(),
+                "controllers": per_variant}
+
+    # --- the experiments ----------------------------------------------------------------------
+    def _steps(self, variant: str, plant_config: RigConfig | None, tag: str) -> tuple[dict, list[Trace]]:
+        sse = np.full(6, np.nan)
+        rms = np.full(6, np.nan)
+        mx = np.full(6, np.nan)
+        traces, faults = [], []
+        t0, t1 = (STEP_AT_S + w for w in self.ss_window_s)
+        for d in self.dofs:
+            tr = self._run(self.step_trajectory(d), variant, f"{tag}{AXES[d]}", plant_config)
+            traces.append(tr)
+            faults += [f"{tr.name}: {f}" for f in tr.faults]
+            sse[d] = mt.steady_state_error(tr.times_s, tr.error, t0, t1)[d]
+            r, m = mt.tracking(tr.times_s, tr.error, t0, t1)
+            rms[d], mx[d] = r[d], m[d]
+        return {"steady_state_error": mt.keyed(sse), "tracking": {"rms": mt.keyed(rms), "max": mt.keyed(mx)},
+                "faults": faults}, traces
+
+    def _sines(self, variant: str, plant_config: RigConfig | None, tag: str) -> tuple[dict, list[Trace]]:
+        rms, mx, db, ph = (np.full(6, np.nan) for _ in range(4))
+        traces, faults = [], []
+        t1 = self.sine_duration_s()
+        t0 = t1 - self.sine_window_s
+        for d in self.dofs:
+            tr = self._run(self.sine_trajectory(d), variant, f"{tag}{AXES[d]}", plant_config)
+            traces.append(tr)
+            faults += [f"{tr.name}: {f}" for f in tr.faults]
+            r, m = mt.tracking(tr.times_s, tr.error, t0, t1)
+            rms[d], mx[d] = r[d], m[d]
+            db[d], ph[d] = mt.sine_response(tr.times_s, tr.reference[:, d], tr.pose[:, d], SINES[d][1], t0, t1)
+        return {"steady_state_error": None,
+                "tracking": {"rms": mt.keyed(rms), "max": mt.keyed(mx), "amplitude_db": mt.keyed(db),
+                             "phase_rad": mt.keyed(ph)},
+                "faults": faults}, traces
+
+    def step(self) -> ExperimentResult:
+        out, traces = {}, []
+        for v in self.variants:
+            out[v], tr = self._steps(v, None, "step ")
+            traces += tr
+        return ExperimentResult("step", self._summary("step", out), traces)
+
+    def sine(self) -> ExperimentResult:
+        out, traces = {}, []
+        for v in self.variants:
+            out[v], tr = self._sines(v, None, "sine ")
+            traces += tr
+        return ExperimentResult("sine", self._summary("sine", out), traces)
+
+    def robustness(self, factor: float = ROBUST_PAYLOAD_FACTOR) -> ExperimentResult:
+        """Sines at 100 % and ``factor`` of the nominal payload (the controller keeps the nominal
+        model), and the steps at ``factor`` for the steady-state error."""
+        heavy = dataclasses.replace(self.config, sim=dataclasses.replace(self.config.sim, payload_mass_factor=factor))
+        out, traces = {}, []
+        for v in self.variants:
+            nominal, tr_n = self._sines(v, None, "sine 100% ")
+            loaded, tr_h = self._sines(v, heavy, f"sine {factor:.0%} ")
+            steps, tr_s = self._steps(v, heavy, f"step {factor:.0%} ")
+            traces += tr_n + tr_h + tr_s
+            ddb = {k: _diff(loaded["tracking"]["amplitude_db"][k], nominal["tracking"]["amplitude_db"][k])
+                   for k in mt.axis_keys()}
+            dph = {k: _diff(loaded["tracking"]["phase_rad"][k], nominal["tracking"]["phase_rad"][k])
+                   for k in mt.axis_keys()}
+            out[v] = {"steady_state_error": steps["steady_state_error"], "tracking": nominal["tracking"],
+                      "robustness": {"payload_factor": factor, "tracking_loaded": loaded["tracking"],
+                                     "amplitude_change_db": ddb, "phase_change_rad": dph},
+                      "faults": nominal["faults"] + loaded["faults"] + steps["faults"]}
+        summary = self._summary("robustness", out)
+        summary["notes"].append(f"steady_state_error: the steps at {factor:.0%} payload; tracking: the sines at "
+                                f"100 %; robustness: the sines at {factor:.0%} and the change against 100 %")
+        return ExperimentResult("robustness", summary, traces)
+
+    def trajectory(self, traj: Trajectory, source: str) -> ExperimentResult:
+        out, traces = {}, []
+        for v in self.variants:
+            tr = self._run(traj, v, f"trajectory {Path(source).name}")
+            traces.append(tr)
+            r, m = mt.tracking(tr.times_s, tr.error, 0.0, tr.times_s[-1] + 1.0)
+            out[v] = {"steady_state_error": None, "tracking": {"rms": mt.keyed(r), "max": mt.keyed(m)},
+                      "faults": list(tr.faults)}
+        summary = self._summary("trajectory", out)
+        summary["source"] = str(source)
+        return ExperimentResult("trajectory", summary, traces)
+
+
+def _diff(a: float | None, b: float | None) -> float | None:
+    return None if a is None or b is None else a - b
