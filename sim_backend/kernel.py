@@ -11,7 +11,7 @@ State vector ``y`` (N_STATE,):
 30     ∫ Σ p_L·q_L dt          hydraulic energy delivered by the valves, J
 31     ∫ Σ f_friction·l̇ dt     friction dissipation, J
 32     ∫ Σ (C_te·p_L² + p_L·q_ext/2) dt   leakage dissipation, J
-33     ∫ Σ f_end_stop·l̇ dt     work of the end stops on the legs, J
+33     ∫ (Σ f_end_stop·l̇ + τ_rot·ω) dt   work of the end stops and the rotation stop, J
 ====== ===================================================================
 
 ``hp`` (6, N_HP): per-leg hydraulic parameters (columns H_*); ``gp`` (N_GP,): global ones (G_*).
@@ -21,6 +21,10 @@ Integration: classical RK4 at a fixed sub-step h = dt / ceil(dt / substep_s), wi
 command held over the whole step (zero-order hold). The stiffest dynamics at the defaults are
 the spool (|λ| = 2π·120 Hz ≈ 750 s⁻¹), the end-stop cushion (≈ 300 s⁻¹) and the friction slope
 near v = 0 (≈ 10³ s⁻¹); with h = 0.25 ms, |λ|·h ≤ 0.3, far inside RK4's stability limit (2.78).
+Beyond ``sim.rotation_stop_rad`` of rotation from pose 0 (the angle of the axis-angle form of R,
+so tilt and yaw alike), a cushioned moment about the rotation axis stands in for the joints'
+angle limits, so that a runaway cannot turn the platform through a singularity while every leg
+is still inside its stroke (this geometry admits tilts of ~70° within the stroke).
 After each sub-step the spool is clamped to its stops (±1, outward velocity removed) and a stuck
 spool is held where it stuck.
 """
@@ -32,7 +36,7 @@ import math
 import numpy as np
 from numba import njit
 
-from rtctl.model.kernels import dynamics_into, euler_rates_into, ik_into, jacobian_into, solve_into
+from rtctl.model.kernels import dynamics_into, euler_rates_into, ik_into, jacobian_into, rotation_into, solve_into
 
 from .hydraulics import end_stop_force, friction_force, spool_acceleration, valve_flow
 from .sensors import dac_quantise_ma
@@ -71,7 +75,10 @@ N_HP = 19
 G_PS = 0            # supply pressure, Pa (a supply-loss fault lowers it)
 G_PR = 1            # return pressure, Pa
 G_DAC_BITS = 2
-N_GP = 3
+G_ROT = 3           # rotation stop: rotation angle from pose 0 where it starts, rad
+G_KROT = 4          # its stiffness, N·m/rad
+G_CROT = 5          # its damping, N·m·s/rad
+N_GP = 6
 
 # scratch layout (one flat array, see new_scratch)
 _W_MODEL = 0        # 0:192 model kernels' work
@@ -86,7 +93,8 @@ _W_M = 234          # 234:270 M*
 _W_J = 270          # 270:306 J
 _W_UNITS = 306      # 306:324
 _W_RA = 324         # 324:342
-_W_K = 342          # 4 RK4 slopes, 4·N_STATE
+_W_R = 342          # 342:351 rotation matrix
+_W_K = 351          # 4 RK4 slopes, 4·N_STATE
 _W_Y = _W_K + 4 * N_STATE
 SCRATCH_SIZE = _W_Y + N_STATE
 
@@ -153,6 +161,7 @@ def rhs_into(y, u, hp, gp, dyn, A, B, w, dy):
         for i in range(6):
             s += J[i, j] * force[i]
         rhs[j] = s
+    p_stop += _rotation_stop_into(pose, vel, gp, w, rhs)
     if not solve_into(M, rhs, acc, w[_W_MODEL:_W_MODEL + 192]):
         for j in range(6):
             acc[j] = np.nan  # a singular mass matrix: let the caller see it, never hide it
@@ -165,6 +174,43 @@ def rhs_into(y, u, hp, gp, dyn, A, B, w, dy):
     dy[E_FRICTION] = p_fric
     dy[E_LEAK] = p_leak
     dy[E_STOP] = p_stop
+
+
+@njit(cache=True)
+def rotation_stop(pose, gp, R):
+    """(rotation angle of the platform from pose 0 in rad, penetration beyond the rotation stop in
+    rad, unit rotation axis (3-tuple, base frame)). R: (3, 3) scratch."""
+    rotation_into(pose, R)
+    c = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)
+    c = 1.0 if c > 1.0 else (-1.0 if c < -1.0 else c)
+    angle = math.acos(c)
+    ux, uy, uz = R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]
+    s = math.sqrt(ux * ux + uy * uy + uz * uz)
+    if s > 1e-12:
+        ux /= s
+        uy /= s
+        uz /= s
+    else:
+        ux, uy, uz = 0.0, 0.0, 1.0
+    pen = angle - gp[G_ROT]
+    return angle, pen if pen > 0.0 else 0.0, (ux, uy, uz)
+
+
+@njit(cache=True)
+def _rotation_stop_into(pose, vel, gp, w, rhs):
+    """Add the cushioned rotation stop's moment to rhs[3:6]; returns its power τ·ω (W)."""
+    R = w[_W_R:_W_R + 9].reshape((3, 3))
+    _, pen, u = rotation_stop(pose, gp, R)
+    if pen <= 0.0:
+        return 0.0
+    wu = vel[3] * u[0] + vel[4] * u[1] + vel[5] * u[2]   # d(angle)/dt = ω·u
+    mag = gp[G_KROT] * pen + gp[G_CROT] * wu
+    if mag <= 0.0:
+        return 0.0  # a cushion pushes back, never pulls
+    rhs[3] -= mag * u[0]
+    rhs[4] -= mag * u[1]
+    rhs[5] -= mag * u[2]
+    return -mag * wu
 
 
 @njit(cache=True)

@@ -63,9 +63,9 @@ class EnergyBook:
     hydraulic_in_j: float            # ∫ Σ p_L·q_L dt
     friction_j: float                # ∫ Σ f_friction·l̇ dt (≥ 0)
     leakage_j: float                 # ∫ Σ (C_te·p_L² + p_L·q_ext/2) dt
-    end_stop_work_j: float           # ∫ Σ f_end_stop·l̇ dt (work of the cushions on the legs)
+    end_stop_work_j: float           # ∫ (Σ f_end_stop·l̇ + τ_rot·ω) dt (work of the cushions)
     oil_j: float                     # Σ V_t/(8E)·p_L², now
-    end_stop_spring_j: float         # Σ ½·k·(penetration)², now
+    end_stop_spring_j: float         # Σ ½·k·(penetration)² of end stops and rotation stop, now
     kinetic_j: float                 # 13 bodies, now
     potential_j: float               # 13 bodies, now
 
@@ -130,6 +130,9 @@ class HydraulicPlant:
         self._gp[kn.G_PS] = hyd.supply_pressure_pa
         self._gp[kn.G_PR] = hyd.return_pressure_pa
         self._gp[kn.G_DAC_BITS] = sen.dac_bits
+        self._gp[kn.G_ROT] = sim.rotation_stop_rad
+        self._gp[kn.G_KROT] = sim.rotation_stop_stiffness_nm_per_rad
+        self._gp[kn.G_CROT] = sim.rotation_stop_damping_nms_per_rad
 
         self._true_payload = (sim.payload_mass_factor, tuple(sim.payload_com_offset_m))
         self._set_payload(*self._true_payload)
@@ -267,6 +270,8 @@ class HydraulicPlant:
         l = self._kin[0]
         pen = np.maximum(l - self._hp[:, kn.H_LMAX], 0.0) + np.maximum(self._hp[:, kn.H_LMIN] - l, 0.0)
         spring = float(np.sum(0.5 * self._hp[:, kn.H_KSTOP] * pen**2))
+        _, rot_pen, _ = kn.rotation_stop(np.ascontiguousarray(pose), self._gp, np.zeros((3, 3)))
+        spring += 0.5 * self._gp[kn.G_KROT] * rot_pen**2
         kin, pot = mk.energies(self._dyn, self._A, self._B, np.ascontiguousarray(pose), np.ascontiguousarray(vel))
         return oil, spring, float(kin), float(pot)
 

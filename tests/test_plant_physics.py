@@ -160,3 +160,35 @@ def test_halving_the_substep_changes_a_step_response_by_under_one_percent() -> N
     travel = np.max(np.abs(base - base[0]), axis=0)
     assert np.min(travel) > 0.005
     assert np.max(np.abs(fine - base) / travel) < 0.01
+
+
+def test_runaway_ends_on_the_cushions_with_the_energy_accounted() -> None:
+    # full currents, even legs out and odd legs in (a yaw runaway), then reversed, then random:
+    # legs and the platform's rotation end on their cushioned stops, the state stays finite and
+    # the power balance still closes
+    cfg = config.load()
+    plant = HydraulicPlant(cfg, seed=6)
+    e0 = plant.initial_energy
+    rng = np.random.default_rng(0)
+    g, rated = cfg.geometry, cfg.valve.rated_current_ma
+    worst_angle, lmin, lmax = 0.0, np.inf, -np.inf
+    twist = rated * np.array([1.0, -1.0, 1.0, -1.0, 1.0, -1.0])
+    for k in range(3000):
+        if k < 1500:
+            cmd = twist if k < 1000 else -twist
+        elif k % 150 == 0:
+            cmd = rng.choice([-rated, rated], 6)
+        plant.step(cmd, DT)
+        if k % 10 == 0:
+            tr = plant.truth
+            R = plant.platform.rotation(tr.pose)
+            worst_angle = max(worst_angle, math.acos(np.clip((np.trace(R) - 1) / 2, -1, 1)))
+            lmin, lmax = min(lmin, tr.lengths_m.min()), max(lmax, tr.lengths_m.max())
+    tr = plant.truth
+    assert np.all(np.isfinite(tr.pose)) and np.all(np.isfinite(tr.load_pressures_pa))
+    assert g.length_min_m - 0.01 < lmin and lmax < g.length_max_m + 0.01
+    assert cfg.sim.rotation_stop_rad < worst_angle < cfg.sim.rotation_stop_rad + 0.1
+    e = plant.energy()
+    stored = sum(getattr(e, f) - getattr(e0, f) for f in ("kinetic_j", "potential_j", "oil_j"))
+    out = stored + e.friction_j + e.leakage_j - e.end_stop_work_j
+    assert abs(e.hydraulic_in_j - out) < 0.02 * (abs(e.hydraulic_in_j) + e.friction_j)
