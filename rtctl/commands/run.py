@@ -30,6 +30,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--trajectory", help="CSV reference to play while engaged (t, surge, sway, heave, roll, "
                    "pitch, yaw; s, m, deg) instead of the built-in sequence")
     p.add_argument("--calibration", help="valve null calibration file (overrides control.calibration_file)")
+    p.add_argument("--allow-uncalibrated", action="store_true",
+                   help="engage a non-simulated backend without a valve null calibration (valves at 0 mA null)")
     p.add_argument("--seed", type=int, default=0, help="seed of the simulated plant (default 0)")
     p.add_argument("--out", default="rtctl-run", help="folder for the recording, summary.json and plots")
     p.add_argument("--no-plots", action="store_true", help="do not write PNG figures")
@@ -60,10 +62,11 @@ def make_driver(cfg: Any, *, seed: int = 0, realtime: bool = True) -> tuple[Any,
     raise UsageError(f"driver.backend {backend!r} is not supported by rtctl run")
 
 
-def _valve_null(cfg: Any, plant: Any, path: str | None) -> tuple[np.ndarray | None, str]:
+def _valve_null(cfg: Any, plant: Any, path: str | None,
+                allow_uncalibrated: bool = False) -> tuple[np.ndarray | None, str]:
     from rtctl.calibration import calibration_for_run
 
-    cal = calibration_for_run(cfg, simulated=plant is not None, path=path)
+    cal = calibration_for_run(cfg, simulated=plant is not None, allow_uncalibrated=allow_uncalibrated, path=path)
     if cal is not None:
         return cal.valve_null_ma, f"calibration file ({cal.method}, {cal.created_utc:%Y-%m-%d})"
     if plant is not None:
@@ -74,7 +77,7 @@ def _valve_null(cfg: Any, plant: Any, path: str | None) -> tuple[np.ndarray | No
 
 def build_executive(cfg: Any, *, seed: int = 0, realtime: bool = True, trajectory: str | None = None,
                     calibration: str | None = None, blackbox_dir: str | None = None, log_stream: Any = None,
-                    script: bool = True) -> tuple[Any, Any, str]:
+                    script: bool = True, allow_uncalibrated: bool = False) -> tuple[Any, Any, str]:
     """(executive, plant or None, calibration note), with the script and setpoint source set."""
     from rtctl.control import make_controller
     from rtctl.executive.loop import Executive
@@ -83,7 +86,7 @@ def build_executive(cfg: Any, *, seed: int = 0, realtime: bool = True, trajector
 
     platform = Platform(cfg)
     driver, plant = make_driver(cfg, seed=seed, realtime=realtime)
-    null, note = _valve_null(cfg, plant, calibration)
+    null, note = _valve_null(cfg, plant, calibration, allow_uncalibrated)
     controller = make_controller(cfg, platform=platform, valve_null_ma=null)
     try:
         source = csv_source(trajectory, cfg, platform) if trajectory else \
@@ -105,7 +108,7 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     ex, plant, note = build_executive(cfg, seed=args.seed, trajectory=args.trajectory,
                                       calibration=args.calibration, blackbox_dir=str(out / "blackbox"),
-                                      log_stream=sys.stdout)
+                                      log_stream=sys.stdout, allow_uncalibrated=args.allow_uncalibrated)
     ex.start()
     rec = ex.writer.start_recording(out / "run")
     parked_for_duration = threading.Event()

@@ -1,0 +1,53 @@
+"""``rtctl run`` refuses to engage a non-simulated backend without a valid calibration (issue 8, item 2)."""
+
+from __future__ import annotations
+
+import datetime as dt
+
+import numpy as np
+import pytest
+
+from rtctl import cli
+from rtctl.calibration import Calibration, save_calibration
+
+
+def _cal(tmp_path, **kw):
+    base = dict(rig_id="paper-rig", created_utc=dt.datetime.now(dt.timezone.utc), valve_null_ma=np.zeros(6),
+                valve_null_uncertainty_ma=np.full(6, 0.002), method="test", backend="sim")
+    base.update(kw)
+    return save_calibration(Calibration(**base), tmp_path / "cal.yaml")
+
+
+@pytest.fixture
+def can_rig(tmp_path):
+    f = tmp_path / "rig.yaml"
+    f.write_text("driver:\n  backend: can\n")
+    return f
+
+
+def test_run_refuses_can_backend_without_calibration(can_rig, tmp_path, capsys) -> None:
+    rc = cli.main(["run", "--config", str(can_rig), "--duration", "0.1", "--out", str(tmp_path / "o"), "--no-plots"])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "refusing to engage a non-simulated backend" in err and "--allow-uncalibrated" in err
+    assert "Traceback" not in err
+
+
+@pytest.mark.parametrize("kw, words", [
+    ({"rig_id": "other-rig"}, "rig_id"),
+    ({"created_utc": dt.datetime(2020, 1, 1, tzinfo=dt.timezone.utc)}, "older than the allowed"),
+])
+def test_run_refuses_an_invalid_calibration_even_when_allowed(can_rig, tmp_path, capsys, kw, words) -> None:
+    cal = _cal(tmp_path, **kw)
+    rc = cli.main(["run", "--config", str(can_rig), "--calibration", str(cal), "--allow-uncalibrated",
+                   "--duration", "0.1", "--out", str(tmp_path / "o"), "--no-plots"])
+    assert rc == 2
+    assert words in capsys.readouterr().err
+
+
+def test_run_refuses_a_malformed_calibration_on_the_simulator_too(tmp_path, capsys) -> None:
+    bad = tmp_path / "cal.yaml"
+    bad.write_text("schema_version: 1\nkind: rtctl-valve-null-calibration\n")
+    rc = cli.main(["run", "--calibration", str(bad), "--duration", "0.1", "--out", str(tmp_path / "o"), "--no-plots"])
+    assert rc == 2
+    assert "missing field" in capsys.readouterr().err
