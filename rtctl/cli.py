@@ -22,6 +22,7 @@ COMMAND_MODULES = [
     "rtctl.commands.host_send",
     "rtctl.commands.calibrate",
     "rtctl.commands.run",
+    "rtctl.commands.sim",
 ]
 
 
