@@ -36,7 +36,7 @@ import math
 import numpy as np
 from numba import njit
 
-from rtctl.model.kernels import dynamics_into, euler_rates_into, ik_into, jacobian_into, rotation_into, solve_into
+from rtctl.model.kernels import dynamics_into, euler_rates_into, ik_into, jacobian_into, rotation_into
 
 from .hydraulics import end_stop_force, friction_force, spool_acceleration, valve_flow
 from .sensors import dac_quantise_ma
@@ -81,7 +81,7 @@ G_CROT = 5          # its damping, N·m·s/rad
 N_GP = 6
 
 # scratch layout (one flat array, see new_scratch)
-_W_MODEL = 0        # 0:192 model kernels' work
+_W_MODEL = 0        # 0:192 reserved for the model kernels' work
 _W_U = 192          # 192:198 normalised valve command
 _W_LEN = 198        # leg lengths
 _W_LDOT = 204       # leg velocities
@@ -94,7 +94,8 @@ _W_J = 270          # 270:306 J
 _W_UNITS = 306      # 306:324
 _W_RA = 324         # 324:342
 _W_R = 342          # 342:351 rotation matrix
-_W_K = 351          # 4 RK4 slopes, 4·N_STATE
+_W_L = 351          # 351:387 Cholesky factor of M*
+_W_K = 387          # 4 RK4 slopes, 4·N_STATE
 _W_Y = _W_K + 4 * N_STATE
 SCRATCH_SIZE = _W_Y + N_STATE
 
@@ -162,9 +163,9 @@ def rhs_into(y, u, hp, gp, dyn, A, B, w, dy):
             s += J[i, j] * force[i]
         rhs[j] = s
     p_stop += _rotation_stop_into(pose, vel, gp, w, rhs)
-    if not solve_into(M, rhs, acc, w[_W_MODEL:_W_MODEL + 192]):
+    if not _spd_solve(M, rhs, acc, w[_W_L:_W_L + 36].reshape((6, 6))):
         for j in range(6):
-            acc[j] = np.nan  # a singular mass matrix: let the caller see it, never hide it
+            acc[j] = np.nan  # not positive definite: let the caller see it, never hide it
     for j in range(3):
         dy[S_POSE + j] = vel[j]
     euler_rates_into(pose, vel[3:6], dy[S_POSE + 3:S_POSE + 6])
@@ -174,6 +175,38 @@ def rhs_into(y, u, hp, gp, dyn, A, B, w, dy):
     dy[E_FRICTION] = p_fric
     dy[E_LEAK] = p_leak
     dy[E_STOP] = p_stop
+
+
+@njit(cache=True)
+def _spd_solve(M, b, x, L):
+    """x = M⁻¹·b for a symmetric positive definite 6×6 M by Cholesky (L: scratch). M* is SPD, and
+    this is about twice as fast as the general pivoting LU of the model kernels; False when M is
+    not positive definite."""
+    for j in range(6):
+        s = M[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not s > 0.0:
+            return False
+        d = math.sqrt(s)
+        L[j, j] = d
+        inv = 1.0 / d
+        for i in range(j + 1, 6):
+            t = M[i, j]
+            for k in range(j):
+                t -= L[i, k] * L[j, k]
+            L[i, j] = t * inv
+    for i in range(6):
+        t = b[i]
+        for k in range(i):
+            t -= L[i, k] * x[k]
+        x[i] = t / L[i, i]
+    for i in range(5, -1, -1):
+        t = x[i]
+        for k in range(i + 1, 6):
+            t -= L[k, i] * x[k]
+        x[i] = t / L[i, i]
+    return True
 
 
 @njit(cache=True)
