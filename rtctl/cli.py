@@ -18,6 +18,8 @@ from rtctl.config import ConfigError
 # Order is the order of `rtctl --help`.
 COMMAND_MODULES = [
     "rtctl.commands.check_config",
+    "rtctl.commands.demo",
+    "rtctl.commands.model",
     "rtctl.commands.control",
     "rtctl.commands.host_send",
     "rtctl.commands.calibrate",
