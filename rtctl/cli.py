@@ -24,6 +24,7 @@ COMMAND_MODULES = [
     "rtctl.commands.host_send",
     "rtctl.commands.calibrate",
     "rtctl.commands.run",
+    "rtctl.commands.serve",
     "rtctl.commands.sim",
 ]
 

@@ -76,3 +76,14 @@ def test_demo_reports_the_rig(capsys) -> None:
     report = _json(capsys, ["demo", "--json"])
     assert report["neutral_lengths_m"] == pytest.approx([1.83] * 6)
     assert 5.3e3 < report["poses"][0]["forces_n"][0] < 5.7e3
+
+
+def test_bench_model_runs_and_fk_converges_in_two_iterations(capsys) -> None:
+    """Not a timing test: the benchmark's own trajectory is solved, warm FK in ≤ 2 iterations."""
+    report = _json(capsys, ["bench", "model", "--seconds", "0.05", "--repeats", "1", "--json"])
+    rows = {r["name"]: r for r in report["rows"]}
+    assert {"ik", "jacobian", "gravity_forces", "fk_warm", "fk_cold", "dynamics"} <= rows.keys()
+    assert rows["fk_warm"]["failures"] == 0 and rows["fk_warm"]["iterations_max"] <= 2
+    assert rows["fk_cold"]["failures"] == 0 and rows["fk_cold"]["residual_max_m"] <= 1e-10
+    assert all(r["median_us"] > 0 and r["calls"] == 50 for r in rows.values())
+    assert main(["bench", "model", "--seconds", "0"]) == 2

@@ -9,6 +9,7 @@ import argparse
 import importlib
 
 BENCH_MODULES = [
+    "rtctl.commands.bench_model",
     "rtctl.commands.bench_loop",
     "rtctl.commands.bench_plant",
 ]
