@@ -270,3 +270,40 @@ def test_record_handler_answers_on_the_service_thread(tmp_path) -> None:
         server.stop()
         bridge.close()
     assert calls == [("start", "/data/r1"), ("stop", None), ("start", "/nope")]
+
+
+def test_status_with_computed_mappings_and_numpy_values(tmp_path) -> None:
+    import collections.abc
+    import threading
+
+    import numpy as np
+
+    from rtctl.service.bridge import StatusSnapshot
+
+    class LazyTiming(collections.abc.Mapping):  # like the executive's: computed when read, holds a lock
+        lock = threading.Lock()
+
+        def __getitem__(self, k):
+            return {"p50": np.float64(2.5), "max": np.int64(7)} if k == "lateness_us" else 3
+
+        def __iter__(self):
+            return iter(["lateness_us", "overruns"])
+
+        def __len__(self):
+            return 2
+
+    cfg = _cfg(tmp_path)
+    bridge = ServiceBridge()
+    bridge.publish_status(StatusSnapshot(state="IDLE", timing=LazyTiming(), pose=tuple(np.zeros(6))))
+    server = ControlServer(cfg, bridge)
+    server.start()
+    try:
+        a = request(cfg.socket_path, {"cmd": "status"})
+        assert a["ok"] and a["status"]["timing"] == {"lateness_us": {"p50": 2.5, "max": 7}, "overruns": 3}
+        bridge.publish_status(StatusSnapshot(state="IDLE", pose=(float("nan"),) * 6))
+        a = request(cfg.socket_path, {"cmd": "status"})
+        assert not a["ok"] and "non-finite" in a["error"]
+        assert request(cfg.socket_path, {"cmd": "engage"})["cmd"] == "engage"  # the server thread lives on
+    finally:
+        server.stop()
+        bridge.close()

@@ -107,7 +107,8 @@ def format_status(answer: dict[str, Any]) -> str:
     health = st.get("health") or {}
     if health:
         lines.append("health       " + "  ".join(f"{k} {v}" for k, v in health.items()))
-    lines.append(f"calibration  {st.get('calibration') or 'none'}")
+    cal = st.get("calibration") or (answer.get("service") or {}).get("daemon", {}).get("calibration")
+    lines.append(f"calibration  {cal or 'none'}")
     lines.append(f"recording    {st.get('recording') or 'off'}")
     for w in st.get("warnings") or []:
         lines.append(f"warning      {w}")

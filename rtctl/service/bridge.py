@@ -27,7 +27,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable, Mapping
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 __all__ = ["COMMANDS", "Command", "ServiceBridge", "StatusSnapshot", "QueueFull"]
@@ -103,11 +103,18 @@ class StatusSnapshot:
     setpoint_source: str = ""
 
     def to_dict(self) -> dict[str, Any]:
-        d = asdict(self)
-        d["faults"] = list(self.faults)
-        d["pose"] = list(self.pose)
-        d["warnings"] = list(self.warnings)
-        return d
+        """Plain JSON-ready values; mappings (which may compute on read) are copied here, off the loop."""
+        return {f.name: _plain(getattr(self, f.name)) for f in fields(self)}
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, Mapping):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if hasattr(value, "item") and callable(value.item):  # numpy scalars
+        return value.item()
+    return value
 
 
 class ServiceBridge:

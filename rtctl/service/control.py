@@ -127,7 +127,7 @@ class ControlServer:
         self.path = cfg.socket_path
         self.counters = {"clients": 0, "clients_refused": 0, "requests": 0, "bad_requests": 0,
                          "oversize_lines": 0, "idle_timeouts": 0, "stalled_clients": 0, "loop_timeouts": 0,
-                         "busy": 0}
+                         "busy": 0, "internal_errors": 0}
         self._clients: dict[int, _Client] = {}
         self._listener: socket.socket | None = None
         self._sel: selectors.BaseSelector | None = None
@@ -284,7 +284,11 @@ class ControlServer:
                 self._flush(c)
                 return
             if line.strip():
-                self._request(c, line)
+                try:
+                    self._request(c, line)
+                except Exception as exc:  # a bug in one answer must not end the server thread
+                    self.counters["internal_errors"] += 1
+                    self._send(c, {"ok": False, "error": f"internal error: {type(exc).__name__}: {exc}"})
 
     # ---- requests ---------------------------------------------------------------------------------
     def _request(self, c: _Client, line: bytes) -> None:

@@ -26,11 +26,12 @@ from .control import ControlServer
 from .hoststream import HostPoseSource, HostStreamReceiver
 from .sdnotify import Notifier, WatchdogPinger, watchdog_interval_s
 
-__all__ = ["Daemon", "Loop", "EXIT_OK", "EXIT_ABORTED", "EXIT_START_FAILED", "status_line"]
+__all__ = ["Daemon", "Loop", "EXIT_OK", "EXIT_ABORTED", "EXIT_START_FAILED", "EXIT_LOOP_DIED", "status_line"]
 
 EXIT_OK = 0
 EXIT_ABORTED = 3        # second signal or park timeout: fault settle, then exit
-EXIT_START_FAILED = 1   # the loop never ran, or died
+EXIT_START_FAILED = 1   # the loop never ran
+EXIT_LOOP_DIED = 1      # the loop thread ended on its own (systemd restarts the service)
 
 
 class Loop(Protocol):
@@ -38,6 +39,7 @@ class Loop(Protocol):
 
     def start(self) -> None: ...       # run the loop on its own thread; it polls the bridge each cycle
     def stop(self) -> None: ...        # stop the loop thread and release the driver (platform is down)
+    # optional: ``alive() -> bool``; a loop thread that died ends the daemon with EXIT_LOOP_DIED
 
 
 def status_line(snap: StatusSnapshot | None) -> str:
@@ -68,7 +70,9 @@ class Daemon:
                  host_source: HostPoseSource | None = None, environ: Mapping[str, str] | None = None,
                  reopen_hooks: list[Callable[[], None]] | None = None,
                  log: Callable[[str, dict[str, Any]], None] | None = None,
-                 start_timeout_s: float = 30.0) -> None:
+                 start_timeout_s: float = 30.0,
+                 record: Callable[[str, str | None], tuple[bool, str]] | None = None,
+                 calibration: str = "", down: Callable[[], bool] | None = None) -> None:
         self.cfg = cfg
         self.bridge = bridge
         self.loop = loop
@@ -83,7 +87,11 @@ class Daemon:
             if self.host_source is None:
                 self.host_source = HostPoseSource(cfg.host.interpolation_delay_s)
             self.receiver = HostStreamReceiver(cfg.host, bridge, self.host_source)
-        self.server = ControlServer(cfg, bridge, extra_status=self._extra_status)
+        self.calibration = calibration
+        # "the platform is down": parked, or faulted with its settle finished. Default: from the
+        # snapshot (IDLE / POWER_UP, or FAULT and settled); the executive can tell it better.
+        self.is_down = down or (lambda: _down(self.bridge.snapshot()))
+        self.server = ControlServer(cfg, bridge, extra_status=self._extra_status, record=record)
         self.pinger: WatchdogPinger | None = None
         self._signals = 0
         self._hup = 0
@@ -93,6 +101,8 @@ class Daemon:
     def _extra_status(self) -> dict[str, Any]:
         out: dict[str, Any] = {"daemon": {"signals": self._signals, "reopened": self.reopened,
                                           "notify_errors": self.notifier.errors}}
+        if self.calibration:
+            out["daemon"]["calibration"] = self.calibration
         if self.receiver is not None:
             out["host_stream"] = dict(self.receiver.counters)
         if self.pinger is not None:
@@ -153,10 +163,15 @@ class Daemon:
 
     def _serve(self) -> int:
         last_status = ""
+        alive = getattr(self.loop, "alive", None)
         while self._signals == 0:
             self._wake.wait(self.cfg.status_period_s)
             self._wake.clear()
             self._handle_hup()
+            if alive is not None and not alive():
+                self.log("loop_died", {"state": getattr(self.bridge.snapshot(), "state", "?")})
+                self.notifier.status("the control loop stopped")
+                return EXIT_LOOP_DIED
             if self.pinger is None:  # the pinger sends STATUS= itself
                 text = status_line(self.bridge.snapshot())
                 if text != last_status:
@@ -177,10 +192,10 @@ class Daemon:
     def _shutdown(self) -> int:
         self.log("stop_requested", {"signal_count": self._signals})
         self.notifier.status("parking for shutdown")
-        if not _down(self.bridge.snapshot()):
+        if not self.is_down():
             self._submit("park", "shutdown requested (SIGTERM/SIGINT)")
         deadline = time.monotonic() + self.cfg.shutdown_timeout_s
-        if self._wait(lambda: _down(self.bridge.snapshot()) or self._signals > 1, deadline - time.monotonic()) \
+        if self._wait(lambda: self.is_down() or self._signals > 1, deadline - time.monotonic()) \
                 and self._signals <= 1:
             self.log("parked", {"state": self.bridge.snapshot().state})
             return EXIT_OK
@@ -188,7 +203,7 @@ class Daemon:
         self.log("shutdown_abort", {"reason": why})
         self.notifier.status(f"shutdown abort: {why}; fault settle")
         self._submit("fault", f"shutdown abort: {why}")
-        self._wait(lambda: (s := self.bridge.snapshot()) is not None and s.state == "FAULT" and s.settled,
+        self._wait(lambda: (s := self.bridge.snapshot()) is not None and s.state == "FAULT" and self.is_down(),
                    self.cfg.shutdown_timeout_s)
         return EXIT_ABORTED
 

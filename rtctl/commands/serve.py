@@ -1,0 +1,142 @@
+"""``rtctl serve [--config FILE]``: the daemon (what deploy/rtctl.service runs).
+
+The executive of ``rtctl run`` without its script: it waits in IDLE for ``engage`` / ``park`` /
+``reset`` / ``estop`` / ``record`` on the control socket or ENGAGE / PARK / NEW_POSE on the host UDP
+stream, tracks the host's poses while engaged (or holds neutral without a host stream), and parks on
+SIGTERM. With no config it serves the embedded simulated rig in real time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from rtctl import config as rconfig
+
+EXIT_SOCKET_FAILED = 1
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("serve", help="run as a daemon: control loop, control socket, host UDP stream, sd_notify",
+                       description=__doc__.split("\n\n")[0] if __doc__ else None)
+    p.add_argument("--config", help="rig config YAML (merged over the built-in default); default: simulated rig")
+    p.add_argument("--calibration", help="valve null calibration file (overrides control.calibration_file)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the simulated plant (default 0)")
+    p.add_argument("--socket", metavar="PATH", help="control socket path (overrides service.socket_path)")
+    p.add_argument("--host-port", type=int, metavar="PORT", help="host UDP port (overrides service.host.port and "
+                   "enables the host stream)")
+    p.set_defaults(func=run)
+
+
+class ExecutiveLoop:
+    """Runs an :class:`~rtctl.executive.loop.Executive` on its own thread (the daemon's ``Loop``)."""
+
+    def __init__(self, ex: Any) -> None:
+        self.ex = ex
+        self.error: BaseException | None = None
+        self._thread: threading.Thread | None = None
+
+    def _run(self) -> None:
+        try:
+            self.ex.run()
+        except BaseException as exc:  # noqa: BLE001 - reported by the daemon, never a silent death
+            self.error = exc
+            print(f"rtctl serve: the control loop stopped: {type(exc).__name__}: {exc}", file=sys.stderr)
+
+    def start(self) -> None:
+        self.ex.start()  # driver up and kernels compiled before the thread: errors surface here
+        self._thread = threading.Thread(target=self._run, name="rtctl-loop", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self.ex.stop()
+        if self._thread is not None:
+            self._thread.join(timeout=10.0)
+        self.ex.shutdown()
+
+    def alive(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+
+class Recorder:
+    """``record start|stop`` and SIGHUP on the telemetry writer, from service threads."""
+
+    def __init__(self, writer: Any, directory: Path) -> None:
+        self.writer = writer
+        self.directory = directory
+        self._lock = threading.Lock()
+        self._rotations = 0
+
+    def __call__(self, action: str, path: str | None) -> tuple[bool, str]:
+        with self._lock:
+            current = self.writer.recording
+            if action == "start":
+                if current is not None:
+                    return False, f"already recording to {current}; record stop first"
+                target = Path(path) if path else self.directory / time.strftime("record-%Y%m%dT%H%M%SZ", time.gmtime())
+                p = self.writer.start_recording(target)
+                return True, f"recording to {p}"
+            if current is None:
+                return False, "not recording"
+            p = self.writer.stop_recording()
+            return True, f"recorded to {p}"
+
+    def reopen(self) -> None:
+        """SIGHUP: continue a running recording in a new file (after logrotate moved the old one)."""
+        with self._lock:
+            current = self.writer.recording
+            if current is None:
+                return
+            self.writer.stop_recording()
+            self._rotations += 1
+            self.writer.start_recording(current.with_name(f"{current.stem}-{self._rotations}"))
+
+
+def run(args: argparse.Namespace) -> int:
+    from rtctl.cli import UsageError
+    from rtctl.commands.run import build_executive
+    from rtctl.service.bridge import ServiceBridge
+    from rtctl.service.control import ControlSocketError
+    from rtctl.service.daemon import Daemon
+    from rtctl.service.hoststream import HostPoseSource, HostSetpointSource
+
+    cfg = rconfig.load(args.config)
+    svc = cfg.service
+    if args.socket:
+        svc = dataclasses.replace(svc, socket_path=args.socket)
+    if args.host_port is not None:
+        if not 0 < args.host_port < 65536:
+            raise UsageError(f"--host-port must be in [1, 65535], got {args.host_port}")
+        svc = dataclasses.replace(svc, host=dataclasses.replace(svc.host, port=args.host_port, enabled=True))
+    svc.validate("service")  # --socket is checked like service.socket_path
+    ex, plant, note = build_executive(cfg, seed=args.seed, calibration=args.calibration, log_stream=sys.stdout,
+                                      script=False)
+    bridge = ServiceBridge()
+    host = HostPoseSource(svc.host.interpolation_delay_s) if svc.host.enabled else None
+    ex.source = HostSetpointSource(host) if host is not None else None
+    ex.bridge = bridge
+    recorder = Recorder(ex.writer, Path(cfg.telemetry.blackbox_dir).parent / "recordings")
+
+    from rtctl.executive.states import State
+
+    def down() -> bool:  # parked, or faulted with the settle over (valves disabled)
+        st = ex.state
+        return st in (State.IDLE, State.POWER_UP) or (st is State.FAULT and not ex.driver.valves_enabled)
+
+    def log(event: str, fields: dict[str, Any]) -> None:
+        ex.writer.log.info(event, **fields)
+
+    daemon = Daemon(svc, bridge, ExecutiveLoop(ex), host_source=host, reopen_hooks=[recorder.reopen], log=log,
+                    record=recorder, calibration=note, down=down)
+    try:
+        return daemon.run()
+    except (ControlSocketError, OSError) as exc:
+        print(f"rtctl serve: {exc}", file=sys.stderr)
+        return EXIT_SOCKET_FAILED
+    finally:
+        bridge.close()
