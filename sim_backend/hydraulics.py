@@ -15,6 +15,9 @@ drop ``LAMINAR_DROP_PA`` it is replaced by the straight line through the origin 
 there (the orifice turns laminar at tiny drops), so the flow-pressure gain stays finite. At
 x_v = 0 the sign switches, but q = 0 on both sides, so q is continuous there too.
 
+The valve's flow-pressure coefficient K_c (``valve.flow_pressure_coeff_m3_per_s_pa``, 0 for the
+default critically lapped valve) is taken as internal valve leakage, −K_c·p_L at any opening.
+
 Chamber continuity (eq. 10), symmetric cylinder, load-pressure form::
 
     V_t/(4E) · ṗ_L = q − A·l̇ − C_te·p_L − q_ext/2

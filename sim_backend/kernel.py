@@ -69,7 +69,8 @@ H_LMIN = 15         # stroke, m
 H_LMAX = 16
 H_KSTOP = 17        # end-stop stiffness, N/m
 H_CSTOP = 18        # end-stop damping, N·s/m
-N_HP = 19
+H_KC = 19           # valve flow-pressure coefficient K_c (internal valve leakage), m³/(s·Pa)
+N_HP = 20
 
 # global parameters
 G_PS = 0            # supply pressure, Pa (a supply-loss fault lowers it)
@@ -137,7 +138,7 @@ def rhs_into(y, u, hp, gp, dyn, A, B, w, dy):
         p = y[S_P + i]
         x = y[S_X + i]
         area = hp[i, H_AREA]
-        q = valve_flow(x, p, ps, pr, hp[i, H_QN], hp[i, H_DPN])
+        q = valve_flow(x, p, ps, pr, hp[i, H_QN], hp[i, H_DPN]) - hp[i, H_KC] * p
         ff = friction_force(v, hp[i, H_VISC], hp[i, H_COUL], hp[i, H_BREAK])
         fs = end_stop_force(lengths[i], v, hp[i, H_LMIN], hp[i, H_LMAX], hp[i, H_KSTOP], hp[i, H_CSTOP])
         # external leak from the extending chamber, at (p_s + p_r + p_L)/2, to tank

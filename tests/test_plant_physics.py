@@ -192,3 +192,32 @@ def test_runaway_ends_on_the_cushions_with_the_energy_accounted() -> None:
     stored = sum(getattr(e, f) - getattr(e0, f) for f in ("kinetic_j", "potential_j", "oil_j"))
     out = stored + e.friction_j + e.leakage_j - e.end_stop_work_j
     assert abs(e.hydraulic_in_j - out) < 0.02 * (abs(e.hydraulic_in_j) + e.friction_j)
+
+
+@pytest.mark.parametrize("kc", [0.0, 2e-12])
+def test_closed_valves_sink_at_the_leakage_rate(kc: float) -> None:
+    # eq. 10 with the spool near null (the D/A cannot hit the null exactly):
+    # A·l̇ = q(x_v) − (C_te + K_c)·p_L − V_t/(4E)·ṗ_L, ṗ_L from finite differences
+    cfg = config.load_dict({"sim": {"leakage_scatter": 0.0},
+                            "valve": {"flow_pressure_coeff_m3_per_s_pa": kc}})
+    hyd = cfg.hydraulics
+    plant = HydraulicPlant(cfg, seed=1)
+    plant.reset(np.zeros(6))
+    valve = cfg.valve
+    v, p, x = [], [], []
+    for _ in range(800):
+        plant.step(plant.truth.valve_null_bias_ma, DT)
+        tr = plant.truth
+        v.append(tr.leg_velocities_mps)
+        p.append(tr.load_pressures_pa)
+        x.append(tr.spool)
+    v, p, x = np.array(v[401:-1]), np.array(p), np.array(x[401:-1])
+    pdot = (p[402:] - p[400:-2]) / (2 * DT)
+    p = p[401:-1]
+    q = valve.rated_flow_m3ps * x * np.sqrt((hyd.supply_pressure_pa - np.sign(x) * p) / valve.rated_drop_pa)
+    expect = (q - (hyd.leakage_m3_per_s_pa + kc) * p - hyd.total_volume_m3 / (4 * hyd.bulk_modulus_pa) * pdot) \
+        / hyd.piston_area_m2
+    assert np.allclose(np.mean(v, axis=0), np.mean(expect, axis=0), rtol=0.01)
+    # leakage explains most of it: the sink rate is set by C_te + K_c
+    sink = -(hyd.leakage_m3_per_s_pa + kc) * np.mean(p) / hyd.piston_area_m2
+    assert np.mean(v) == pytest.approx(sink, rel=0.1)
