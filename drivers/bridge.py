@@ -10,8 +10,10 @@ received frames to :meth:`_on_frame_error`, :meth:`_on_status` and returns a com
 
 Exchange (docs/bridge-protocol.md): each ``write()`` sends one command with a new sequence number;
 the bridge answers it with one feedback set of the same sequence number; the next ``read()`` waits
-(at most the read budget) for that answer. A read with no command outstanding first repeats the
-last command (null and disabled before the first write), so reads work while INACTIVE too.
+(at most the read budget) for that answer. Without writes (INACTIVE, or a loop that does not write
+while its valves are off) each read repeats the last command (null and disabled before the first
+write) as a poll, and sends the next poll as soon as it has its answer, so that the answer is
+waiting when the next read comes.
 """
 
 from __future__ import annotations
@@ -63,6 +65,7 @@ class BridgeDriver(Driver):
         self.stale_replies = 0       # answers to commands superseded before a read
         self.last_error = ""
         self._linked = False
+        self._polling = False        # reads without writes (IDLE): each read sends the next poll
         self._fb = Feedback()
         self._fb_time = 0.0
 
@@ -147,10 +150,14 @@ class BridgeDriver(Driver):
     # ---- cyclic hooks ---------------------------------------------------------------------
     def _do_read(self, out: Measurement, timeout_s: float) -> bool:
         if self._awaiting < 0:
-            self._send_cmd()        # nothing outstanding: poll by repeating the last command
+            self._polling = True    # nothing outstanding: poll by repeating the last command
+            self._send_cmd()
         if not self._wait_answer(timeout_s):
             self._timed_out = self._awaiting
+            self._awaiting = -1     # given up: without a write, the next read polls afresh
             return False
+        if self._polling:
+            self._send_cmd()        # no writes: the next poll goes out now, its answer waits for the next read
         fb = self._fb
         s = self.scaling
         lc, pc = fb.length_codes, fb.pressure_codes
@@ -189,6 +196,7 @@ class BridgeDriver(Driver):
                 return False
 
     def _do_write(self, currents_ma: np.ndarray) -> None:
+        self._polling = False
         s = self.scaling
         codes = self._cmd.codes
         try:

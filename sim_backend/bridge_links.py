@@ -148,6 +148,8 @@ class SerialBridgeLink(BridgeLink):
     def __init__(self, fd: int, **kw) -> None:
         super().__init__(**kw)
         self.fd = fd
+        if fd >= 0:
+            os.set_blocking(fd, False)   # a host that does not read must never block the bridge
         self._deframer = sp.Deframer()
 
     def _feedback_frames(self, fb: Feedback) -> list:

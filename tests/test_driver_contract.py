@@ -202,3 +202,21 @@ def test_configure_fails_clearly_without_a_bridge(transport) -> None:
         with pytest.raises(DriverInitError, match=f"{'CAN' if transport == 'can' else 'serial'} bridge did not "
                                                   r"confirm the config \(watchdog 5 ms, version 1\) within 50 ms: no heartbeat"):
             drv.configure()
+
+
+def test_reads_without_writes_recover_after_a_silent_spell(rig) -> None:
+    """A loop that only reads (valves off) keeps polling: after the bridge falls silent and
+    recovers, fresh frames come back without any write."""
+    drv = rig.drv
+    _up(drv)
+    assert all(drv.read().fresh for _ in range(5))
+    rig.silence()
+    for _ in range(6):
+        drv.read()
+    if rig.bridge is None:
+        drv.inject_stale_frames(0)
+    else:
+        rig.bridge.set_fault(WireFault("none"))
+    time.sleep(0.01)
+    got = [drv.read().fresh for _ in range(10)]
+    assert sum(got) >= 8, got

@@ -1,0 +1,149 @@
+"""``rtctl bridge-sim --transport can|serial [--config FILE]``: the bridge emulator.
+
+A separate process that runs the simulated plant (``sim_backend.plant.HydraulicPlant``) in real
+time behind the bridge protocol and the bridge's hardware watchdog, so that ``rtctl run`` with
+``deploy/examples/hil-can.yaml`` or ``hil-serial.yaml`` drives it through the real python-can and
+pyserial stacks. CAN: the ``driver.can`` bus of the config (``udp_multicast`` between processes on
+this host, over loopback). Serial: a pty whose slave is linked at ``driver.serial.port``.
+Wire faults can be injected (``--fault``). Prints one JSON line per event; stops on SIGINT/SIGTERM
+or after ``--duration``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import os
+import pty
+import signal
+import sys
+import time
+import tty
+from pathlib import Path
+from typing import Any
+
+from rtctl import config as rconfig
+from rtctl.cli import UsageError
+
+FAULTS = ("none", "drop", "delay", "duplicate", "corrupt", "wrong_length", "wrong_id", "silent", "crash")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("bridge-sim", help="emulate the rig's CAN or serial bridge (simulated plant, real time)")
+    p.add_argument("--transport", required=True, choices=("can", "serial"), help="which bridge to emulate")
+    p.add_argument("--config", help="rig config YAML (the driver: section names the bus or the pty link)")
+    p.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: run until signalled)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the simulated plant (default 0)")
+    p.add_argument("--fault", choices=FAULTS, default="none", help="wire fault to inject into the bridge's frames")
+    p.add_argument("--fault-rate", type=float, default=1.0, help="probability that a frame is hit, 0..1 (default 1)")
+    p.add_argument("--fault-start", type=float, default=0.0, help="seconds after start when the fault begins")
+    p.add_argument("--fault-duration", type=float, default=float("inf"), help="seconds the fault lasts (default: for ever)")
+    p.add_argument("--fault-delay-ms", type=float, default=3.0, help="delay of the 'delay' fault, ms (default 3)")
+    p.set_defaults(func=run)
+
+
+def _emit(**fields: Any) -> None:
+    print(json.dumps(fields), flush=True)
+
+
+def _serial_link(cfg: Any) -> tuple[Any, Path]:
+    from sim_backend.bridge_links import SerialBridgeLink
+
+    link_path = Path(cfg.driver.serial.port)
+    if link_path.exists() and not link_path.is_symlink():
+        raise UsageError(f"driver.serial.port: {link_path} exists and is not a symlink; the emulator links its pty "
+                         "there, so name a free path (e.g. /tmp/rtctl-bridge.pty)")
+    master, slave = pty.openpty()
+    tty.setraw(master)
+    tty.setraw(slave)
+    slave_name = os.ttyname(slave)
+    tmp = link_path.with_name(link_path.name + ".tmp")
+    try:
+        if tmp.is_symlink():
+            tmp.unlink()
+        tmp.symlink_to(slave_name)
+        tmp.replace(link_path)
+    except OSError as exc:
+        raise UsageError(f"driver.serial.port: cannot link {link_path} to the pty {slave_name}: {exc.strerror}") from exc
+    link = SerialBridgeLink(master)
+    link.keep_open = slave          # the pty lives while this process holds its slave end
+    return link, link_path
+
+
+def run(args: argparse.Namespace) -> int:
+    from drivers.can_bridge import open_bus
+    from sim_backend.bridge_emulator import BridgeCrash, BridgeEmulator
+    from sim_backend.bridge_faults import WireFault
+    from sim_backend.bridge_harness import realtime_priority
+    from sim_backend.bridge_links import CanBridgeLink
+    from sim_backend.bridge_net import ensure_loopback_multicast
+
+    cfg = rconfig.load(args.config)
+    if args.duration is not None and not args.duration > 0:
+        raise UsageError(f"--duration must be positive seconds, got {args.duration!r}")
+    try:
+        fault = WireFault(args.fault, rate=args.fault_rate, start_s=args.fault_start, duration_s=args.fault_duration,
+                          delay_s=args.fault_delay_ms * 1e-3, seed=args.seed)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from exc
+    link_path = None
+    if args.transport == "can":
+        cc = cfg.driver.can
+        if cc.interface == "udp_multicast":
+            why = ensure_loopback_multicast(cc.channel)
+            if why is not None:
+                raise UsageError(f"driver.can: the emulated CAN bus needs loopback multicast: {why}")
+        try:
+            link = CanBridgeLink(open_bus(cc), fd=cc.fd)
+        except Exception as exc:  # noqa: BLE001 - python-can raises many types on a bad interface
+            raise UsageError(f"driver.can: cannot open {cc.interface!r} channel {cc.channel!r}: {exc}") from exc
+        where = {"interface": cc.interface, "channel": cc.channel, "fd": cc.fd}
+        if cc.interface == "udp_multicast":
+            where["udp_port"] = cc.udp_port
+    else:
+        link, link_path = _serial_link(cfg)
+        where = {"port": str(link_path), "pty": os.ttyname(link.keep_open)}
+    link.fault = fault
+
+    from sim_backend.plant import HydraulicPlant
+
+    plant = HydraulicPlant(cfg, seed=args.seed)
+    plant.reset()
+    plant.step([0.0] * 6, 1e-3)      # compile / warm the kernels before the first command
+    emu = BridgeEmulator(cfg, link, plant)
+    printed = 0
+    stop = {"now": False}
+
+    def on_signal(signum: int, frame: Any) -> None:
+        stop["now"] = True
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    rt = realtime_priority()
+    gc.collect()
+    gc.freeze()
+    _emit(event="ready", transport=args.transport, **where, watchdog_ms=emu.watchdog_s * 1e3, seed=args.seed,
+          fault=args.fault, realtime=rt or "SCHED_FIFO")
+    t_end = None if args.duration is None else time.monotonic() + args.duration
+    code = 0
+    try:
+        while not stop["now"] and (t_end is None or time.monotonic() < t_end):
+            if fault.mode == "crash" and fault.active(emu.clock() - link.t0):
+                raise BridgeCrash("injected crash")
+            emu.poll(0.0005)
+            while printed < len(emu.events):
+                t, what = emu.events[printed]
+                printed += 1
+                _emit(event="bridge", t_s=t, what=what)
+    except BridgeCrash:
+        _emit(event="crash", what="injected crash: the bridge stops without nulling the valves")
+        sys.stdout.flush()
+        os._exit(70)
+    finally:
+        if link_path is not None and link_path.is_symlink():
+            link_path.unlink()
+    _emit(event="stopped", commands=emu.commands, watchdog_trips=emu.watchdog_trips, frames_sent=link.sent,
+          frame_errors=link.frame_errors)
+    link.close()
+    return code
