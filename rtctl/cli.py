@@ -23,6 +23,7 @@ COMMAND_MODULES = [
     "rtctl.commands.control",
     "rtctl.commands.host_send",
     "rtctl.commands.calibrate",
+    "rtctl.commands.bridge_sim",
     "rtctl.commands.run",
     "rtctl.commands.serve",
     "rtctl.commands.sim",
