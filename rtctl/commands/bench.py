@@ -12,6 +12,7 @@ BENCH_MODULES = [
     "rtctl.commands.bench_model",
     "rtctl.commands.bench_loop",
     "rtctl.commands.bench_plant",
+    "rtctl.commands.bench_driver",
 ]
 
 
