@@ -249,3 +249,11 @@ def test_sensor_zero_estimator(cfg) -> None:
     assert np.all(np.abs(z.length_offsets_m - offsets) < z.length_offsets_uncertainty_m + 1e-6)
     with pytest.raises(config.ConfigError, match="reference_lengths_m"):
         SensorZeroEstimator(cfg)
+
+
+def test_schedule_faster_than_the_reference_limits_is_a_config_error() -> None:
+    fast = config.load_dict({"calibration": {"move_time_s": 1.0}})  # 0.4 rad of yaw in 1 s: 0.8 rad/s peak
+    with pytest.raises(config.ConfigError) as info:
+        NullCalibrator(fast)
+    assert info.value.key == "calibration.move_time_s"
+    assert "control.limits.angular_velocity_radps" in str(info.value) and "yaw" in str(info.value)

@@ -122,7 +122,7 @@ def test_cli_refuses_bad_arguments(args, words, capsys) -> None:
 
 def test_cli_refuses_too_uncertain_result(tmp_path, capsys) -> None:
     f = tmp_path / "rig.yaml"
-    f.write_text("calibration:\n  max_uncertainty_ma: 1.0e-5\n  measure_s: 1.0\n  settle_s: 0.2\n  move_time_s: 1.0\n")
+    f.write_text("calibration:\n  max_uncertainty_ma: 1.0e-5\n  measure_s: 1.0\n  settle_s: 0.2\n  move_time_s: 2.0\n")
     out = tmp_path / "cal.yaml"
     assert cli.main(["calibrate", "--config", str(f), "--out", str(out), "--quiet"]) == 2
     assert "exceeds calibration.max_uncertainty_ma" in capsys.readouterr().err
@@ -136,7 +136,7 @@ def test_transducer_zeros_at_the_surveyed_settled_position(cfg) -> None:
         # The simulated rig rests on its oil columns, not on stops: with the valves disabled it
         # starts to creep after ~10 ms, so the zeros are averaged over the first 10 samples.
         "calibration": {"reference_lengths_m": [settled] * 6, "sensor_zero_s": 0.01, "measure_s": 1.0,
-                        "settle_s": 0.2, "move_time_s": 1.0, "max_uncertainty_ma": 1.0},
+                        "settle_s": 0.2, "move_time_s": 2.0, "max_uncertainty_ma": 1.0},
     })
     plant = HydraulicPlant(zc, seed=3)
     plant.reset()

@@ -42,13 +42,9 @@ def _open_driver(cfg: rtconfig.RigConfig, seed: int):
         from sim_backend.driver import SimDriver
 
         return SimDriver(cfg, seed=seed, period_s=cfg.executive.period_s), False
-    if backend == "can":
-        from drivers.can_bridge import CanBridgeDriver
+    from drivers import create_driver
 
-        return CanBridgeDriver(cfg), True
-    from drivers.serial_bridge import SerialBridgeDriver
-
-    return SerialBridgeDriver(cfg), True
+    return create_driver(cfg), True
 
 
 def _previous(path: Path | None, cfg: rtconfig.RigConfig, quiet: bool) -> Calibration | None:

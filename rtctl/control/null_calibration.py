@@ -180,6 +180,7 @@ class NullCalibrator:
         self.duration_s = t
         self.windows = windows
         self.trajectory: Trajectory = _Schedule(moves, t)
+        self._check_limits()
 
         grid = np.arange(0.0, t + 2 * _GRID_S, _GRID_S)
         q, _, _ = self.trajectory.euler(grid)
@@ -241,6 +242,19 @@ class NullCalibrator:
                 leg = int(bad[0])
                 raise ConfigError(key, f"leg {leg} would be {lengths[leg]:.4f} m long, outside the stroke "
                                        f"[{g.length_min_m:g}, {g.length_max_m:g}] m less the window")
+
+    def _check_limits(self) -> None:
+        """The schedule must respect the reference limits every other reference does."""
+        from rtctl.model import Platform
+
+        from .limits import ReferenceLimitError, sample_and_check
+
+        try:
+            sample_and_check(self.trajectory, Platform(self.config), self.config.geometry,
+                             self.config.control.limits, _GRID_S)
+        except ReferenceLimitError as exc:
+            raise ConfigError("calibration.move_time_s",
+                              f"the calibration schedule breaks the reference limits: {exc}") from exc
 
     # ---- setpoints ---------------------------------------------------------------------------
     def reference(self, t_s: float) -> Reference:
