@@ -222,7 +222,7 @@ class HydraulicPlant:
             else np.asarray(currents_ma, dtype=float)
         if cur.shape != (6,):
             raise ValueError(f"currents_ma: expected 6 valve currents in mA, got shape {cur.shape}")
-        n = math.ceil(dt_s / self.substep_s - 1e-9)
+        n = max(1, math.ceil(dt_s / self.substep_s - 1e-9))  # sub-steps of at most substep_s
         status = kn.step_into(self._y, cur, self._command, self._hp, self._gp, self._dyn, self._A, self._B,
                               dt_s, n, self._w, self._kin)
         if status > 0:

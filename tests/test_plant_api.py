@@ -111,9 +111,10 @@ def test_bad_input_named(cfg) -> None:
 
 def test_step_any_dt_advances_exactly(cfg) -> None:
     plant = HydraulicPlant(cfg)
-    for dt in (1e-3, 3.3e-4, 0.0137, 0.0):
+    for dt in (1e-3, 3.3e-4, 0.0137, 0.0, 1e-13):
         plant.step(plant.truth.valve_null_bias_ma, dt)
-    assert plant.time_s == pytest.approx(1e-3 + 3.3e-4 + 0.0137)
+    assert plant.time_s == pytest.approx(1e-3 + 3.3e-4 + 0.0137 + 1e-13)
+    assert np.all(np.isfinite(plant.truth.pose))
 
 
 # --- faults ------------------------------------------------------------------------------------
