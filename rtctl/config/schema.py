@@ -217,6 +217,17 @@ class ControlConfig:
     pdgc: PdgcConfig
     pid: PidConfig
     limits: LimitsConfig
+    dac_noise_shaping: bool
+    pressure_feedback_m3_per_s_pa: float = num(0.0, 1e-9, unit="m³/(s·Pa)")
+    pressure_feedback_hz: float = num(0.01, 100.0, unit="Hz")
+
+    def validate(self, prefix: str) -> None:
+        p = self.pid
+        # s² + k_p·s + k_i: an integral zero above k_p/2 makes the PI position loop oscillatory
+        if p.integral_gain_per_s2 > p.proportional_gain_per_s ** 2 / 4.0:
+            raise ConfigError(_key(prefix, "pid.integral_gain_per_s2"),
+                              f"{p.integral_gain_per_s2:g} 1/s² makes the PI position loop oscillatory: at most "
+                              f"proportional_gain_per_s²/4 = {p.proportional_gain_per_s ** 2 / 4.0:g} 1/s²")
 
 
 @dataclass(frozen=True)
