@@ -14,7 +14,7 @@ from rtctl.control.limits import ReferenceLimitError
 from rtctl.trajectory import TrajectoryError, load_csv
 
 CHOICES = {"pdgc": ["pdgc"], "pid": ["pid"], "both": ["pdgc", "pid"],
-           "all": ["pdgc", "pid", "pdgc_id", "pdgc_payload"]}
+           "all": ["pdgc", "pid", "pdgc_id", "pdgc_payload", "pdgc_id_payload"]}
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -23,7 +23,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("file", nargs="?", help="reference CSV for 'trajectory' (t, surge, sway, heave in s and m; "
                                            "roll, pitch, yaw in degrees)")
     p.add_argument("--controller", choices=list(CHOICES), default="both",
-                   help="pdgc, pid, both (default) or all (adds PDGC with inverse dynamics and with payload estimation)")
+                   help="pdgc, pid, both (default) or all (adds PDGC with inverse dynamics, with payload "
+                        "estimation, and with both)")
     p.add_argument("--seed", type=int, default=0, help="plant seed (hidden null bias, scatter, noise)")
     p.add_argument("--out", default="sim-out", help="output directory (default: sim-out)")
     p.add_argument("--config", default=None, help="rig config file merged over the built-in default")

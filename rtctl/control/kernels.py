@@ -55,12 +55,12 @@ PDGC_PARAMS = ("kp", "kd", "area", "leakage", "capacitance", "flow_per_ma", "rat
 PID_PARAMS = ("kp", "ki", "kd", "area", "flow_per_ma_fixed", "rated_ma", "lpf_hz", "i_limit_ma", "dac_lsb_ma",
               "pf_gain", "pf_hz")
 
-# State vector: [0] cycles run, [1] last time, [2] payload factor, [3] last gravity-term flow
-# valid, [6:12] last measured lengths, [12:18] last F/A (Pa), [18:24] integral (PID, mA),
+# State vector: [0] cycles run, [1] last time, [2] payload factor, [3] last F/A valid,
+# [4] payload fitted once, [6:12] last measured lengths, [12:18] last F/A (Pa), [18:24] integral (PID, mA),
 # [24:30] FK pose (warm start), [30:36] D/A noise-shaping carry (mA), [36:42] low-passed
 # measured load pressure (Pa, for the dynamic pressure feedback)
 N_STATE = 42
-S_N, S_T, S_PAYLOAD, S_FA_VALID = 0, 1, 2, 3
+S_N, S_T, S_PAYLOAD, S_FA_VALID, S_PAYLOAD_SEEN = 0, 1, 2, 3, 4
 S_L, S_FA, S_INT, S_POSE, S_CARRY, S_PLP = 6, 12, 18, 24, 30, 36
 
 
@@ -165,7 +165,7 @@ def pdgc_step(P, A, B, params, params_legs, params_unit, state, null_ma, t_s, le
         speed = 0.0
         for i in range(6):
             speed = max(speed, abs(ldot_des[i]), abs(terms[T_LVEL, i]))
-        if speed < P[16] and dt > 0.0:
+        if speed < P[16]:
             f_legs = work[78:84]
             f_unit = work[84:90]
             ok1 = mk.gravity_forces_into(params_legs, A, B, pose, f_legs, fk_work)
@@ -179,8 +179,10 @@ def pdgc_step(P, A, B, params, params_legs, params_unit, state, null_ma, t_s, le
                 if den > 0.0:
                     # least-squares platform mass from A·p_L = F_legs + m·F_unit; as a factor
                     target = (num / den) / P[22]
-                    a = dt / (P[15] + dt)
+                    # the first slow cycle takes the fit as it is; later ones average it in
+                    a = dt / (P[15] + dt) if state[S_PAYLOAD_SEEN] > 0.5 else 1.0
                     state[S_PAYLOAD] += a * (min(max(target, 0.5), 2.0) - state[S_PAYLOAD])
+                    state[S_PAYLOAD_SEEN] = 1.0
                     params[mk.P_MASS] = state[S_PAYLOAD] * P[22]
                     for k in range(3):
                         params[mk.P_INERTIA + k] = state[S_PAYLOAD] * P[23 + k]

@@ -31,7 +31,8 @@ PAPER = {
                             "loaded_db_angular": 0.154, "phase_linear_rad": 0.14, "phase_angular_rad": 0.023}},
 }
 
-_COLOURS = {"pdgc": "tab:blue", "pid": "tab:red", "pdgc_id": "tab:green", "pdgc_payload": "tab:purple"}
+_COLOURS = {"pdgc": "tab:blue", "pid": "tab:red", "pdgc_id": "tab:green", "pdgc_payload": "tab:purple",
+            "pdgc_id_payload": "tab:orange"}
 
 
 def _scale(axis: int) -> tuple[float, str]:
@@ -89,9 +90,10 @@ def markdown_table(result: ExperimentResult) -> str:
         lines += ["", "Steady-state error: mean |true pose − reference| over 2–3 s after the step starts."]
     elif result.name in ("sine", "robustness"):
         head = ["DOF", "sine"]
-        for v in variants:
-            head += [f"{v}: amplitude dB", f"{v}: phase delay rad", f"{v}: rms error"]
-        if result.name == "robustness":
+        if result.name == "sine":
+            for v in variants:
+                head += [f"{v}: amplitude dB", f"{v}: phase delay rad", f"{v}: rms error"]
+        else:
             for v in variants:
                 head += [f"{v}: Δ dB at {s['controllers'][v]['robustness']['payload_factor']:.0%}",
                          f"{v}: Δ phase rad", f"{v}: steady-state error at {s['controllers'][v]['robustness']['payload_factor']:.0%}"]
@@ -100,10 +102,12 @@ def markdown_table(result: ExperimentResult) -> str:
             k, unit = _scale(d)
             amp, f = SINES[d]
             row = [AXES[d], f"{amp * k:g} {unit} at {f:g} Hz"]
-            for v in variants:
-                t = s["controllers"][v]["tracking"]
-                row += [_num(t["amplitude_db"][key], 3), _num(t["phase_rad"][key], 3), f"{_fmt(t['rms'][key], d)} {unit}"]
-            if result.name == "robustness":
+            if result.name == "sine":
+                for v in variants:
+                    t = s["controllers"][v]["tracking"]
+                    row += [_num(t["amplitude_db"][key], 3), _num(t["phase_rad"][key], 3),
+                            f"{_fmt(t['rms'][key], d)} {unit}"]
+            else:
                 for v in variants:
                     r = s["controllers"][v]["robustness"]
                     row += [_num(r["amplitude_change_db"][key], 3), _num(r["phase_change_rad"][key], 3),
@@ -111,7 +115,8 @@ def markdown_table(result: ExperimentResult) -> str:
             lines.append("| " + " | ".join(row) + " |")
         lines += ["", "Amplitude: 20·log10(response/reference) at the sine frequency (negative: fading); "
                   "phase delay positive when the response lags; both from a least-squares fit over the "
-                  "last whole cycles. rms error: true pose − reference on the excited DOF."]
+                  "last whole cycles. rms error: true pose − reference on the excited DOF. Δ: loaded minus "
+                  "nominal payload (the controllers keep the nominal model)."]
         if result.name == "robustness":
             p = PAPER["robustness"]["pdgc"]
             lines.append(f"Paper (PDGC, +12 % payload): amplitude fading {p['loaded_db_linear']} dB linear, "

@@ -35,6 +35,7 @@ VARIANTS: dict[str, tuple[str, dict[str, bool]]] = {
     "pid": ("pid", {}),
     "pdgc_id": ("pdgc", {"inverse_dynamics_feedforward": True}),
     "pdgc_payload": ("pdgc", {"payload_estimation": True}),
+    "pdgc_id_payload": ("pdgc", {"inverse_dynamics_feedforward": True, "payload_estimation": True}),
 }
 
 CALIBRATION_NOTE = ("valve nulls read from a calibration file written from the simulated plant's "
