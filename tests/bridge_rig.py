@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import gc
+import os
 import time
 import types
 
@@ -81,10 +82,17 @@ def run_cycles(drv, n: int, current_ma: float | np.ndarray = 0.0, period_s: floa
     return fresh, None
 
 
-@pytest.fixture(scope="session", autouse=False)
+@pytest.fixture
 def rt_host():
-    """The host loop's process at real-time priority with gc frozen, as the executive runs."""
+    """The host loop at real-time priority with gc frozen for one test, as the executive runs; the
+    test process goes back to normal scheduling afterwards (the rest of the suite must not run
+    at real-time priority)."""
+    policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
     realtime_priority(30)
     gc.collect()
     gc.freeze()
-    yield
+    try:
+        yield
+    finally:
+        gc.unfreeze()
+        os.sched_setscheduler(0, policy, param)
