@@ -13,6 +13,7 @@ BENCH_MODULES = [
     "rtctl.commands.bench_loop",
     "rtctl.commands.bench_plant",
     "rtctl.commands.bench_driver",
+    "rtctl.commands.bench_control",
 ]
 
 
