@@ -5,8 +5,9 @@
 - ``real_time_factor``: simulated seconds per wall second of a ``seconds``-long run driven by a
   1 kHz controller-rate ``step()`` followed by ``measure()`` (what the simulated driver does each
   cycle), commands precomputed; ``real_time_factor_step_only`` counts the ``step()`` calls alone,
-  ``real_time_factor_median`` is 1 ms over the median step + measure (robust to other load on the
-  machine); ``step_us`` / ``measure_us``: median and p99 of each call.
+  ``real_time_factor_median`` is 1 ms over the median step + measure and ``real_time_factor_cpu``
+  simulated seconds per CPU second of the benchmarking thread (both robust to other load on the
+  shared machine, which the wall figures are not); ``step_us`` / ``measure_us``: median and p99 of each call.
 - ``natural_frequencies``: the oil-column formula (eigenvalues of M*⁻¹·Jᵀ·K_h·J, K_h = 4EA²/V_t)
   against the plant's own linearised equations, and the heave mode measured from a free
   response, at pose 0 with Coulomb and breakaway friction off (they overdamp small motions).
@@ -42,6 +43,7 @@ def _speed(cfg, seconds: float, seed: int) -> dict:
     step_s = np.empty(n)
     meas_s = np.empty(n)
     clock = time.perf_counter
+    cpu_start = time.thread_time()
     t_start = clock()
     for k in range(n):
         t0 = clock()
@@ -51,6 +53,7 @@ def _speed(cfg, seconds: float, seed: int) -> dict:
         step_s[k] = t1 - t0
         meas_s[k] = clock() - t1
     wall = clock() - t_start
+    cpu = time.thread_time() - cpu_start
     return {
         "simulated_s": seconds,
         "wall_s": wall,
@@ -58,6 +61,7 @@ def _speed(cfg, seconds: float, seed: int) -> dict:
         "real_time_factor_step_only": seconds / float(np.sum(step_s)),
         # from the medians: what a quiet machine gives (the wall figures include other load)
         "real_time_factor_median": 1e-3 / float(np.median(step_s) + np.median(meas_s)),
+        "real_time_factor_cpu": seconds / cpu,   # per CPU second of this thread (load-independent)
         "step_us": {"median": float(np.median(step_s) * 1e6), "p99": float(np.percentile(step_s, 99) * 1e6)},
         "measure_us": {"median": float(np.median(meas_s) * 1e6), "p99": float(np.percentile(meas_s, 99) * 1e6)},
         "substeps_per_ms": math.ceil(1e-3 / cfg.sim.substep_s - 1e-9),
@@ -104,6 +108,7 @@ def format_report(result: dict) -> str:
         f"  real-time factor (step + measure)  {s['real_time_factor']:8.1f}",
         f"  real-time factor (step only)       {s['real_time_factor_step_only']:8.1f}",
         f"  real-time factor (from medians)    {s['real_time_factor_median']:8.1f}",
+        f"  real-time factor (per CPU second)  {s['real_time_factor_cpu']:8.1f}",
         f"  step()     median {s['step_us']['median']:6.1f} us   p99 {s['step_us']['p99']:6.1f} us",
         f"  measure()  median {s['measure_us']['median']:6.1f} us   p99 {s['measure_us']['p99']:6.1f} us",
         "oil-column natural frequencies at pose 0 (Coulomb/breakaway friction off), Hz:",
