@@ -165,6 +165,17 @@ class HydraulicPlant:
         self.time_s = 0.0
         self.faults: list[Fault] = []
         self.reset()
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Compile (or load from the cache) every kernel now, on copies of the state, so that the
+        first real step() on a 1 kHz loop does not pay for it."""
+        y, w, kin = self._y.copy(), kn.new_scratch(), self._kin.copy()
+        kn.step_into(y, self._command.copy(), np.zeros(6), self._hp, self._gp, self._dyn, self._A, self._B,
+                     1e-3, 1, w, kin)
+        measure_into(kin[0], y[kn.S_P:kn.S_P + 6], self._offsets, self._noise_sigma, self._normals,
+                     self._uniforms, 0, self._ranges, self._bits, self._channel_state, self._spike,
+                     self._codes.copy(), np.zeros(12))
 
     # --- set-up -----------------------------------------------------------------------------
     def _set_payload(self, mass_factor: float, com_offset_m) -> None:
