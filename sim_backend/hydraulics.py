@@ -38,7 +38,8 @@ differentiable, tends to the paper's B·v + F_c·sign(v) above a few v_S, peaks 
 above v_ε (the breakaway), and makes the power f·v ≥ 0 exact. v_ε = 1 mm/s is small compared
 with the leg speeds of the experiments (10–100 mm/s) and large enough that the friction slope
 F_s/v_ε (6·10⁵ N·s/m by default) stays well inside RK4's stability region at the default
-sub-step (its rate on the lightest leg mode is ~10³ s⁻¹ against 2.8/h ≈ 10⁴ s⁻¹). The price:
+sub-step (its fastest mode, found by linearising the plant at rest, is 1.7·10³ s⁻¹ against
+RK4's limit 2.78/h = 5.6·10³ s⁻¹ at h = 0.5 ms). The price:
 below v_ε the leg is not truly stuck but damped by that slope (the small-signal oil-column modes
 are overdamped by it, as stiction does on a real rig).
 

@@ -20,7 +20,8 @@ State vector ``y`` (N_STATE,):
 Integration: classical RK4 at a fixed sub-step h = dt / ceil(dt / substep_s), with the D/A
 command held over the whole step (zero-order hold). The stiffest dynamics at the defaults are
 the spool (|λ| = 2π·120 Hz ≈ 750 s⁻¹), the end-stop cushion (≈ 300 s⁻¹) and the friction slope
-near v = 0 (≈ 10³ s⁻¹); with h = 0.25 ms, |λ|·h ≤ 0.3, far inside RK4's stability limit (2.78).
+near v = 0 (1.7·10³ s⁻¹, the fastest eigenvalue of the plant linearised at rest); with the
+default h = 0.5 ms, |λ|·h ≤ 0.9, inside RK4's stability limit (2.78) with a wide margin.
 Beyond ``sim.rotation_stop_rad`` of rotation from pose 0 (the angle of the axis-angle form of R,
 so tilt and yaw alike), a cushioned moment about the rotation axis stands in for the joints'
 angle limits, so that a runaway cannot turn the platform through a singularity while every leg
