@@ -26,6 +26,7 @@ COMMAND_MODULES = [
     "rtctl.commands.bridge_sim",
     "rtctl.commands.run",
     "rtctl.commands.serve",
+    "rtctl.commands.bench",
     "rtctl.commands.sim",
 ]
 

@@ -148,6 +148,7 @@ class Driver:
         self.valves_enabled = False
         self.fault_reason = ""
         self._meas = Measurement()
+        self._excluded_s = 0.0  # time inside the last _do_read that is not the wire's (a simulator's own work)
         self._currents = np.zeros(N_LEGS)
 
     # ---- lifecycle --------------------------------------------------------------------------
@@ -209,7 +210,7 @@ class Driver:
             self._meas.fresh = False
             self._check_bucket(f"read failed: {exc}")
             return self._meas
-        if fresh and self.clock() - t0 > self.read_budget_s:
+        if fresh and self.clock() - t0 - self._excluded_s > self.read_budget_s:
             self._count_error(ErrorKind.LATE)
         elif fresh:
             self._count_good()

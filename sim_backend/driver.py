@@ -65,6 +65,17 @@ class SimDriver(Driver):
         self._command = np.zeros(6)
         self._zero = np.zeros(6)
 
+    @property
+    def status(self) -> Status:
+        """Bridge status flags the simulated bridge reports (set them to inject a bridge fault)."""
+        return self._status
+
+    @status.setter
+    def status(self, value: Status) -> None:
+        self._status = Status(value)
+        self._status_off = self._status
+        self._status_on = self._status | Status.VALVES_ENABLED
+
     def inject_stale_frames(self, n: int) -> None:
         """The next ``n`` reads get no fresh frame (a silent bridge)."""
         self._stale = int(n)
@@ -97,6 +108,7 @@ class SimDriver(Driver):
             t0 = time.perf_counter()
             plant.step(self._command if self.valves_enabled else self._zero, dt)
             self.last_step_s = time.perf_counter() - t0
+            self._excluded_s = self.last_step_s  # the plant's work is not a late frame
             self.steps += 1
         if self._stale > 0:
             self._stale -= 1
@@ -107,7 +119,7 @@ class SimDriver(Driver):
         out.time_s = float(m.time_s)
         self._seq = (self._seq + 1) & 0xFFFF
         out.seq = self._seq
-        out.status = self.status | (Status.VALVES_ENABLED if self.valves_enabled else Status.NONE)
+        out.status = self._status_on if self.valves_enabled else self._status_off
         out.estop = bool(self.estop)
         return True
 

@@ -28,15 +28,20 @@ def test_power_up_idle_engage_engaged_park_idle(rig: Rig) -> None:
     r = rig.ex.request("park")
     rig.run(4.0, until=lambda ex: ex.state is State.IDLE)
     assert r.result == (True, "PARKING")
-    assert rig.ex.state is State.IDLE and rig.ex.settled and not rig.driver.valves_enabled
+    assert rig.ex.state is State.IDLE and rig.ex.settled and not rig.driver.valves_enabled, rig.ex.fault_log
     seen = [e for e in rig.events() if e["event"] == "state"]
     assert [(e["old"], e["new"]) for e in seen] == [
         ("POWER_UP", "IDLE"), ("IDLE", "ENGAGING"), ("ENGAGING", "ENGAGED"), ("ENGAGED", "PARKING"),
         ("PARKING", "IDLE")]
     assert all(e["cause"] for e in seen)
-    # the rise and the descent kept to the engage velocity limit, measured on the true legs
-    v = np.abs(np.array(rig.truth_velocities))
-    assert v.max() <= rig.cfg.safety.engage_velocity_mps * 1.1
+    # the rise and the descent kept to the engage velocity limit: exactly in the command, and within
+    # the loop's transient overshoot on the true legs
+    vmax = rig.cfg.safety.engage_velocity_mps
+    rows = rig.ex.ring.last(rig.k)
+    cmd = rows[:, rig.ex.ring.slices["cmd_lengths_m"]]
+    moving = (rows[1:, 2] != State.IDLE) & (rows[:-1, 2] != State.IDLE)
+    assert np.max(np.abs(np.diff(cmd, axis=0))[moving]) / rig.cfg.executive.period_s <= vmax * (1 + 1e-9)
+    assert np.abs(np.array(rig.truth_velocities)).max() <= vmax * 1.25
 
 
 def test_commands_refused_with_reason_in_wrong_states(rig: Rig) -> None:

@@ -20,6 +20,7 @@ from collections.abc import Callable, Iterator, Mapping
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from rtctl.driver import Driver, DriverError, Status
 from rtctl.model import kernels as mk
@@ -33,7 +34,48 @@ from .timing import Histogram, PeriodTimer, RtSetup, restore_realtime, setup_rea
 
 __all__ = ["Executive", "Request"]
 
-_BAD_STATUS = Status.BRIDGE_WATCHDOG | Status.BRIDGE_FAULT | Status.SUPPLY_LOW | Status.SENSOR_FAULT
+_BAD_STATUS = int(Status.BRIDGE_WATCHDOG | Status.BRIDGE_FAULT | Status.SUPPLY_LOW | Status.SENSOR_FAULT)
+
+
+@njit(cache=True)
+def _max_abs_diff(a: np.ndarray, b: np.ndarray) -> float:
+    m = 0.0
+    for i in range(a.shape[0]):
+        d = abs(a[i] - b[i])
+        if d > m or d != d:  # NaN propagates
+            m = d
+    return m
+
+
+@njit(cache=True)
+def _clip_finite(x: np.ndarray, lim: float, out: np.ndarray) -> bool:
+    """out = clip(x, -lim, lim); False if any x is not finite."""
+    ok = True
+    for i in range(x.shape[0]):
+        v = x[i]
+        if not math.isfinite(v):
+            ok = False
+        out[i] = min(max(v, -lim), lim)
+    return ok
+
+
+@njit(cache=True)
+def _fill_row(row, t_s, cycle, state, fault, lateness_us, fresh, ref_pose, ref_vel, cmd_l, meas_l, press, pose, cur):
+    """One ring row in the layout of telemetry.COLUMNS (compute_us and plant_us are set after)."""
+    row[0] = t_s
+    row[1] = cycle
+    row[2] = state
+    row[3] = fault
+    row[4] = lateness_us
+    row[7] = 1.0 if fresh else 0.0
+    for i in range(6):
+        row[8 + i] = ref_pose[i]
+        row[14 + i] = ref_vel[i]
+        row[20 + i] = cmd_l[i]
+        row[26 + i] = meas_l[i]
+        row[32 + i] = press[i]
+        row[38 + i] = pose[i]
+        row[44 + i] = cur[i]
 
 
 class Request:
@@ -122,6 +164,7 @@ class Executive:
         self._ra = np.zeros((3, 6))
         self._J = np.zeros((6, 6))
         self._tmp6 = np.zeros(6)
+        self._zero6 = np.zeros(6)
         self.pose = np.zeros(6)             # FK of the measured lengths
         self._pose_guess = np.zeros(6)
         self.neutral_pose = np.array(ex.neutral_pose_m_rad, dtype=float)
@@ -136,8 +179,10 @@ class Executive:
         self._pose_v = np.array([lim.linear_velocity_mps] * 3 + [lim.angular_velocity_radps] * 3)
         self._pose_a = np.array([lim.linear_acceleration_mps2] * 3 + [lim.angular_acceleration_radps2] * 3)
         self.pose_limiter = Limiter(-pose_lim, pose_lim, self._pose_v, self._pose_a)
+        # The settle command runs at 80 % of the settle limit: the limit caps the *true* leg speed,
+        # and the closed loop overshoots a velocity corner by up to ~20 % (the oil-column mode).
         self._leg_v = {"track": sf.leg_velocity_max_mps, "engage": sf.engage_velocity_mps,
-                       "settle": sf.settle_velocity_mps}
+                       "settle": 0.8 * sf.settle_velocity_mps}
         self._leg_a = {"track": sf.leg_acceleration_max_mps2, "engage": sf.engage_acceleration_mps2,
                        "settle": sf.settle_acceleration_mps2}
         self.leg_limiter = Limiter(np.full(6, self._lmin + margin), np.full(6, self._lmax - margin),
@@ -151,6 +196,7 @@ class Executive:
         self.stale_max = sf.stale_frames_max
         self.stale_count = 0
         self.good_frames = 0
+        self._settled_tol = ex.settled_tolerance_m
         self.checks = SensorChecks(config, self.period_s)
         self.retract_ma = open_loop_settle_current_ma(config)
         null = getattr(controller, "valve_null_ma", None)
@@ -160,6 +206,8 @@ class Executive:
         self.meas_pressures = np.zeros(6)
         self._settle_open_loop = False
         self._settle_done = False
+        self._rest_cycles = 0
+        self._settle_t0_s = 0.0
         self._settle_until_s = 0.0
         self._source_t0 = 0.0
         self._source_active = False
@@ -219,6 +267,10 @@ class Executive:
         self.checks.reset()
         self._ik_jac(self.neutral_pose)
         mk.solve_into(self._J, self._tmp6, np.zeros(6), self._work)
+        _max_abs_diff(self.meas_lengths, self.park_lengths)
+        _clip_finite(self.currents_ma, 1.0, np.zeros(6))
+        z = np.zeros(6)
+        _fill_row(np.zeros(self.ring.width), 0.0, 0, 0, 0, 0.0, True, z, z, z, z, z, z, z)
 
     def request(self, name: str, **args: Any) -> Request:
         """Queue a command for the loop (engage, park, reset, estop, fault, record); see ``Request``."""
@@ -285,7 +337,8 @@ class Executive:
         elif fault in SENSOR_FAULTS or not self.sensors_trusted:
             self._settle_open_loop = True
             drop = float(np.max(self.leg_limiter.x - self.park_lengths))
-            self._settle_until_s = self.t_s + max(drop, 0.0) / self.config.safety.settle_velocity_mps
+            self._settle_t0_s = self.t_s
+            self._settle_until_s = self.t_s + 0.125 + max(drop, 0.0) / self.config.safety.settle_velocity_mps
         else:
             self._settle_open_loop = False
             self._set_leg_mode("settle")
@@ -431,13 +484,14 @@ class Executive:
         except DriverError as exc:
             frame_fault, cause = Fault.DRIVER, str(exc)
         fresh = m is not None and m.fresh
+        input_fault, input_cause = Fault.NONE, ""
         if m is not None:
             self.meas_lengths[:] = m.lengths_m
             self.meas_pressures[:] = m.load_pressures_pa
             if m.estop:
-                frame_fault, cause = Fault.ESTOP, "e-stop input active"
-            elif m.status & _BAD_STATUS:
-                frame_fault, cause = Fault.BRIDGE, f"bridge status {Status(m.status & _BAD_STATUS)!r}"
+                input_fault, input_cause = Fault.ESTOP, "e-stop input active"
+            elif int(m.status) & _BAD_STATUS:
+                input_fault, input_cause = Fault.BRIDGE, f"bridge status {Status(int(m.status) & _BAD_STATUS)!r}"
         # 3. plausibility, staleness, hard limits, FK
         if frame_fault is Fault.NONE:
             if fresh:
@@ -457,9 +511,11 @@ class Executive:
                 if self.stale_count > self.stale_max:
                     frame_fault = Fault.STALE_FRAMES
                     cause = f"{self.stale_count} consecutive reads without a fresh frame (safety.stale_frames_max)"
-        self._last_frame_fault, self._last_frame_cause = frame_fault, cause
         self.sensors_trusted = frame_fault is Fault.NONE and fresh
-        self.settled = bool(np.max(np.abs(self.meas_lengths - self.park_lengths)) <= self.config.executive.settled_tolerance_m)
+        if frame_fault is Fault.NONE and input_fault is not Fault.NONE:  # e-stop, bridge: sensors still good
+            frame_fault, cause = input_fault, input_cause
+        self._last_frame_fault, self._last_frame_cause = frame_fault, cause
+        self.settled = _max_abs_diff(self.meas_lengths, self.park_lengths) <= self._settled_tol
 
         # 4. state logic and reference
         st = self.state
@@ -500,7 +556,9 @@ class Executive:
             if t_s >= self._settle_until_s:
                 self._finish_settle()
                 return
-            self.currents_ma[:] = self.valve_null_ma + self.retract_ma
+            # ramp in over 0.25 s (several periods of the ~14 Hz oil-column mode): a step would overshoot
+            ramp = min(1.0, (t_s - self._settle_t0_s) / 0.25)
+            self.currents_ma[:] = self.valve_null_ma + ramp * self.retract_ma
             return
         if st is State.ENGAGED:
             if self._source_active:
@@ -520,11 +578,15 @@ class Executive:
                 self.pose_limiter.a[:] = 0.0
         else:
             if st is State.FAULT and self._leg_mode == "settle":
-                fast = float(np.max(np.abs(lim.v))) > self._leg_v["settle"]
+                fast = _max_abs_diff(lim.v, self._zero6) > self._leg_v["settle"]
                 lim.a_max[:] = self._leg_a["track"] if fast else self._leg_a["settle"]
             lim.step(self.leg_target, self.period_s)
             self._reference_from_legs()
             if lim.at_rest_on(self.leg_target):
+                self._rest_cycles += 1
+                # the descent is done once settled, or 1 s after the command arrived (a steady error
+                # of the loop under load must not keep the valves powered for ever)
+                down = self.settled or self._rest_cycles * self.period_s >= 1.0
                 if st is State.ENGAGING:
                     self.pose_limiter.reset(self.reference.pose)
                     self.pose_target[:] = self.reference.pose
@@ -532,15 +594,17 @@ class Executive:
                     self._source_t0 = t_s
                     self._source_active = self.source is not None
                     self._goto(State.ENGAGED, "neutral reached")
-                elif st is State.PARKING and self.settled:
+                elif st is State.PARKING and down:
                     self._finish_settle()
                     self._goto(State.IDLE, "settled position reached")
                     return
-                elif st is State.FAULT and self.settled:
+                elif st is State.FAULT and down:
                     self._finish_settle()
                     return
+            else:
+                self._rest_cycles = 0
         if st in (State.ENGAGING, State.ENGAGED, State.PARKING):
-            err = float(np.max(np.abs(lim.x - self.meas_lengths)))
+            err = _max_abs_diff(lim.x, self.meas_lengths)
             if err > self.follow_max_m:
                 self.trip(Fault.FOLLOWING_ERROR, f"following error {err * 1e3:.2f} mm above "
                           f"safety.following_error_max_m = {self.follow_max_m * 1e3:g} mm")
@@ -554,8 +618,7 @@ class Executive:
         except Exception as exc:  # noqa: BLE001 - a controller bug is a fault, not a crash of the loop
             self.trip(Fault.CONTROLLER, f"controller raised {type(exc).__name__}: {exc}")
             return
-        np.clip(out, -self.max_current_ma, self.max_current_ma, out=self.currents_ma)
-        if not np.all(np.isfinite(self.currents_ma)):
+        if not _clip_finite(out, self.max_current_ma, self.currents_ma):
             self.currents_ma[:] = self.valve_null_ma
             self.trip(Fault.CONTROLLER, "controller returned a non-finite current")
 
@@ -568,20 +631,9 @@ class Executive:
     # ------------------------------------------------------------------ telemetry
     def _record(self, t_s: float, lateness_s: float, fresh: bool, t_start: float) -> None:
         row = self.ring.next_row()
-        sl = self._sl
-        row[0] = t_s
-        row[1] = self.cycle
-        row[2] = self.state
-        row[3] = self.fault
-        row[4] = lateness_s * 1e6
-        row[7] = fresh
-        row[sl["ref_pose"]] = self.reference.pose
-        row[sl["ref_velocity"]] = self.reference.velocity
-        row[sl["cmd_lengths_m"]] = self.leg_limiter.x
-        row[sl["meas_lengths_m"]] = self.meas_lengths
-        row[sl["pressures_pa"]] = self.meas_pressures
-        row[sl["pose"]] = self.pose
-        row[sl["currents_ma"]] = self.currents_ma
+        _fill_row(row, t_s, self.cycle, int(self.state), int(self.fault), lateness_s * 1e6, fresh,
+                  self.reference.pose, self.reference.velocity, self.leg_limiter.x, self.meas_lengths,
+                  self.meas_pressures, self.pose, self.currents_ma)
         plant_s = getattr(self.driver, "last_step_s", 0.0)
         compute_s = self.clock() - t_start
         row[5] = compute_s * 1e6

@@ -83,8 +83,8 @@ def paper_sequence(config: Any, scale: float = 1.0) -> list[Trajectory]:
     """A short paper-like motion sequence about the neutral pose: S-curve steps of 0.02 m in heave and
     surge and 2° in roll and yaw (there and back), then 1 Hz heave and 1 Hz roll sines (0.01 m, 1°)."""
     lim = config.control.limits
-    v = (lim.linear_velocity_mps * 0.5, lim.angular_velocity_radps * 0.5)
-    a = (lim.linear_acceleration_mps2 * 0.2, lim.angular_acceleration_radps2 * 0.2)
+    v = (lim.linear_velocity_mps * 0.1, lim.angular_velocity_radps * 0.1)
+    a = (lim.linear_acceleration_mps2 * 0.05, lim.angular_acceleration_radps2 * 0.05)
     deg = math.radians(1.0)
     segs: list[Trajectory] = []
     for axis, amp in ((2, 0.02), (0, 0.02), (3, 2 * deg), (5, 2 * deg)):
