@@ -104,6 +104,7 @@ class Script:
 
     def __init__(self) -> None:
         self.phase = "engage"
+        self._left_idle = False
         self.finished = False
         self.outcome = ""
 
@@ -119,7 +120,9 @@ class Script:
             if st is State.ENGAGED and ex.source_done():
                 ex.request("park")
                 self.phase = "park"
-        if self.phase in ("run", "park"):
+        if st is not State.IDLE and self.phase != "engage":
+            self._left_idle = True
+        if self.phase in ("run", "park") and self._left_idle:
             if st is State.IDLE:  # parked (by the script, an operator or a duration limit)
                 self.phase, self.finished, self.outcome = "done", True, "parked"
         if st is State.FAULT and not self.finished:
