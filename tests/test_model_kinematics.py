@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from rtctl import config
 from rtctl.model import ModelInputError, Platform
-from rtctl.model.workspace import dof_extents
+from rtctl.model.workspace import dof_extents, pull_into_stroke
 
 from model_poses import POSE_BOX, perturbed, random_poses
 
@@ -20,14 +20,8 @@ PLATFORM = Platform(config.load())
 
 
 def _into_workspace(p: Platform, pose: np.ndarray) -> np.ndarray:
-    """Scale a pose towards 0 until every leg is inside the stroke (keeps poses near the edges)."""
-    if p.in_stroke(pose):
-        return pose
-    lo, hi = 0.0, 1.0
-    for _ in range(30):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if p.in_stroke(mid * pose) else (lo, mid)
-    return lo * pose
+    """Pull a pose towards 0 until every leg is inside the stroke (keeps poses near the edges)."""
+    return pull_into_stroke(p, pose)
 
 
 def _pose_strategy(box=POSE_BOX):
@@ -38,25 +32,35 @@ def _pose_strategy(box=POSE_BOX):
 WORKSPACE_BOX = np.abs(dof_extents(PLATFORM)).max(axis=1)
 
 
-@settings(max_examples=10_000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# Each hypothesis example is checked in ten sign patterns of its DOFs (the first the pose itself):
+# 1 000 examples give the 10 000 poses, at a tenth of hypothesis's per-example overhead (~1 ms).
+SIGN_PATTERNS = np.array([
+    [1, 1, 1, 1, 1, 1], [-1, -1, -1, -1, -1, -1], [1, -1, 1, -1, 1, -1], [-1, 1, -1, 1, -1, 1],
+    [1, 1, -1, -1, 1, 1], [-1, -1, 1, 1, -1, -1], [1, -1, -1, 1, 1, -1], [-1, 1, 1, -1, -1, 1],
+    [1, 1, 1, -1, -1, -1], [-1, -1, -1, 1, 1, 1],
+], dtype=float)
+
+
+@settings(max_examples=1_000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(_pose_strategy(WORKSPACE_BOX))
 def test_ik_fk_round_trip_cold(raw) -> None:
     """Cold start from pose 0 anywhere in the workspace (poses outside are pulled in to the stroke
-    boundary). Far from pose 0 the same six lengths can belong to another assembly of the
-    platform, and Newton may find that one: it must then be a true solution, and it may only
-    happen outside the central region of ±0.3 m / ±20° / ±25°."""
-    pose = _into_workspace(PLATFORM, raw)
-    lengths = PLATFORM.inverse_kinematics(pose)
-    result = PLATFORM.forward_kinematics(lengths)
-    assert result.converged, result.message
-    assert result.residual_m <= 1e-10
-    np.testing.assert_allclose(PLATFORM.inverse_kinematics(result.pose), lengths, rtol=0, atol=1e-10)
-    if np.all(np.abs(pose) <= POSE_BOX):
-        assert result.iterations <= 8
-        np.testing.assert_allclose(result.pose, pose, atol=1e-8)
+    boundary), 10 000 poses in all. Far from pose 0 the same six lengths can belong to another
+    assembly of the platform, and Newton may find that one: it must then be a true solution, and
+    it may only happen outside the central region of ±0.3 m / ±20° / ±25°."""
+    for signs in SIGN_PATTERNS:
+        pose = _into_workspace(PLATFORM, signs * raw)
+        lengths = PLATFORM.inverse_kinematics(pose)
+        result = PLATFORM.forward_kinematics(lengths)
+        assert result.converged, (pose, result.message)
+        assert result.residual_m <= 1e-10
+        assert np.max(np.abs(PLATFORM.inverse_kinematics(result.pose) - lengths)) <= 1e-10
+        if np.all(np.abs(pose) <= POSE_BOX):
+            assert result.iterations <= 8, (pose, result)
+            assert np.max(np.abs(result.pose - pose)) <= 1e-8, (pose, result)
 
 
-@settings(max_examples=1_000, deadline=None)
+@settings(max_examples=200, deadline=None)
 @given(_pose_strategy(), st.tuples(*[st.floats(-1, 1)] * 6).map(np.array))
 def test_fk_warm_start_converges_in_two_iterations(raw, direction) -> None:
     """Warm start from the pose one 1 ms step of a 1 Hz, 0.1 m / 5° sine earlier (at most
@@ -64,11 +68,12 @@ def test_fk_warm_start_converges_in_two_iterations(raw, direction) -> None:
     pulled in to the stroke): the same pose in ≤ 2 Newton iterations (quadratic convergence of
     the exact Euler-angle Newton step). At the far edge of the workspace (pitch ≈ 57°), where J is
     poorly conditioned, a third iteration can be needed."""
-    pose = _into_workspace(PLATFORM, raw)
     step = direction * np.array([6.3e-4] * 3 + [math.radians(5) * 2 * math.pi * 1e-3] * 3)
-    result = PLATFORM.forward_kinematics(PLATFORM.inverse_kinematics(pose), guess=pose - step)
-    assert result.converged and result.iterations <= 2, result
-    np.testing.assert_allclose(result.pose, pose, atol=1e-9)
+    for signs in SIGN_PATTERNS:
+        pose = _into_workspace(PLATFORM, signs * raw)
+        result = PLATFORM.forward_kinematics(PLATFORM.inverse_kinematics(pose), guess=pose - step)
+        assert result.converged and result.iterations <= 2, (pose, result)
+        assert np.max(np.abs(result.pose - pose)) <= 1e-9, (pose, result)
 
 
 def test_round_trip_vectorised_sample() -> None:
