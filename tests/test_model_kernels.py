@@ -42,8 +42,8 @@ def test_dynamics_match_reference(rig) -> None:
         acc = rng.normal(0, [2, 2, 2, 3, 3, 3])
         _close(p.mass_matrix(pose), ref.mass_matrix(cfg, p.A, p.B, pose))
         _close(p.generalized_gravity(pose), ref.generalized_gravity(cfg, p.A, p.B, pose))
-        _close(p.coriolis(pose, vel), ref.coriolis(cfg, p.A, p.B, pose, vel), rel=1e-11)
-        _close(p.inverse_dynamics(pose, vel, acc), ref.inverse_dynamics(cfg, p.A, p.B, pose, vel, acc), rel=1e-11)
+        _close(p.coriolis(pose, vel), ref.coriolis(cfg, p.A, p.B, pose, vel))
+        _close(p.inverse_dynamics(pose, vel, acc), ref.inverse_dynamics(cfg, p.A, p.B, pose, vel, acc))
         _close(p.kinetic_energy(pose, vel), ref.kinetic_energy(cfg, p.A, p.B, pose, vel))
         _close(p.potential_energy(pose), ref.potential_energy(cfg, p.A, p.B, pose))
 
@@ -55,7 +55,7 @@ def test_dynamics_into_h_is_coriolis_minus_gravity(rig) -> None:
     M, h, J = np.empty((6, 6)), np.empty(6), np.empty((6, 6))
     k.dynamics_into(p.params, p.A, p.B, pose, vel, M, h, J)
     expected = ref.coriolis(cfg, p.A, p.B, pose, vel) - ref.generalized_gravity(cfg, p.A, p.B, pose)
-    _close(h, expected, rel=1e-11)
+    _close(h, expected)
     _close(J, ref.jacobian(p.A, p.B, pose))
 
 

@@ -72,6 +72,8 @@ class Platform:
         self.A = np.ascontiguousarray(a, dtype=float)
         self.B = np.ascontiguousarray(b, dtype=float)
         self.params = k.dynamics_params(config)
+        self._params_no_gravity = self.params.copy()  # V*·Θ̇ alone, without cancelling G*
+        self._params_no_gravity[k.P_GRAVITY] = 0.0
         self.length_min_m = config.geometry.length_min_m
         self.length_max_m = config.geometry.length_max_m
         self.fk_tolerance_m = config.fk.tolerance_m
@@ -180,7 +182,10 @@ class Platform:
 
     def coriolis(self, pose, velocity) -> np.ndarray:
         """The velocity-product vector V*(Θ, Θ̇)·Θ̇ (6,) of eq. 8."""
-        return self._dynamics(pose, velocity)[1] + self.generalized_gravity(pose)
+        M, h, J = np.empty((6, 6)), np.empty(6), np.empty((6, 6))
+        k.dynamics_into(self._params_no_gravity, self.A, self.B, _vector("pose", pose),
+                        _vector("velocity", velocity, VELOCITY_NAMES), M, h, J)
+        return h
 
     def gravity_forces(self, pose) -> np.ndarray:
         """Actuator forces (6,) in N that hold ``pose`` at rest, legs included: F = −(Jᵀ)⁻¹·G*."""
