@@ -37,7 +37,7 @@ work) -> (iterations, residual_m, status)``
     FK_MAX_ITERATIONS, FK_DIVERGED (names in FK_STATUS_NAMES).
 ``dynamics_into(params, A, B, pose, vel, M_out, h_out, J_out) -> None``
     M* (6, 6), h = V*·Θ̇ − G* (6,) so that M*·Θ̇' + h = Jᵀ·F, and J (6, 6). Cost ≈ 0.5 µs inside a
-    numba caller, ≈ 1.5 µs called from Python (dispatch overhead; see
+    numba caller, ≈ 1.1 µs called from Python (dispatch overhead; see
     ``rtctl bench model``); no allocation.
 ``generalized_gravity_into(params, A, B, pose, G_out, J_out) -> None``
     G* (6,) in (N, N·m) and J.
