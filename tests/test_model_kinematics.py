@@ -171,3 +171,26 @@ def test_bad_model_input_names_the_argument(call, words) -> None:
     with pytest.raises(ModelInputError) as info:
         call(PLATFORM)
     assert words in str(info.value)
+
+
+def test_pull_into_stroke_lands_on_the_stroke_boundary() -> None:
+    pose = np.array([0.5, 0.3, 0.3, 0.3, 0.2, 0.4])
+    assert not PLATFORM.in_stroke(pose)
+    pulled = pull_into_stroke(PLATFORM, pose)
+    lengths = PLATFORM.inverse_kinematics(pulled)
+    assert PLATFORM.in_stroke(pulled)
+    # one leg sits at a stroke end (within the bisection's resolution)
+    assert min(np.min(np.abs(lengths - 1.46)), np.min(np.abs(lengths - 2.2))) < 1e-9
+    inside = np.array([0.01, 0, 0, 0, 0, 0])
+    np.testing.assert_array_equal(pull_into_stroke(PLATFORM, inside), inside)
+
+
+def test_workspace_is_mirror_symmetric_where_the_layout_is() -> None:
+    """The Table 1 layout is symmetric under the mirror y → −y, which flips sway, roll and yaw;
+    the 3-fold layout is not symmetric in surge or pitch."""
+    ext = dof_extents(PLATFORM)
+    for axis in (1, 3, 5):
+        assert ext[axis, 0] == pytest.approx(-ext[axis, 1], abs=1e-8)
+    assert abs(ext[0, 0] + ext[0, 1]) > 0.05
+    with pytest.raises(ValueError, match="outside the stroke"):
+        dof_extents(PLATFORM, base=[0, 0, 1.0, 0, 0, 0])
