@@ -30,7 +30,6 @@ from .bridge_links import BridgeLink
 __all__ = ["BridgeEmulator", "STATUS_PERIOD_S"]
 
 STATUS_PERIOD_S = 0.010
-TICK_S = 0.001
 
 
 class BridgeEmulator:
@@ -38,7 +37,7 @@ class BridgeEmulator:
     ``max_step_s`` caps one plant step (after a stall of this process)."""
 
     def __init__(self, config, link: BridgeLink, plant, *, clock: Callable[[], float] = time.monotonic,
-                 max_step_s: float = 0.02) -> None:
+                 max_step_s: float = 0.05) -> None:
         self.link = link
         self.plant = plant
         self.clock = clock
@@ -54,6 +53,7 @@ class BridgeEmulator:
         self.watchdog_trips = 0
         self.last_cmd_seq = 0
         self.events: list[tuple[float, str]] = []   # (run time s, what): for logs and tests
+        self.max_stall_s = 0.0              # longest this process overslept a poll (machine load)
         self.stop_event = threading.Event()
         self._armed = False
         self._last_cmd_t = 0.0
@@ -75,11 +75,24 @@ class BridgeEmulator:
             if self.link.fault.mode == "crash" and self.link.fault.active(now - self.link.t0):
                 self._event("crash (injected): the bridge stops")
                 raise BridgeCrash("injected crash")
-            self.poll(min(TICK_S, max(self._next_status - now, 0.0)))
+            self.poll(self.next_timeout(now))
+
+    def next_timeout(self, now: float, cap_s: float = STATUS_PERIOD_S) -> float:
+        """How long the next poll may wait for input: until the heartbeat or the watchdog deadline is
+        due (a bridge that only wakes on frames and timers costs little CPU)."""
+        t = min(self._next_status, now + cap_s)
+        if self._armed and not self.tripped:
+            t = min(t, self._last_cmd_t + self.watchdog_s + 1e-4)
+        return max(t - now, 0.0)
 
     def poll(self, timeout_s: float) -> None:
         """One pass: serve host messages arriving within ``timeout_s``, advance, watchdog, heartbeat."""
-        for msg in self.link.recv(timeout_s):
+        t0 = self.clock()
+        msgs = self.link.recv(timeout_s)
+        overshoot = self.clock() - t0 - timeout_s    # this process was not scheduled: a real bridge never is late
+        if overshoot > self.max_stall_s:
+            self.max_stall_s = overshoot
+        for msg in msgs:
             if isinstance(msg, Command):
                 self._on_command(msg)
             else:

@@ -86,10 +86,11 @@ def _child(config, transport: str, plant_factory: Callable[[Any], Any], master_f
                     emu.estop = bool(arg)
                 conn.send({"enabled": emu.enabled, "tripped": emu.tripped, "currents_ma": list(emu.currents_ma),
                            "commands": emu.commands, "watchdog_trips": emu.watchdog_trips,
-                           "events": list(emu.events), "frames_sent": link.sent, "frame_errors": link.frame_errors})
+                           "events": list(emu.events), "frames_sent": link.sent, "frame_errors": link.frame_errors,
+                           "max_stall_s": emu.max_stall_s})
             if link.fault.mode == "crash" and link.fault.active(emu.clock() - link.t0):
                 raise BridgeCrash("injected crash")
-            emu.poll(0.0005)
+            emu.poll(emu.next_timeout(emu.clock(), cap_s=0.002))
     except BridgeCrash:
         os._exit(70)
     finally:

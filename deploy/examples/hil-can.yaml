@@ -6,7 +6,9 @@
 # On the rig: interface socketcan, channel can0, and the default 5 ms watchdog.
 driver:
   backend: can
-  hardware_watchdog_ms: 20.0   # the emulator is a Python process on a shared machine
+  hardware_watchdog_ms: 20.0   # the emulator is a Python process on a shared machine:
+  error_limit: 40              # its answers are late now and then (on the rig: 5 ms and 10)
+  read_budget_ms: 0.5          # leave the executive half the period when an answer is late
   can:
     interface: udp_multicast
     channel: 239.74.163.2

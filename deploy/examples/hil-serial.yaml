@@ -5,7 +5,9 @@
 # path with pyserial as it would open /dev/ttyUSB0 on the rig.
 driver:
   backend: serial
-  hardware_watchdog_ms: 20.0   # the emulator is a Python process on a shared machine
+  hardware_watchdog_ms: 20.0   # the emulator is a Python process on a shared machine:
+  error_limit: 40              # its answers are late now and then (on the rig: 5 ms and 10)
+  read_budget_ms: 0.5          # leave the executive half the period when an answer is late
   serial:
     port: /tmp/rtctl-bridge.pty
     baudrate: 2000000

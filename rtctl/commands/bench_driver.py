@@ -53,7 +53,8 @@ def bench_driver(transport: str, cycles: int, fd: bool = False) -> dict[str, Any
 
         plant = HydraulicPlant(cfg, seed=0)
         plant.reset()
-        plant.step(np.zeros(6), 1e-3)
+        plant.step(np.zeros(6), 1e-3)    # compile / warm the kernels before the first command
+        plant.measure()
         return plant
 
     rt = realtime_priority(80)

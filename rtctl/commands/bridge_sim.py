@@ -111,6 +111,7 @@ def run(args: argparse.Namespace) -> int:
     plant = HydraulicPlant(cfg, seed=args.seed)
     plant.reset()
     plant.step([0.0] * 6, 1e-3)      # compile / warm the kernels before the first command
+    plant.measure()
     emu = BridgeEmulator(cfg, link, plant)
     printed = 0
     stop = {"now": False}
@@ -131,7 +132,7 @@ def run(args: argparse.Namespace) -> int:
         while not stop["now"] and (t_end is None or time.monotonic() < t_end):
             if fault.mode == "crash" and fault.active(emu.clock() - link.t0):
                 raise BridgeCrash("injected crash")
-            emu.poll(0.0005)
+            emu.poll(emu.next_timeout(emu.clock(), cap_s=0.01))
             while printed < len(emu.events):
                 t, what = emu.events[printed]
                 printed += 1
@@ -144,6 +145,6 @@ def run(args: argparse.Namespace) -> int:
         if link_path is not None and link_path.is_symlink():
             link_path.unlink()
     _emit(event="stopped", commands=emu.commands, watchdog_trips=emu.watchdog_trips, frames_sent=link.sent,
-          frame_errors=link.frame_errors)
+          frame_errors=link.frame_errors, max_stall_ms=round(emu.max_stall_s * 1e3, 2))
     link.close()
     return code
