@@ -64,7 +64,12 @@ def _vector(name: str, value, names: tuple[str, ...] = POSE_NAMES) -> np.ndarray
 
 
 class Platform:
-    """Kinematics and dynamics of the rig described by a :class:`rtctl.config.RigConfig`."""
+    """Kinematics and dynamics of the rig described by a :class:`rtctl.config.RigConfig`.
+
+    Each method allocates its small result arrays and costs a few µs of checks around the
+    kernels; the 1 kHz paths call :mod:`rtctl.model.kernels` directly with ``A``, ``B``,
+    ``params`` from here. Not thread-safe (one scratch buffer): one Platform per thread.
+    """
 
     def __init__(self, config) -> None:
         self.config = config
