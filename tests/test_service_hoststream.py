@@ -258,3 +258,12 @@ def test_over_loopback_flood_of_garbage_is_counted_and_the_loop_keeps_its_period
     assert replies[-1].state == hp.STATE_CODES["ENGAGED"] and replies[-1].pose == POSE
     assert replies[-1].sequence == 200 and rx.dropped == 600
     assert 599 <= replies[-1].dropped <= 600  # the last foreign datagram may come after the last reply
+
+
+def test_every_executive_fault_has_its_own_reply_bit() -> None:
+    from rtctl.executive.states import Fault
+
+    names = [f.name for f in Fault if f is not Fault.NONE]
+    assert sorted(hp.FAULT_BITS) == sorted(names)
+    bits = [hp.FAULT_BITS[n] for n in names]
+    assert len(set(bits)) == len(bits) and max(bits) < hp.FAULT_OTHER_BIT

@@ -142,8 +142,9 @@ class Daemon:
             self.notifier.ready(status_line(self.bridge.snapshot()))
             self.log("ready", {"socket": self.cfg.socket_path, "watchdog_interval_s": self._wd_interval})
             if self._wd_interval is not None:
+                alive = getattr(self.loop, "alive", None)
                 self.pinger = WatchdogPinger(self.notifier, self._wd_interval, lambda: self.bridge.heartbeat,
-                                             status=lambda: status_line(self.bridge.snapshot()))
+                                             healthy=alive, status=lambda: status_line(self.bridge.snapshot()))
                 self.pinger.start()
             return self._serve()
         finally:
