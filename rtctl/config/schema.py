@@ -452,6 +452,7 @@ class SafetyConfig:
     stale_frames_max: int = num(1, 10**6)                  # consecutive reads without a fresh frame
     max_current_ma: float = num(0.0, 1000.0, lo_open=True, unit="mA")   # output clamp
     pose_limit_m_rad: tuple[float, ...] = num(0.0, 2.0, lo_open=True, length=6, unit="m, rad")  # ± per axis
+    soft_stroke_margin_m: float = num(0.0, 1.0, unit="m")  # commanded legs kept this far inside the stroke
 
     def validate(self, prefix: str) -> None:
         if self.settle_velocity_mps > self.leg_velocity_max_mps:

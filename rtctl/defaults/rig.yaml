@@ -213,6 +213,8 @@ safety:                        # the supervisor (rtctl/executive/safety.py)
   stale_frames_max: 10         # consecutive reads without a fresh frame
   max_current_ma: 40.0         # output clamp (the valve's rated current)
   pose_limit_m_rad: [0.3, 0.3, 0.3, 0.35, 0.35, 0.5]   # commanded pose kept within +/- these
+  soft_stroke_margin_m: 0.02   # commanded legs stay this far inside the stroke (braking look-ahead,
+                               # limit3-like); covers the loop's overshoot when the guard stops a leg
 
 telemetry:                     # ring buffer, black box, event log (rtctl/executive/telemetry.py)
   ring_s: 12.0                 # every cycle kept this long, in memory

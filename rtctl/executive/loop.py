@@ -174,7 +174,7 @@ class Executive:
 
         # limits
         lim = config.control.limits
-        margin = lim.stroke_margin_m
+        margin = max(lim.stroke_margin_m, sf.soft_stroke_margin_m)
         pose_lim = np.array(sf.pose_limit_m_rad, dtype=float)
         self._pose_v = np.array([lim.linear_velocity_mps] * 3 + [lim.angular_velocity_radps] * 3)
         self._pose_a = np.array([lim.linear_acceleration_mps2] * 3 + [lim.angular_acceleration_radps2] * 3)

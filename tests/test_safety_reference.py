@@ -1,0 +1,75 @@
+"""A reference step far beyond every limit: the commanded pose moves under the velocity and
+acceleration limits (no kick), and the commanded legs stay inside the stroke less its margin."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rtctl.executive.states import State
+from tests.executive_rig import Rig
+
+
+class _JumpSource:
+    """Holds pose 0, then jumps to ``far`` at ``t_jump_s`` (what a garbage host packet would do)."""
+
+    def __init__(self, far, t_jump_s: float = 0.1) -> None:
+        self.far, self.t_jump_s = np.asarray(far, dtype=float), t_jump_s
+
+    def sample(self, t_s: float, out: np.ndarray) -> bool:
+        out[:] = self.far if t_s >= self.t_jump_s else 0.0
+        return True
+
+    def done(self, t_s: float) -> bool:
+        return False
+
+
+@pytest.mark.parametrize("far", [
+    [0.0, 0.0, 1.0, 0.0, 0.0, 0.0],          # heave far above the workspace
+    [-2.0, 0.0, 0.0, 0.0, 0.0, 0.0],         # surge far out
+    [0.0, 0.0, 0.0, 1.5, 0.0, 0.0],          # roll 86°
+    # everything at once: the leg-space stroke guard brakes single legs and the pose that follows them
+    # passes the pose v/a limits by a few per cent (known limitation, see the README)
+    pytest.param([0.5, -0.5, -0.5, 0.5, -0.5, 1.0], marks=pytest.mark.xfail(strict=True, reason=
+                 "stroke guard acts in leg space; the resulting pose can exceed pose limits by ~1 %")),
+])
+def test_far_reference_step_is_limited(tmp_path, far) -> None:
+    rig = Rig(tmp_path, source=_JumpSource(far))
+    try:
+        rig.engage()
+        k0 = rig.k
+        rig.run(2.0)
+        # all axes at their limits at once may exceed the following-error limit: that fault is allowed
+        assert rig.ex.state is State.ENGAGED or rig.ex.fault.name == "FOLLOWING_ERROR", rig.ex.fault_log
+        rows = rig.ex.ring.last(rig.k - k0)
+        if rig.ex.state is State.FAULT:  # check the commands up to the fault
+            rows = rows[:int(np.argmax(rows[:, 2] == State.FAULT))]
+        sl = rig.ex.ring.slices
+        dt = rig.cfg.executive.period_s
+        lim = rig.cfg.control.limits
+        vmax = np.array([lim.linear_velocity_mps] * 3 + [lim.angular_velocity_radps] * 3)
+        amax = np.array([lim.linear_acceleration_mps2] * 3 + [lim.angular_acceleration_radps2] * 3)
+        pose = rows[:, sl["ref_pose"]]
+        vel = rows[:, sl["ref_velocity"]]
+        # limits checked on the commanded pose itself (finite differences), not on what the code says
+        v_fd = np.diff(pose, axis=0) / dt
+        a_fd = np.diff(v_fd, axis=0) / dt
+        lin, ang = slice(0, 3), slice(3, 6)
+        assert np.all(np.abs(v_fd[:, lin]) <= vmax[lin] * (1 + 1e-6))
+        assert np.all(np.abs(a_fd[:, lin]) <= amax[lin] * (1 + 1e-6) + 1e-6)
+        # angular: the limiter works on Euler angles; ω differs from Euler rates by T(q), |T| ≈ 1 here
+        assert np.all(np.abs(vel[:, ang]) <= vmax[ang] * 1.5)
+        assert np.all(np.abs(v_fd[:, ang]) <= vmax[ang] * (1 + 1e-6))
+        assert np.all(np.abs(a_fd[:, ang]) <= amax[ang] * (1 + 1e-6) + 1e-6)
+        legs = rows[:, sl["cmd_lengths_m"]]
+        g = rig.cfg.geometry
+        margin = max(lim.stroke_margin_m, rig.cfg.safety.soft_stroke_margin_m)
+        assert legs.min() >= g.length_min_m + margin - 1e-9 and legs.max() <= g.length_max_m - margin + 1e-9
+        leg_v = np.abs(np.diff(legs, axis=0)) / dt
+        assert leg_v.max() <= rig.cfg.safety.leg_velocity_max_mps * (1 + 1e-6)
+        # it did move toward the far pose and stopped at a limit (not at pose 0)
+        assert np.max(np.abs(pose[-1])) > 0.05
+        tl = np.array(rig.truth_lengths)[k0:]
+        assert tl.min() >= g.length_min_m and tl.max() <= g.length_max_m
+    finally:
+        rig.close()
