@@ -40,7 +40,9 @@ class HostSender:
             self.sock.bind((bind_address, 0))
         self.sock.setblocking(False)
         self.clock = clock
-        self.seq = 0
+        # start from the clock in ms: at <= 1000 datagrams/s a later run starts above an earlier run's
+        # last number, so the daemon takes it as the same stream going on, not as old datagrams
+        self.seq = int(clock() * 1000) & 0xFFFFFFFF
         self.summary = SendSummary()
 
     def send(self, command: int, pose: Sequence[float]) -> None:

@@ -1,0 +1,118 @@
+"""The CLI clients: rtctl status/engage/record against a control socket, rtctl host-send against a
+receiver; exit codes 0 (done), 1 (refused / unreachable), 2 (bad input)."""
+
+from __future__ import annotations
+
+import json
+import socket
+
+import pytest
+
+from rtctl import config
+from rtctl.cli import main
+from rtctl.service.bridge import ServiceBridge
+from rtctl.service.control import ControlServer
+from rtctl.service.hoststream import HostPoseSource, HostStreamReceiver
+
+from service_fakes import FakeLoop
+
+
+@pytest.fixture
+def daemon(tmp_path):
+    cfg = config.load_dict({"service": {"socket_path": str(tmp_path / "ctl.sock")}}).service
+    bridge = ServiceBridge()
+    loop = FakeLoop(bridge).start()
+    server = ControlServer(cfg, bridge, extra_status=lambda: {"daemon": {"calibration": "cal.yaml (2026-12-01)"}})
+    server.start()
+    assert loop.wait_state("IDLE")
+    yield cfg.socket_path, loop
+    server.stop()
+    loop.stop()
+    bridge.close()
+
+
+def test_status_text_and_json(daemon, capsys) -> None:
+    path, loop = daemon
+    assert main(["status", "--socket", path]) == 0
+    out = capsys.readouterr().out
+    assert out.splitlines()[0].startswith("state        IDLE  (settled)")
+    assert "faults       none" in out and "lateness_us: p50 3.0  p99 40.0  p99.9 90.0  max 300.0" in out
+    assert "calibration  none" in out or "calibration  cal.yaml" in out
+    assert main(["status", "--socket", path, "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["ok"] and doc["status"]["state"] == "IDLE" and doc["service"]["daemon"]["calibration"]
+
+
+def test_engage_accepted_then_refused_with_the_reason(daemon, capsys) -> None:
+    path, loop = daemon
+    assert main(["engage", "--socket", path]) == 0
+    assert "engage: accepted" in capsys.readouterr().out
+    assert loop.wait_state("ENGAGED")
+    assert main(["engage", "--socket", path]) == 1
+    err = capsys.readouterr().err
+    assert "refused: ENGAGE is accepted only from IDLE" in err and "ENGAGED" in err
+    assert main(["record", "start", "/tmp/r1", "--socket", path]) == 0
+    assert main(["record", "stop", "--socket", path]) == 0
+    capsys.readouterr()
+
+
+def test_unreachable_daemon_and_bad_input(tmp_path, capsys) -> None:
+    assert main(["park", "--socket", str(tmp_path / "none.sock")]) == 1
+    assert "is the rtctl daemon running" in capsys.readouterr().err
+    assert main(["status", "--socket", str(tmp_path / "none.sock"), "--timeout", "-1"]) == 2
+    assert "--timeout" in capsys.readouterr().err
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("service:\n  socket_mode: '0000'\n")
+    assert main(["status", "--config", str(bad)]) == 2
+    assert "service.socket_mode" in capsys.readouterr().err
+
+
+def _receiver(**host):
+    cfg = config.load_dict({"service": {"host": {"enabled": True, "port": _free_port(), **host}}}).service.host
+    rx = HostStreamReceiver(cfg, ServiceBridge(), HostPoseSource(cfg.interpolation_delay_s))
+    return rx, rx.start()
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_host_send_sine_and_csv(tmp_path, capsys) -> None:
+    rx, (addr, port) = _receiver()
+    try:
+        assert main(["host-send", "--sine", "roll", "2", "1", "--duration", "0.3", "--rate", "100",
+                     "--to", f"{addr}:{port}"]) == 0
+        out = capsys.readouterr().out
+        assert f"to {addr}:{port}" in out and "dropped 0" in out
+        n_sine = rx.counters["accepted"]
+        assert n_sine >= 31  # 0.3 s at 100 Hz plus the closing keep-alives
+        csv = tmp_path / "traj.csv"
+        csv.write_text("t, surge, sway, heave, roll, pitch, yaw\n0, 0, 0, 0, 0, 0, 0\n0.2, 0, 0, 0.01, 0, 0, 1\n")
+        assert main(["host-send", "--csv", str(csv), "--rate", "50", "--to", f"{addr}:{port}", "--park"]) == 0
+        capsys.readouterr()
+        assert rx.counters["accepted"] > n_sine and rx.dropped == 0
+        assert [c.name for c in rx.bridge.poll_commands()] == ["park"]
+    finally:
+        rx.stop()
+        rx.bridge.close()
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["--sine", "bob", "1", "1"], "axis must be one of"),
+    (["--sine", "heave", "x", "1"], "must be numbers"),
+    (["--sine", "heave", "0.1", "0"], "frequency must be in"),
+    (["--sine", "heave", "0.1", "1", "--rate", "5"], "--rate must be in [30, 1000]"),
+    (["--sine", "heave", "0.1", "1", "--to", "nohost"], "expected ADDRESS:PORT"),
+    (["--csv", "/nonexistent.csv"], "cannot read trajectory file"),
+])
+def test_host_send_bad_input_exits_2(argv, words, capsys) -> None:
+    assert main(["host-send", *argv]) == 2
+    assert words in capsys.readouterr().err
+
+
+def test_host_send_without_daemon_exits_1(capsys) -> None:
+    port = _free_port()
+    assert main(["host-send", "--sine", "heave", "0.01", "1", "--duration", "0.1", "--to", f"127.0.0.1:{port}"]) == 1
+    assert "no reply" in capsys.readouterr().err
