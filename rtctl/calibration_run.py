@@ -58,7 +58,7 @@ class SessionResult:
     sensor_zero: SensorZero | None = None
     calibration: Calibration | None = None
     calibration_time_s: float = 0.0   # time spent in the calibrate phase (driver time)
-    total_time_s: float = 0.0
+    total_time_s: float = 0.0         # the whole session, driver time
     events: list[str] = field(default_factory=list)
 
 
@@ -93,6 +93,7 @@ class CalibrationSession:
         self._cmd = np.zeros(6)
         self._prev_cmd = np.zeros(6)
         self._t0 = 0.0
+        self._last_time = 0.0
         self._next_progress = 0.0
 
     # ---- the loop ----------------------------------------------------------------------------
@@ -129,6 +130,7 @@ class CalibrationSession:
             if start is None:
                 start = m.time_s
             t = m.time_s - start
+            self._last_time = m.time_s
             k = min(int(round(t / self.period_s)), n - 1)
             if observe:
                 cal.observe(t, m.lengths_m, m.load_pressures_pa, self._prev_cmd)
@@ -231,6 +233,7 @@ class CalibrationSession:
             self._settle(start_pose)
             return res
         finally:
+            res.total_time_s = self._last_time - self._t0
             try:
                 d.enable_valves(False)
                 d.close()

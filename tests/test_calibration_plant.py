@@ -45,6 +45,7 @@ def test_seeded_biases_found_within_tolerance(cfg, seeded_run) -> None:
     err = res.calibration.valve_null_ma - truth
     assert np.max(np.abs(err)) <= TOL_MA, err
     assert res.calibration_time_s <= 60.0
+    assert res.calibration_time_s < res.total_time_s < res.calibration_time_s + 15.0  # engage and park
     # the stated uncertainty is honest (covers the error) and within the acceptance limit
     assert np.all(np.abs(err) <= res.calibration.valve_null_uncertainty_ma), (err, res.calibration.valve_null_uncertainty_ma)
     assert np.all(res.calibration.valve_null_uncertainty_ma <= cfg.calibration.max_uncertainty_ma)
