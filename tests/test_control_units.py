@@ -136,3 +136,29 @@ def test_dac_noise_shaping_keeps_the_mean_current() -> None:
     want = raw.update(0.0, l0, Reference())
     assert np.max(np.abs(want / lsb - np.round(want / lsb))) > 0.1  # plain rounding would be off
     np.testing.assert_allclose(total / 1000, want, atol=lsb / 500)
+
+
+def test_unstable_loop_gain_is_refused_naming_the_key() -> None:
+    no_pf = {"control": {"pressure_feedback_m3_per_s_pa": 0.0}}
+    with pytest.raises(ConfigError, match=r"^control.pdgc.position_gain_per_s: 25 1/s would make"):
+        PDGC(config.load_dict(no_pf))
+    with pytest.raises(ConfigError, match=r"^control.pid.proportional_gain_per_s"):
+        ClassicalPID(config.load_dict(no_pf))
+    slow = {"control": {"pressure_feedback_m3_per_s_pa": 0.0, "pdgc": {"position_gain_per_s": 2.0}}}
+    PDGC(config.load_dict(slow))
+    with pytest.raises(ConfigError, match="would make the position loop unstable"):
+        PDGC(config.load_dict({"control": {"pdgc": {"position_gain_per_s": 60.0}}}))
+    with pytest.raises(ConfigError, match="control.pid.integral_gain_per_s2"):
+        config.load_dict({"control": {"pid": {"integral_gain_per_s2": 200.0}}})
+    with pytest.raises(ConfigError, match=r"control.pdgc.position_gain_per_s.*\(0, 200\]"):
+        config.load_dict({"control": {"pdgc": {"position_gain_per_s": -5.0}}})
+
+
+def test_loop_gain_limit_formula_matches_the_hydraulic_mode() -> None:
+    """The lowest mode against the notes' 14 Hz heave estimate and the 4.7 Hz surge/pitch mode."""
+    from rtctl.control.base import loop_gain_limit_per_s
+    from rtctl.model import Platform
+
+    limit, f_hz, zeta = loop_gain_limit_per_s(CFG, Platform(CFG))
+    assert 4.0 < f_hz < 5.5 and 0.5 < zeta < 1.0
+    assert CFG.control.pdgc.position_gain_per_s < limit < 45.0

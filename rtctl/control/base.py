@@ -18,7 +18,7 @@ from rtctl.trajectory import Reference
 
 from . import kernels as ck
 
-__all__ = ["Controller", "ControlTerms", "check_null", "dac_lsb_ma"]
+__all__ = ["Controller", "ControlTerms", "check_null", "dac_lsb_ma", "loop_gain_limit_per_s", "check_loop_gain"]
 
 
 class ControlTerms:
@@ -68,10 +68,44 @@ def dac_lsb_ma(config: RigConfig) -> float:
     return config.valve.rated_current_ma / 2.0 ** (config.sensors.dac_bits - 1)
 
 
+def loop_gain_limit_per_s(config: RigConfig, platform: Platform) -> tuple[float, float, float]:
+    """(K_v limit in 1/s, lowest oil-column mode in Hz, its damping ratio) at pose 0.
+
+    The lowest mode of M*⁻¹·Jᵀ·K_h·J (K_h = 4·E·A²/V_t per leg) with modal mass per leg
+    m = K_h/ω²; ζ = (C_te + K_c + K_pf)/A·√(E·m/V_t) + B/(4A)·√(V_t/(E·m)). A valve-driven oil
+    column is stable for K_v < 2·ζ·ω; the limit returned is 0.8 of that (the simulated rig's
+    measured limit with the default pressure feedback is 35–40 1/s against 45 from the formula).
+    """
+    h, v = config.hydraulics, config.valve
+    kh = h.hydraulic_stiffness_npm
+    pose = np.zeros(6)
+    J = platform.jacobian(pose)
+    M = platform.mass_matrix(pose)
+    w2 = float(np.min(np.linalg.eigvals(np.linalg.solve(M, kh * J.T @ J)).real))
+    omega = float(np.sqrt(max(w2, 1e-12)))
+    m = kh / omega ** 2
+    k = h.leakage_m3_per_s_pa + v.flow_pressure_coeff_m3_per_s_pa + config.control.pressure_feedback_m3_per_s_pa
+    zeta = k / h.piston_area_m2 * np.sqrt(h.bulk_modulus_pa * m / h.total_volume_m3) + \
+        h.viscous_friction_ns_per_m / (4.0 * h.piston_area_m2) * np.sqrt(h.total_volume_m3 / (h.bulk_modulus_pa * m))
+    return 0.8 * 2.0 * zeta * omega, omega / (2.0 * np.pi), float(zeta)
+
+
+def check_loop_gain(config: RigConfig, platform: Platform, gain_per_s: float, key: str) -> None:
+    """ConfigError naming ``key`` when the position-loop gain exceeds :func:`loop_gain_limit_per_s`."""
+    limit, f_hz, zeta = loop_gain_limit_per_s(config, platform)
+    if gain_per_s > limit:
+        raise ConfigError(key, f"{gain_per_s:g} 1/s would make the position loop unstable: the lowest "
+                               f"oil-column mode ({f_hz:.1f} Hz, damping {zeta:.2f}) allows at most "
+                               f"{limit:.3g} 1/s; lower the gain or raise "
+                               "control.pressure_feedback_m3_per_s_pa")
+
+
 class Controller(ABC):
     """One cycle: ``update(t_s, measured_lengths_m, reference, load_pressures_pa=None) -> mA (6,)``."""
 
     name: str = ""
+    gain_key: str = ""          # config key of the position-loop gain, for errors
+    loop_gain_per_s: float = 0.0
 
     def __init__(self, config: RigConfig, platform: Platform | None = None,
                  valve_null_ma: np.ndarray | None = None) -> None:
@@ -80,6 +114,7 @@ class Controller(ABC):
         self.A = np.ascontiguousarray(self.platform.A)
         self.B = np.ascontiguousarray(self.platform.B)
         self.valve_null_ma = check_null(valve_null_ma, config)
+        check_loop_gain(config, self.platform, self.loop_gain_per_s, self.gain_key)
         self.terms = ControlTerms()
         self._state = np.zeros(ck.N_STATE)
         self._work = np.zeros(128)

@@ -64,6 +64,7 @@ class PDGC(Controller):
             "pf_hz": config.control.pressure_feedback_hz,
         }
         self._p = np.array([values[k] for k in ck.PDGC_PARAMS])
+        self.gain_key, self.loop_gain_per_s = "control.pdgc.position_gain_per_s", c.position_gain_per_s
         self._nominal = mk.dynamics_params(config)
         self._params = self._nominal.copy()
         self._params_legs = self._nominal.copy()

@@ -42,6 +42,7 @@ class ClassicalPID(Controller):
                   "dac_lsb_ma": dac_lsb_ma(config), "pf_gain": config.control.pressure_feedback_m3_per_s_pa,
                   "pf_hz": config.control.pressure_feedback_hz}
         self._p = np.array([values[k] for k in ck.PID_PARAMS])
+        self.gain_key, self.loop_gain_per_s = "control.pid.proportional_gain_per_s", c.proportional_gain_per_s
         super().__init__(config, platform, valve_null_ma)
 
     def update(self, t_s: float, measured_lengths_m: np.ndarray, reference: Reference,

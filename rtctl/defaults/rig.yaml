@@ -88,9 +88,10 @@ control:
     linear_acceleration_mps2: 10.0     # about 1 g
     angular_acceleration_radps2: 5.0
   dac_noise_shaping: true      # round to the D/A grid with error diffusion (both controllers)
-  # Dynamic pressure feedback (both controllers): flow -K_pf * (p_L - lowpass(p_L)). It damps the
-  # oil-column resonance (zeta_h ~ 0.05 from friction and leakage alone) to ~0.3, which is what
-  # lets the position loop run at 25 1/s; high-passed, so the static load is left alone.
+  # Dynamic pressure feedback (both controllers): flow -K_pf * (p_L - p_model - lowpass). It damps
+  # the 4.7 Hz oil-column modes from zeta ~ 0.05 (friction and leakage alone: loop gain at most
+  # ~2 1/s) to ~0.7, which lets the position loop run at 25 1/s (controllers refuse gains above
+  # 0.8 * 2 * zeta * omega); high-passed, so the static load is left alone.
   pressure_feedback_m3_per_s_pa: 2.0e-11
   pressure_feedback_hz: 0.5
 

@@ -30,11 +30,12 @@ from sim_backend.plant import HydraulicPlant
 __all__ = ["VARIANTS", "Trace", "variant_config", "write_truth_calibration", "run_closed_loop"]
 
 # Controller variants of the experiments: (controller kind, control.pdgc options switched on).
+# Explicit, so that "pdgc" is the paper's PDGC whatever the config switches on.
 VARIANTS: dict[str, tuple[str, dict[str, bool]]] = {
-    "pdgc": ("pdgc", {}),
+    "pdgc": ("pdgc", {"inverse_dynamics_feedforward": False, "payload_estimation": False}),
     "pid": ("pid", {}),
-    "pdgc_id": ("pdgc", {"inverse_dynamics_feedforward": True}),
-    "pdgc_payload": ("pdgc", {"payload_estimation": True}),
+    "pdgc_id": ("pdgc", {"inverse_dynamics_feedforward": True, "payload_estimation": False}),
+    "pdgc_payload": ("pdgc", {"inverse_dynamics_feedforward": False, "payload_estimation": True}),
     "pdgc_id_payload": ("pdgc", {"inverse_dynamics_feedforward": True, "payload_estimation": True}),
 }
 
