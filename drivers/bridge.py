@@ -179,7 +179,9 @@ class BridgeDriver(Driver):
             if fb is not None:
                 now = self.clock()
                 if fb.seq == self._awaiting:
-                    self._fb, self._fb_time = fb, now
+                    # sample time: the bridge samples on receipt of the command, so the command's send
+                    # time (regular, the loop's) dates it; the arrival time would bunch after a stall
+                    self._fb, self._fb_time = fb, self._sent_at
                     self.rtt_s = now - self._sent_at
                     self._awaiting = -1
                     self._last_fb_seq = fb.seq

@@ -111,6 +111,8 @@ class BridgeEmulator:
         # a command waiting here proves the host alive, however long this process was stalled (a
         # real bridge's timer never stalls; here the watchdog is checked only after the input drained)
         self._last_cmd_t = now
+        if self.commands == 0:
+            self.link.t0 = now               # the fault schedule counts from the host's first command
         self.commands += 1
         self.last_cmd_seq = cmd.seq
         if not cmd.enable:

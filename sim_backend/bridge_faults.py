@@ -1,8 +1,9 @@
 """Wire-fault injection of the bridge emulator: what a bad cable, a noisy bus or a dying bridge
 controller does to the frames the bridge sends.
 
-One fault at a time, active in the window [start_s, start_s + duration_s) of the emulator's run
-time, hitting each outgoing frame with probability ``rate``:
+One fault at a time, active in the window [start_s, start_s + duration_s) counted from the host's
+first command (or from when a test sets the fault), hitting each outgoing frame with probability
+``rate``:
 
 =============  ===============================================================================
 drop           the frame is not sent

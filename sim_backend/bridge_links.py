@@ -28,7 +28,7 @@ class BridgeLink:
     def __init__(self, fault: WireFault | None = None, clock=time.monotonic) -> None:
         self.fault = fault or WireFault()
         self.clock = clock
-        self.t0 = clock()
+        self.t0 = float("inf")    # the fault clock: starts at the host's first command (or set_fault)
         self.frame_errors = 0
         self.sent = 0
         self._delayed: list[tuple[float, int, Any]] = []

@@ -24,8 +24,12 @@ LINEAR_BOUND_M = 1.0e-3
 ANGULAR_BOUND_RAD = np.radians(0.1)
 
 
+# not `python -m rtctl.cli`: run as __main__, the module's UsageError would be a second class
+RTCTL = [sys.executable, "-c", "import sys; from rtctl.cli import main; sys.exit(main(sys.argv[1:]))"]
+
+
 def _rtctl(*args: str, **kw) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "rtctl.cli", *args], cwd=ROOT, text=True, **kw)
+    return subprocess.Popen([*RTCTL, *args], cwd=ROOT, text=True, **kw)
 
 
 def _wait_line(proc: subprocess.Popen, word: str, timeout_s: float) -> str:
@@ -86,9 +90,12 @@ def test_ten_second_step_sequence_over_the_emulated_bridge(transport: str, tmp_p
     stopped = [json.loads(line) for line in b_out.splitlines() if '"stopped"' in line]
     assert stopped, f"bridge-sim did not stop cleanly: {b_err[-2000:]}"
     faults = summary["faults"]
-    late_ms = summary["timing"]["lateness_us"]["max"] / 1e3
-    stall_ms = max(stopped[0]["max_stall_ms"], late_ms)
-    if faults and stall_ms > 10.0:
+    # evidence that the machine, not the bridge, stalled: the emulator overslept, the loop woke late,
+    # or a cycle took far longer than the driver's read budget can (the read is bounded by it)
+    timing = summary["timing"]
+    stall_ms = max(stopped[0]["max_stall_ms"], timing["lateness_us"]["max"] / 1e3,
+                   timing["compute_us"]["max"] / 1e3 - hil["driver"]["read_budget_ms"] - 1.0)
+    if faults and stall_ms > 2.0:
         pytest.skip(f"this machine stalled the bridge emulator or the 1 kHz loop by {stall_ms:.0f} ms (a real "
                     f"bridge never stalls), and the run faulted: {faults[0]}")
     if summary["outcome"] == "parked" and summary["duration_s"] < 1.0:

@@ -37,7 +37,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the simulated plant (default 0)")
     p.add_argument("--fault", choices=FAULTS, default="none", help="wire fault to inject into the bridge's frames")
     p.add_argument("--fault-rate", type=float, default=1.0, help="probability that a frame is hit, 0..1 (default 1)")
-    p.add_argument("--fault-start", type=float, default=0.0, help="seconds after start when the fault begins")
+    p.add_argument("--fault-start", type=float, default=0.0,
+                   help="seconds after the host's first command when the fault begins (default 0)")
     p.add_argument("--fault-duration", type=float, default=float("inf"), help="seconds the fault lasts (default: for ever)")
     p.add_argument("--fault-delay-ms", type=float, default=3.0, help="delay of the 'delay' fault, ms (default 3)")
     p.set_defaults(func=run)
@@ -145,6 +146,7 @@ def run(args: argparse.Namespace) -> int:
         if link_path is not None and link_path.is_symlink():
             link_path.unlink()
     _emit(event="stopped", commands=emu.commands, watchdog_trips=emu.watchdog_trips, frames_sent=link.sent,
-          frame_errors=link.frame_errors, max_stall_ms=round(emu.max_stall_s * 1e3, 2))
+          frame_errors=link.frame_errors, max_stall_ms=round(emu.max_stall_s * 1e3, 2),
+          valves_enabled=emu.enabled, currents_ma=[round(float(c), 4) for c in emu.currents_ma])
     link.close()
     return code
