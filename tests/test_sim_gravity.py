@@ -8,6 +8,7 @@ import math
 import numpy as np
 
 from rtctl import config
+from rtctl.calibration import load_calibration
 from rtctl.cli import main
 from rtctl.control import PDGC
 from rtctl.trajectory import Reference
@@ -66,6 +67,11 @@ def test_trajectory_run_writes_every_output(tmp_path, capsys) -> None:
         assert (out / name).stat().st_size > 100, name
     summary = json.loads((out / "summary.json").read_text())
     assert set(summary["controllers"]) == {"pdgc", "pid"}
+    # the nulls came from the calibration procedure on the simulated rig (the default), close to the truth
+    assert "calibration procedure" in summary["notes"][0]
+    cal = load_calibration(out / "calibration.yaml", config.load())
+    truth = HydraulicPlant(config.load(), seed=0).truth.valve_null_bias_ma
+    np.testing.assert_allclose(cal.valve_null_ma, truth, atol=0.01)  # half a D/A step
     t = summary["controllers"]["pdgc"]["tracking"]
     assert set(t["rms"]) == {"surge_m", "sway_m", "heave_m", "roll_rad", "pitch_rad", "yaw_rad"}
     assert t["max"]["heave_m"] < 2e-3 and summary["controllers"]["pdgc"]["faults"] == []

@@ -28,6 +28,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="plant seed (hidden null bias, scatter, noise)")
     p.add_argument("--out", default="sim-out", help="output directory (default: sim-out)")
     p.add_argument("--config", default=None, help="rig config file merged over the built-in default")
+    p.add_argument("--calibration", choices=["run", "truth"], default="run",
+                   help="valve nulls from the calibration procedure run on the simulated rig (default), or "
+                        "written from the plant's seeded truth (faster)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -51,21 +54,30 @@ def run(args: argparse.Namespace) -> int:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise UsageError(f"--out {out}: cannot create: {exc.strerror or exc}") from None
+    if traj is not None:  # refuse a bad reference before spending time on the calibration
+        from rtctl.control.limits import sample_and_check
+        from rtctl.model import Platform
+
+        try:
+            sample_and_check(traj, Platform(cfg), cfg.geometry, cfg.control.limits, cfg.executive.period_s)
+        except ReferenceLimitError as exc:
+            raise UsageError(str(exc)) from None
+    if args.calibration == "run" and not args.no_progress:
+        print("calibrating the valve nulls on the simulated rig (about 30 s of rig time) ...", flush=True)
+    ex = Experiment(cfg, CHOICES[args.controller], seed=args.seed, calibration_path=out / "calibration.yaml",
+                    calibration=args.calibration)
     bar = None
     if not args.no_progress:
         from tqdm import tqdm
-        bar = tqdm(total=0, unit="cycle", unit_scale=True, desc=f"sim {args.experiment}", leave=False)
-    ex = Experiment(cfg, CHOICES[args.controller], seed=args.seed, calibration_path=out / "calibration.yaml",
-                    progress=bar.update if bar is not None else None)
+
+        total = (ex.cycles(args.experiment) if traj is None
+                 else int(traj.duration_s / ex.period_s + 1) * len(ex.variants))
+        bar = tqdm(total=total, unit="cycle", unit_scale=True, desc=f"sim {args.experiment}", leave=False)
+        ex.progress = bar.update
     try:
-        if bar is not None:
-            bar.total = (ex.cycles(args.experiment) if traj is None
-                         else int(traj.duration_s / ex.period_s + 1) * len(ex.variants))
-            bar.refresh()
-        try:
-            result = ex.trajectory(traj, args.file) if traj is not None else getattr(ex, args.experiment)()
-        except ReferenceLimitError as exc:
-            raise UsageError(str(exc)) from None
+        result = ex.trajectory(traj, args.file) if traj is not None else getattr(ex, args.experiment)()
+    except ReferenceLimitError as exc:
+        raise UsageError(str(exc)) from None
     finally:
         if bar is not None:
             bar.close()

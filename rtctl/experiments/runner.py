@@ -4,9 +4,10 @@ This is an offline harness (``rtctl sim``), not the executive: it steps the plan
 :mod:`sim_backend.plant` at the controller period, one ``measure → update → step`` per cycle, the
 way the 1 kHz loop does, and records the plant's true pose for the reports.
 
-The controllers read the valve nulls from a calibration file. Until a calibration run is part of
-the experiments, :func:`write_truth_calibration` writes that file from the plant's seeded null
-bias (``plant.truth.valve_null_bias_ma``), and the summary says so.
+The controllers read the valve nulls from a calibration file, written either by the calibration
+procedure run on a simulated rig of the same seed (:func:`calibrate_by_procedure`, the default of
+``rtctl sim``) or, faster, from the plant's seeded null bias (:func:`write_truth_calibration`, what
+the tests use); the summary says which.
 """
 
 from __future__ import annotations
@@ -27,7 +28,8 @@ from rtctl.model import Platform
 from rtctl.trajectory import Reference
 from sim_backend.plant import HydraulicPlant
 
-__all__ = ["VARIANTS", "Trace", "variant_config", "write_truth_calibration", "run_closed_loop"]
+__all__ = ["VARIANTS", "Trace", "variant_config", "write_truth_calibration", "calibrate_by_procedure",
+           "run_closed_loop"]
 
 # Controller variants of the experiments: (controller kind, control.pdgc options switched on).
 # Explicit, so that "pdgc" is the paper's PDGC whatever the config switches on.
@@ -41,6 +43,8 @@ VARIANTS: dict[str, tuple[str, dict[str, bool]]] = {
 
 CALIBRATION_NOTE = ("valve nulls read from a calibration file written from the simulated plant's "
                     "seeded null bias (plant.truth.valve_null_bias_ma), not from a calibration run")
+CALIBRATION_RUN_NOTE = ("valve nulls read from a calibration file written by the calibration procedure "
+                        "(rtctl calibrate's session in the executive) run on a plant of the same seed")
 
 
 @dataclass
@@ -77,6 +81,23 @@ def write_truth_calibration(plant: HydraulicPlant, config: RigConfig, path: Path
                       valve_null_ma=null, valve_null_uncertainty_ma=np.zeros(6),
                       method="simulation truth: " + CALIBRATION_NOTE, backend="sim")
     save_calibration(cal, path)
+    return load_calibration(path, config).valve_null_ma
+
+
+def calibrate_by_procedure(config: RigConfig, seed: int, path: Path) -> np.ndarray:
+    """Run the valve-null calibration session on a simulated rig of ``seed``; write its file to
+    ``path`` and return the nulls as read back. A failed session raises CalibrationError."""
+    import io
+
+    from rtctl.calibration import CalibrationError
+    from rtctl.calibration_run import calibrate_in_executive
+    from sim_backend.driver import SimDriver
+
+    res = calibrate_in_executive(config, SimDriver(config, seed=seed, period_s=config.executive.period_s),
+                                 backend="sim", log_stream=io.StringIO())
+    if not res.ok or res.calibration is None:
+        raise CalibrationError(path, "", f"the calibration run on the simulated rig failed: {res.reason}")
+    save_calibration(res.calibration, path)
     return load_calibration(path, config).valve_null_ma
 
 

@@ -27,7 +27,8 @@ from rtctl.trajectory import AXES, SCurveMove, SineComponent, SumOfSines, Trajec
 from sim_backend.plant import HydraulicPlant
 
 from . import metrics as mt
-from .runner import CALIBRATION_NOTE, Trace, run_closed_loop, write_truth_calibration
+from .runner import (CALIBRATION_NOTE, CALIBRATION_RUN_NOTE, Trace, calibrate_by_procedure, run_closed_loop,
+                     write_truth_calibration)
 
 __all__ = ["ExperimentResult", "STEP_AMPLITUDES", "SINES", "ROBUST_PAYLOAD_FACTOR", "Experiment"]
 
@@ -53,13 +54,15 @@ class Experiment:
     """Runs the experiments for a set of controller variants on one seed.
 
     ``hold_s``: time after each step start (the window is [2, 3) s after it, clipped to the run);
-    ``sine_cycles_s``: length of the sine analysis window; ``dofs``: which DOFs to run.
+    ``sine_window_s``: length of the sine analysis window; ``dofs``: which DOFs to run;
+    ``calibration``: "run" (the calibration procedure on a plant of the seed writes the nulls'
+    file) or "truth" (the file is written from the plant's seeded null bias).
     """
 
     def __init__(self, config: RigConfig, variants: Sequence[str], seed: int = 0, *,
                  calibration_path: Path, hold_s: float = 3.0, sine_window_s: float = 2.0,
                  dofs: Sequence[int] = range(6), ss_window_s: tuple[float, float] = (2.0, 3.0),
-                 progress: Callable[[int], None] | None = None) -> None:
+                 progress: Callable[[int], None] | None = None, calibration: str = "truth") -> None:
         self.config = config
         self.variants = list(variants)
         self.seed = int(seed)
@@ -70,7 +73,15 @@ class Experiment:
         self.progress = progress
         self.platform = Platform(config)
         self.period_s = config.executive.period_s
-        self.valve_null_ma = write_truth_calibration(HydraulicPlant(config, seed=self.seed), config, calibration_path)
+        if calibration == "run":
+            self.valve_null_ma = calibrate_by_procedure(config, self.seed, calibration_path)
+            self.calibration_note = CALIBRATION_RUN_NOTE
+        elif calibration == "truth":
+            self.valve_null_ma = write_truth_calibration(HydraulicPlant(config, seed=self.seed), config,
+                                                         calibration_path)
+            self.calibration_note = CALIBRATION_NOTE
+        else:
+            raise ValueError(f"calibration must be 'run' or 'truth', got {calibration!r}")
 
     # --- planning (also used to size the progress bar) -----------------------------------------
     def step_trajectory(self, dof: int) -> Trajectory:
@@ -104,7 +115,7 @@ class Experiment:
                                self.seed, name, self.progress)
 
     def _notes(self) -> list[str]:
-        return [CALIBRATION_NOTE]
+        return [self.calibration_note]
 
     def _summary(self, name: str, per_variant: dict[str, dict]) -> dict:
         return {"experiment": name, "seed": self.seed, "period_s": self.period_s, "notes": self._notes(),
