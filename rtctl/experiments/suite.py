@@ -155,19 +155,19 @@ class Experiment:
                              "phase_rad": mt.keyed(ph)},
                 "faults": faults}, traces
 
-    def step(self) -> ExperimentResult:
+    def _each_variant(self, name: str, runs: Callable[[str, RigConfig | None, str], tuple[dict, list[Trace]]]
+                      ) -> ExperimentResult:
         out, traces = {}, []
         for v in self.variants:
-            out[v], tr = self._steps(v, None, "step ")
+            out[v], tr = runs(v, None, f"{name} ")
             traces += tr
-        return ExperimentResult("step", self._summary("step", out), traces)
+        return ExperimentResult(name, self._summary(name, out), traces)
+
+    def step(self) -> ExperimentResult:
+        return self._each_variant("step", self._steps)
 
     def sine(self) -> ExperimentResult:
-        out, traces = {}, []
-        for v in self.variants:
-            out[v], tr = self._sines(v, None, "sine ")
-            traces += tr
-        return ExperimentResult("sine", self._summary("sine", out), traces)
+        return self._each_variant("sine", self._sines)
 
     def robustness(self, factor: float = ROBUST_PAYLOAD_FACTOR) -> ExperimentResult:
         """Sines at 100 % and ``factor`` of the nominal payload (the controller keeps the nominal
