@@ -106,7 +106,8 @@ def test_currents_reach_the_plant_only_when_enabled(rig) -> None:
     # legs moved in proportion to their currents, by at most K*I*(wall time) (the emulator caps a
     # step after a stall of its own, so on a loaded machine it may be less, never more)
     on = currents != 0
-    assert moved[~on] == pytest.approx(0.0, abs=3e-5)
+    diag = (moved, elapsed, drv.health.as_dict(), rig.bridge.state() if rig.bridge else None)
+    assert moved[~on] == pytest.approx(0.0, abs=3e-5), diag
     assert moved[on] / currents[on] == pytest.approx(np.full(on.sum(), moved[4] / currents[4]), rel=0.03)
     assert 0.5 * K_MPS_PER_MA * elapsed < moved[4] / currents[4] < 1.05 * K_MPS_PER_MA * elapsed
     assert rig.bridge_currents() == pytest.approx(currents, abs=0.02)   # within one D/A LSB
@@ -126,9 +127,19 @@ def test_sequence_numbers_advance_and_estop_is_reported(rig) -> None:
     assert len(set(seqs)) == len(seqs)
     assert not drv.read().estop
     rig.estop(True)
-    drv.write(np.zeros(6))
-    assert drv.read().estop
+    assert _fresh_after_write(drv).estop
     rig.estop(False)
+    assert not _fresh_after_write(drv).estop
+
+
+def _fresh_after_write(drv, tries: int = 20) -> Measurement:
+    """The answer to a new command (a loaded machine may make one answer late)."""
+    for _ in range(tries):
+        drv.write(np.zeros(6))
+        m = drv.read()
+        if m.fresh:
+            return m
+    raise AssertionError(f"no fresh answer in {tries} tries: {drv.health.as_dict()}")
 
 
 def test_silent_bridge_reads_are_bounded_then_fault_with_safe_outputs(rig) -> None:
