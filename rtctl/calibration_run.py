@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from rtctl.calibration import Calibration
-from rtctl.config import RigConfig
+from rtctl.config import ConfigError, RigConfig
 from rtctl.control import make_controller
 from rtctl.control.null_calibration import (
     NullCalibrationError,
@@ -43,7 +43,8 @@ from rtctl.driver import Driver, DriverError
 from rtctl.model import Platform
 from rtctl.trajectory import Reference, SCurveMove, Trajectory
 
-__all__ = ["CalibrationSession", "SessionResult", "METHOD"]
+__all__ = ["CalibrationSession", "SessionResult", "METHOD", "CalibrationSource", "CalibrationProbe",
+           "calibrate_in_executive"]
 
 METHOD = "flow balance at held poses (rtctl.control.null_calibration), PDGC hold, triangle dither"
 
@@ -273,16 +274,171 @@ class CalibrationSession:
             self._log(f"settle failed ({exc}); valves disabled")
 
     def _calibration(self, est: NullEstimate, zero: SensorZero | None) -> Calibration:
-        return Calibration(
-            rig_id=self.config.rig_id, created_utc=self._now(), valve_null_ma=est.valve_null_ma.copy(),
-            valve_null_uncertainty_ma=est.valve_null_uncertainty_ma.copy(), method=METHOD, backend=self.backend,
-            leakage_m3_per_s_pa=np.maximum(est.leakage_m3_per_s_pa, 0.0),
-            length_offsets_m=None if zero is None else zero.length_offsets_m.copy(),
-            length_offsets_uncertainty_m=None if zero is None else zero.length_offsets_uncertainty_m.copy())
+        return _make_calibration(self.config, est, zero, self.backend, self._now())
 
     def _log(self, text: str) -> None:
         self.events.append(text)
 
 
+def _make_calibration(config: RigConfig, est: NullEstimate, zero: SensorZero | None, backend: str,
+                      stamp: _dt.datetime) -> Calibration:
+    return Calibration(
+        rig_id=config.rig_id, created_utc=stamp, valve_null_ma=est.valve_null_ma.copy(),
+        valve_null_uncertainty_ma=est.valve_null_uncertainty_ma.copy(), method=METHOD, backend=backend,
+        leakage_m3_per_s_pa=np.maximum(est.leakage_m3_per_s_pa, 0.0),
+        length_offsets_m=None if zero is None else zero.length_offsets_m.copy(),
+        length_offsets_uncertainty_m=None if zero is None else zero.length_offsets_uncertainty_m.copy())
+
+
 class _Abort(Exception):
     """A reason to stop the calibration and settle."""
+
+
+# ---- the same procedure as a mode of the executive's loop ---------------------------------------
+
+class CalibrationSource:
+    """Setpoint source for :class:`rtctl.executive.loop.Executive`: the calibrator's schedule.
+
+    The executive samples it every ENGAGED cycle with the time since ENGAGED began; it is done
+    once the calibrator has finished (DONE or ABORTED), and the executive's script then parks.
+    """
+
+    def __init__(self, calibrator: NullCalibrator, period_s: float) -> None:
+        self.calibrator = calibrator
+        self.period_s = period_s
+        n = int(math.ceil(calibrator.settings.max_duration_s / period_s)) + 1
+        self.pose, _, _ = calibrator.trajectory.sample_many(np.arange(n) * period_s)
+        self.t_s = 0.0
+        self.sampled = False   # set by sample(), consumed by the probe's write() of the same cycle
+
+    def sample(self, t_s: float, out: np.ndarray) -> bool:
+        k = min(max(int(t_s / self.period_s + 0.5), 0), self.pose.shape[0] - 1)
+        out[:] = self.pose[k]
+        self.t_s, self.sampled = t_s, True
+        return True
+
+    def done(self, t_s: float) -> bool:
+        return self.calibrator.finished
+
+
+class CalibrationProbe:
+    """The executive's driver seen through the calibrator (every other attribute is the driver's).
+
+    ``read()`` keeps the measurement (and, with ``calibration.reference_lengths_m``, averages the
+    first fresh frames, before anything moves, for the transducer zeros); ``write()``, in a cycle
+    in which the source was sampled, hands the calibrator that measurement with the currents of
+    the previous write, adds the dither and writes. Elsewhere it passes the currents through.
+    """
+
+    def __init__(self, driver: Driver, source: CalibrationSource, zero: SensorZeroEstimator | None,
+                 zero_samples: int, progress: Callable[[str, float, np.ndarray], None] | None = None) -> None:
+        self._driver = driver
+        self._progress = progress
+        self._next_report = 0.0
+        self._source = source
+        self._zero = zero
+        self._zero_samples = zero_samples
+        self._lengths = np.zeros(6)
+        self._pressures = np.zeros(6)
+        self._fresh = False
+        self._last = np.zeros(6)
+        self._out = np.zeros(6)
+
+    def __getattr__(self, name: str):
+        return getattr(self._driver, name)
+
+    def read(self):
+        m = self._driver.read()
+        self._fresh = bool(m.fresh)
+        if self._fresh:
+            self._lengths[:] = m.lengths_m
+            self._pressures[:] = m.load_pressures_pa
+            z = self._zero
+            if z is not None and z.samples < self._zero_samples and not self._driver.valves_enabled:
+                z.observe(m.lengths_m)
+        return m
+
+    def write(self, currents_ma: np.ndarray) -> None:
+        src, cal = self._source, self._source.calibrator
+        self._out[:] = currents_ma
+        if src.sampled:
+            src.sampled = False
+            if self._fresh:
+                cal.observe(src.t_s, self._lengths, self._pressures, self._last)
+            if not cal.finished:
+                cal.add_dither_into(src.t_s, self._out)
+            if self._progress is not None and (src.t_s >= self._next_report or cal.finished):
+                self._next_report = src.t_s + 1.0 if not cal.finished else math.inf
+                self._progress("calibrate", cal.progress(), cal.running_null_ma())
+        self._driver.write(self._out)
+        self._last[:] = self._out
+
+
+def calibrate_in_executive(config: RigConfig, driver: Driver, *, backend: str = "sim", realtime: bool = False,
+                           previous_null_ma: np.ndarray | None = None, log_stream=None,
+                           blackbox_dir: str | None = None,
+                           progress: Callable[[str, float, np.ndarray], None] | None = None,
+                           now: Callable[[], _dt.datetime] | None = None) -> SessionResult:
+    """The calibration as a setpoint mode of the executive: its engage, supervisor, park.
+
+    The executive engages to ``executive.neutral_pose_m_rad`` (which must be the calibration's hold
+    pose), plays the calibrator's schedule as its setpoint source with the probe on its driver,
+    and parks. Any fault of the supervisor ends in its controlled settle. ``realtime=False`` steps
+    the loop in virtual time (the in-process simulated rig), else :meth:`Executive.run`.
+    """
+    from rtctl.executive.loop import Executive
+    from rtctl.executive.setpoints import Script
+
+    cal_cfg = config.calibration
+    if np.max(np.abs(np.array(cal_cfg.hold_pose_m_rad) - np.array(config.executive.neutral_pose_m_rad))) > 1e-9:
+        raise ConfigError("calibration.hold_pose_m_rad",
+                          "must equal executive.neutral_pose_m_rad to calibrate in the executive's loop")
+    platform = Platform(config)
+    controller = make_controller(config, "pdgc", platform, previous_null_ma)
+    calibrator = NullCalibrator(config)
+    source = CalibrationSource(calibrator, config.executive.period_s)
+    zero = SensorZeroEstimator(config) if cal_cfg.reference_lengths_m is not None else None
+    n_zero = max(2, int(round(cal_cfg.sensor_zero_s / config.executive.period_s)))
+    probe = CalibrationProbe(driver, source, zero, n_zero, progress)
+    ex = Executive(config, probe, controller, platform, source=source, log_stream=log_stream,
+                   blackbox_dir=blackbox_dir)
+    ex.script = Script()
+    res = SessionResult(ok=False)
+    bound_s = (cal_cfg.max_duration_s + config.executive.engage_timeout_s + config.executive.park_timeout_s
+               + config.executive.powerup_timeout_s)
+    try:
+        ex.start()
+        if realtime:
+            ex.run(duration_s=bound_s, until=lambda e: e.script.finished)
+        else:
+            dt, k = config.executive.period_s, 0
+            while not ex.script.finished and k * dt < bound_s:
+                ex.step(k * dt)
+                k += 1
+        res.total_time_s = ex.t_s
+    finally:
+        ex.shutdown()
+    res.events.append(f"executive: {ex.script.outcome or 'did not finish within ' + format(bound_s, 'g') + ' s'}")
+    if not calibrator.finished:
+        res.reason = f"the executive ended before the calibration finished ({ex.script.outcome or 'time bound'})"
+        return res
+    if calibrator.aborted:
+        res.reason = calibrator.abort_reason
+        return res
+    if ex.script.outcome != "parked":
+        res.reason = f"the platform did not park after the calibration ({ex.script.outcome})"
+        return res
+    res.estimate = calibrator.estimate()
+    res.calibration_time_s = calibrator.t_s
+    if zero is not None:
+        res.sensor_zero = zero.result()
+    worst = float(np.max(res.estimate.valve_null_uncertainty_ma))
+    if worst > cal_cfg.max_uncertainty_ma:
+        leg = int(np.argmax(res.estimate.valve_null_uncertainty_ma))
+        res.reason = (f"valve {leg}: null uncertainty {worst:.4f} mA exceeds calibration.max_uncertainty_ma "
+                      f"= {cal_cfg.max_uncertainty_ma:g} mA (lengthen calibration.measure_s or add load poses)")
+        return res
+    stamp = (now or (lambda: _dt.datetime.now(_dt.timezone.utc)))()
+    res.calibration = _make_calibration(config, res.estimate, res.sensor_zero, backend, stamp)
+    res.ok = True
+    return res

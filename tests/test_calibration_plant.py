@@ -101,12 +101,13 @@ def test_cli_calibrate_writes_a_loadable_file(tmp_path, cfg, capsys) -> None:
     assert first[0] == "0" and len(first) == 6 and abs(float(first[5])) < TOL_MA
 
 
-def test_cli_abort_exits_2_and_writes_nothing(tmp_path, capsys) -> None:
+@pytest.mark.parametrize("loop", ["executive", "direct"])
+def test_cli_abort_exits_2_and_writes_nothing(tmp_path, capsys, loop) -> None:
     # a window far too tight for the hold: the first measurement outside it aborts, then parks
     f = tmp_path / "rig.yaml"
     f.write_text("calibration:\n  window_m: 1.0e-5\n")
     out = tmp_path / "cal.yaml"
-    assert cli.main(["calibrate", "--config", str(f), "--out", str(out), "--quiet"]) == 2
+    assert cli.main(["calibrate", "--config", str(f), "--out", str(out), "--quiet", "--loop", loop]) == 2
     err = capsys.readouterr().err
     assert "aborted: leg" in err and "calibration.window_m" in err
     assert not out.exists()
@@ -151,3 +152,32 @@ def test_transducer_zeros_at_the_surveyed_settled_position(cfg) -> None:
     # corrected readings give the true lengths back
     m = np.mean([plant.measure().lengths_m.copy() for _ in range(200)], axis=0)
     np.testing.assert_allclose(res.calibration.correct_lengths(m), plant.truth.lengths_m, atol=1e-5)
+
+
+def test_calibration_as_a_mode_of_the_executive(cfg, tmp_path) -> None:
+    import io
+
+    from rtctl.calibration_run import calibrate_in_executive
+
+    plant = HydraulicPlant(cfg, seed=13)
+    plant.reset()
+    log = io.StringIO()
+    res = calibrate_in_executive(cfg, SimDriver(cfg, plant, period_s=cfg.executive.period_s), log_stream=log,
+                                 blackbox_dir=str(tmp_path / "bb"))
+    assert res.ok, (res.reason, res.events)
+    err = res.calibration.valve_null_ma - plant.truth.valve_null_bias_ma
+    assert np.max(np.abs(err)) <= TOL_MA, err
+    assert res.calibration_time_s <= 60.0
+    # the executive's own states ran: engaged, parked, back to IDLE, no fault
+    events = log.getvalue()
+    assert '"new": "ENGAGED"' in events and '"new": "IDLE", "cause": "settled position reached"' in events
+    assert '"FAULT"' not in events
+
+
+def test_executive_mode_needs_the_hold_pose_at_neutral(cfg) -> None:
+    from rtctl.calibration_run import calibrate_in_executive
+
+    off = config.load_dict({"calibration": {"hold_pose_m_rad": [0, 0, 0.05, 0, 0, 0]}})
+    with pytest.raises(config.ConfigError) as info:
+        calibrate_in_executive(off, SimDriver(off, HydraulicPlant(off, seed=0)))
+    assert info.value.key == "calibration.hold_pose_m_rad"

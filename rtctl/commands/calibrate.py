@@ -11,6 +11,7 @@ result less certain than ``calibration.max_uncertainty_ma``).
 from __future__ import annotations
 
 import argparse
+import io
 import math
 import sys
 from pathlib import Path
@@ -31,6 +32,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--previous", metavar="FILE",
                    help="earlier calibration to compare with (default: the file at --out, if any)")
     p.add_argument("--seed", type=int, default=0, help="simulated rig only: the plant's seed (default 0)")
+    p.add_argument("--loop", choices=("auto", "executive", "direct"), default="auto",
+                   help="executive: a setpoint mode of the real-time executive (its supervisor, engage and park); "
+                        "direct: the session's own loop on the driver contract; auto (default): executive on "
+                        "the in-process simulated rig, direct on the bridges")
     p.add_argument("--quiet", action="store_true", help="no progress lines, only the summary")
     p.set_defaults(func=run)
 
@@ -87,7 +92,7 @@ def summary_table(cal: Calibration, previous: Calibration | None) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from rtctl.calibration_run import CalibrationSession
+    from rtctl.calibration_run import CalibrationSession, calibrate_in_executive
 
     cfg = rtconfig.load(args.config)  # ConfigError -> exit 2
     out = Path(args.out or cfg.control.calibration_file or DEFAULT_OUT)
@@ -101,9 +106,15 @@ def run(args: argparse.Namespace) -> int:
     if not args.quiet:
         print(f"rtctl calibrate: rig {cfg.rig_id}, backend {backend}; hold pose {list(cfg.calibration.hold_pose_m_rad)}, "
               f"{len(cfg.calibration.load_poses_m_rad)} load poses", file=sys.stderr)
-    session = CalibrationSession(cfg, driver, backend=backend, realtime=realtime, progress=_progress(args.quiet),
-                                 previous_null_ma=None if previous is None else previous.valve_null_ma)
-    result = session.run()
+    prev_null = None if previous is None else previous.valve_null_ma
+    loop = args.loop if args.loop != "auto" else ("executive" if backend == "sim" else "direct")
+    if loop == "executive":
+        log = sys.stderr if not args.quiet else io.StringIO()  # the executive's JSON events
+        result = calibrate_in_executive(cfg, driver, backend=backend, realtime=realtime, previous_null_ma=prev_null,
+                                        log_stream=log, progress=_progress(args.quiet))
+    else:
+        result = CalibrationSession(cfg, driver, backend=backend, realtime=realtime, progress=_progress(args.quiet),
+                                    previous_null_ma=prev_null).run()
     if not args.quiet:
         for line in result.events:
             print(f"  - {line}", file=sys.stderr)
