@@ -16,8 +16,12 @@ RAMP_S = 0.05  # ENGAGING -> ENGAGED and PARKING -> IDLE take this long
 
 class FakeLoop:
     def __init__(self, bridge: ServiceBridge, state: str = "IDLE", period_s: float = 1e-3,
-                 ramp_s: float = RAMP_S) -> None:
+                 ramp_s: float = RAMP_S, source=None, pose=(0.0,) * 6) -> None:
         self.bridge = bridge
+        self.source = source  # a setpoint source sampled every cycle, like the executive's
+        self.pose = tuple(pose)
+        self.lateness_s: list[float] = []  # wake-up lateness of every cycle
+        self.missed = 0  # periods skipped after an overrun
         self.ramp_s = ramp_s
         self.state = state
         self.faults: tuple[str, ...] = ()
@@ -65,6 +69,7 @@ class FakeLoop:
 
     def _run(self) -> None:
         nxt = time.monotonic()
+        out = [0.0] * 6
         while not self._stop.is_set():
             nxt += self.period_s
             time.sleep(max(0.0, nxt - time.monotonic()))
@@ -72,6 +77,13 @@ class FakeLoop:
                 nxt = time.monotonic()
                 continue
             now = time.monotonic()
+            self.lateness_s.append(now - nxt)
+            if now - nxt > self.period_s:  # skip the missed periods, never burst
+                k = int((now - nxt) / self.period_s)
+                self.missed += k
+                nxt += k * self.period_s
+            if self.source is not None:
+                self.source.sample(now, out)
             for cmd in self.bridge.poll_commands():
                 reason = self.refusal(cmd.name, cmd.args)
                 if reason is None:
@@ -86,7 +98,8 @@ class FakeLoop:
             if self.cycles % 10 == 1:
                 settled = self.state == "IDLE" or (self.state == "FAULT" and now - self._since > self.ramp_s)
                 self.bridge.publish_status(StatusSnapshot(settled=settled,
-                    state=self.state, faults=self.faults, cycle=self.cycles,
+                    state=self.state, faults=self.faults, cycle=self.cycles, pose=self.pose,
+                    setpoint_source="HostSetpointSource" if self.source is not None else "",
                     timing={"lateness_us": {"p50": 3.0, "p99": 40.0, "p99.9": 90.0, "max": 300.0}, "overruns": 0},
                     health={"sensor_rejects": 0}, calibration="none", recording=self.recording))
 
@@ -98,6 +111,20 @@ class FakeLoop:
         self.faults = ("ESTOP",) if state == "FAULT" else ()
         self.stalled.clear()
         assert self.wait_state(state)
+
+    def measure(self, seconds: float) -> tuple[float, float, int]:
+        """(median lateness in s, missed periods per cycle, cycles) over the next ``seconds``."""
+        n0, m0, c0 = len(self.lateness_s), self.missed, self.cycles
+        time.sleep(seconds)
+        return self.since(n0, m0, c0)
+
+    def mark(self) -> tuple[int, int, int]:
+        return len(self.lateness_s), self.missed, self.cycles
+
+    def since(self, n0: int, m0: int, c0: int) -> tuple[float, float, int]:
+        late = sorted(self.lateness_s[n0:])
+        cycles = max(self.cycles - c0, 1)
+        return late[len(late) // 2], (self.missed - m0) / cycles, self.cycles - c0
 
     def start(self) -> "FakeLoop":
         self._thread.start()

@@ -7,7 +7,10 @@ import json
 import os
 import socket
 import stat
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import pytest
 
@@ -118,13 +121,18 @@ def test_garbage_gets_errors_and_the_connection_still_works(rig) -> None:
     s.sendall(b"\x00\xff garbage\n[1,2]\n{\"cmd\": \"fly\"}\n{\"cmd\": \"fault\"}\n"
               b"{\"cmd\": \"park\", \"x\": 1}\n\n{\"cmd\": \"status\"}\n")
     answers = _lines(s, 6)
+    s.sendall(b"junk\n" * 2)
+    assert [a["ok"] for a in _lines(s, 2)] == [False, False]
+    s.sendall(b"junk\n" * 5)  # the 8th bad request on this connection ends it
+    tail = _lines(s, 5)
+    assert len(tail) == 1 and "disconnecting" in tail[0]["error"]
     s.close()
     assert [a["ok"] for a in answers] == [False, False, False, False, False, True]
     assert "not a JSON object" in answers[0]["error"]
     assert "expected a JSON object" in answers[1]["error"]
     assert "unknown cmd 'fly'" in answers[2]["error"] and "unknown cmd 'fault'" in answers[3]["error"]
     assert "unknown field 'x'" in answers[4]["error"]
-    assert server.counters["bad_requests"] == 5
+    assert server.counters["bad_requests"] == 8 and server.counters["garbage_clients"] == 1
     assert loop.bridge.snapshot().state == "IDLE"
 
 
@@ -307,3 +315,27 @@ def test_status_with_computed_mappings_and_numpy_values(tmp_path) -> None:
     finally:
         server.stop()
         bridge.close()
+
+
+def test_garbage_flood_from_many_clients_does_not_disturb_the_loop(rig) -> None:
+    path, loop, server = rig
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(config.load().executive.switch_interval_s)  # as while the executive runs
+    try:
+        _flood(path, loop, server)
+    finally:
+        sys.setswitchinterval(old)
+
+
+def _flood(path, loop, server) -> None:
+    p50_base, missed_base, _ = loop.measure(0.4)
+    mark = loop.mark()
+    r = subprocess.run([sys.executable, str(Path(__file__).with_name("service_flood.py")), "unix", path, "0.6"],
+                       capture_output=True, text=True, timeout=60)  # a local client gone wrong
+    assert r.returncode == 0, r.stderr
+    p50_flood, missed_flood, cycles = loop.since(*mark)
+    assert json.loads(r.stdout)["sent"] > 30
+    assert server.counters["bad_requests"] >= 20
+    assert p50_flood <= p50_base + 150e-6, (p50_base, p50_flood)
+    assert missed_flood <= missed_base + 0.25, (missed_flood, missed_base)
+    assert request(path, {"cmd": "status"})["ok"]

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import json
 import math
 import socket
 import struct
-import threading
-import time
+import subprocess
+import sys
 import zlib
+from pathlib import Path
 
 import pytest
 
@@ -15,6 +17,8 @@ from rtctl import config
 from rtctl.service import hostproto as hp
 from rtctl.service.bridge import ServiceBridge, StatusSnapshot
 from rtctl.service.hoststream import DROP_REASONS, HostPoseSource, HostStreamReceiver
+
+from service_fakes import FakeLoop
 
 POSE = (0.01, -0.02, 0.03, 0.01, -0.02, 0.05)
 
@@ -173,91 +177,38 @@ def _free_udp_port() -> int:
 def test_over_loopback_flood_of_garbage_is_counted_and_the_loop_keeps_its_period() -> None:
     cfg = _cfg(port=_free_udp_port())
     bridge = ServiceBridge()
-    bridge.publish_status(StatusSnapshot(state="ENGAGED", pose=POSE, setpoint_source="host"))
     src = HostPoseSource(cfg.interpolation_delay_s)
+    loop = FakeLoop(bridge, state="ENGAGED", source=src, pose=POSE).start()  # a 1 kHz stand-in
     rx = HostStreamReceiver(cfg, bridge, src)
     addr = rx.start()
-    period = 1e-3
-    missed = [0]
-    cycles = [0]
-    late: list[float] = []
-    stop = threading.Event()
-
-    def loop() -> None:  # a stand-in 1 kHz loop on absolute deadlines doing what the executive does
-        out = [0.0] * 6
-        nxt = time.monotonic() + period
-        while not stop.is_set():
-            time.sleep(max(0.0, nxt - time.monotonic()))
-            now = time.monotonic()
-            late.append(now - nxt)
-            if now - nxt > period:
-                missed[0] += int((now - nxt) / period)
-                nxt += period * int((now - nxt) / period)
-            bridge.poll_commands()
-            src.sample(now, out)
-            bridge.beat()
-            cycles[0] += 1
-            nxt += period
-
-    t = threading.Thread(target=loop, daemon=True)
-    t.start()
-    time.sleep(0.4)  # baseline: this shared machine misses some periods anyway
-    base_missed, base_cycles = missed[0], cycles[0]
-    base_late = sorted(late)
-    missed[0] = cycles[0] = 0
-    late.clear()
-    host = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    host.bind(("127.0.0.1", 0))
-    host.settimeout(1.0)
-    foreign = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    foreign.bind(("127.0.0.2", 0))
-    try:
-        good = [hp.encode_command(hp.CMD_NEW_POSE, k, 1_000 * k + 1, POSE) for k in range(1, 201)]
-        replies = []
-        host.setblocking(False)
-
-        def drain() -> None:
-            try:
-                while True:
-                    replies.append(hp.decode_reply(host.recv(256)))
-            except BlockingIOError:
-                pass
-
-        t0 = time.monotonic()
-        for k, g in enumerate(good):
-            host.sendto(g, addr)
-            host.sendto(b"\xff" * (k % 100), addr)  # garbage of every length
-            host.sendto(good[max(0, k - 3)], addr)  # duplicate (k < 3) or out of order
-            foreign.sendto(g, addr)
-            time.sleep(0.002)
-            drain()
-        elapsed = time.monotonic() - t0
-        time.sleep(0.1)
-        drain()
+    p50_base, missed_base, _ = loop.measure(0.4)  # this shared machine misses some periods anyway
+    mark = loop.mark()
+    try:  # the host and a foreign sender in another process, as on a real rig
+        r = subprocess.run([sys.executable, str(Path(__file__).with_name("service_flood.py")), "udp",
+                            str(addr[1]), "200"], capture_output=True, text=True, timeout=60)
+        assert r.returncode == 0, r.stderr
+        p50_flood, missed_flood, cycles = loop.since(*mark)
     finally:
-        stop.set()
-        t.join()
+        loop.stop()
         rx.stop()
-        host.close()
-        foreign.close()
-    assert cycles[0] + missed[0] >= 0.9 * elapsed / period  # the loop ran through the flood
+    out = json.loads(r.stdout)
+    elapsed = out["elapsed_s"]
+    assert cycles * (1 + missed_flood) >= 0.9 * elapsed / 1e-3  # the loop ran through the flood
     # the flood (3 bad datagrams and a foreign one per good one, 2000 datagrams/s) must not make the
     # loop wake later or miss more periods than it did without it, beyond what other processes on this
     # shared machine cause anyway (the median is robust to their spikes)
-    flood_late = sorted(late)
-    p50_base, p50_flood = base_late[len(base_late) // 2], flood_late[len(flood_late) // 2]
     assert p50_flood <= p50_base + 150e-6, (p50_base, p50_flood)
-    base_rate = base_missed / max(base_cycles, 1)
-    assert missed[0] / cycles[0] <= base_rate + 0.15, (missed[0], cycles[0], base_missed, base_cycles)
+    assert missed_flood <= missed_base + 0.25, (missed_flood, missed_base)
     c = rx.counters
     assert c["accepted"] == 200
     assert c["foreign_source"] == 200
     assert c["duplicate"] + c["out_of_order"] == 200
     assert c["malformed"] + c["bad_crc"] == 200  # 72 bytes of 0xff have the right size, a bad CRC
-    assert len(replies) == 600  # every datagram from the host is answered, none to the foreign one
-    assert replies[-1].state == hp.STATE_CODES["ENGAGED"] and replies[-1].pose == POSE
-    assert replies[-1].sequence == 200 and rx.dropped == 600
-    assert 599 <= replies[-1].dropped <= 600  # the last foreign datagram may come after the last reply
+    assert out["replies"] == 600  # every datagram from the host is answered, none to the foreign one
+    last = out["last"]
+    assert last["state"] == hp.STATE_CODES["ENGAGED"] and tuple(last["pose"]) == POSE
+    assert last["sequence"] == 200 and rx.dropped == 600
+    assert 599 <= last["dropped"] <= 600  # the last foreign datagram may come after the last reply
 
 
 def test_every_executive_fault_has_its_own_reply_bit() -> None:

@@ -39,6 +39,7 @@ __all__ = ["ControlServer", "ControlSocketError", "REQUESTS", "RECORD_ACTIONS"]
 REQUESTS = ("status", "engage", "park", "reset", "estop", "record")
 RECORD_ACTIONS = ("start", "stop")
 _MAX_OUT_BYTES = 256 * 1024  # answers a client does not read; beyond this it is stalled
+_MAX_BAD_REQUESTS = 8  # per connection: a client that keeps sending garbage is disconnected
 
 
 class ControlSocketError(OSError):
@@ -127,7 +128,7 @@ class ControlServer:
         self.path = cfg.socket_path
         self.counters = {"clients": 0, "clients_refused": 0, "requests": 0, "bad_requests": 0,
                          "oversize_lines": 0, "idle_timeouts": 0, "stalled_clients": 0, "loop_timeouts": 0,
-                         "busy": 0, "internal_errors": 0}
+                         "busy": 0, "internal_errors": 0, "garbage_clients": 0}
         self._clients: dict[int, _Client] = {}
         self._listener: socket.socket | None = None
         self._sel: selectors.BaseSelector | None = None
@@ -253,11 +254,11 @@ class ControlServer:
         except OSError:
             self._close(c)
             return
-        if not data:
-            c.closing = True  # half-closed: answer what is pending, then close
-            if c.inbuf.strip() and len(c.inbuf) <= self.cfg.max_line_bytes:
-                c.inbuf += b"\n"  # a last request without its newline
-                self._process_lines(c)
+        if not data:  # half-closed: answer what is pending (a last line may lack its newline), then close
+            if c.inbuf.strip() and len(c.inbuf) <= self.cfg.max_line_bytes and b"\n" not in c.inbuf:
+                c.inbuf += b"\n"
+            self._process_lines(c)
+            c.closing = True
             self._watch(c)
             return
         c.last_s = self.clock()
@@ -265,7 +266,7 @@ class ControlServer:
         self._process_lines(c)
 
     def _process_lines(self, c: _Client) -> None:
-        while c.pending is None and self._clients.get(c.fd) is c:
+        while c.pending is None and not c.closing and self._clients.get(c.fd) is c:
             nl = c.inbuf.find(b"\n")
             if nl < 0:
                 if len(c.inbuf) > self.cfg.max_line_bytes:
@@ -336,6 +337,11 @@ class ControlServer:
         answer: dict[str, Any] = {"ok": False, "error": message}
         if cmd is not None:
             answer["cmd"] = cmd
+        if c.errors >= _MAX_BAD_REQUESTS:
+            self.counters["garbage_clients"] += 1
+            answer["error"] += f"; {c.errors} bad requests on this connection: disconnecting"
+            c.inbuf.clear()
+            c.closing = True
         self._send(c, answer)
 
     def status_answer(self) -> dict[str, Any]:

@@ -127,10 +127,14 @@ class Daemon:
 
     # ---- main -------------------------------------------------------------------------------------
     def run(self) -> int:
-        old = self._install_signals()
         self.server.open()  # ControlSocketError (path taken, unknown group) before anything moves
         if self.receiver is not None:
-            self.receiver.open()
+            try:
+                self.receiver.open()
+            except OSError:
+                self.server.stop()
+                raise
+        old = self._install_signals()
         try:
             self.server.start()
             if self.receiver is not None:
