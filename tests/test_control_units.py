@@ -162,3 +162,15 @@ def test_loop_gain_limit_formula_matches_the_hydraulic_mode() -> None:
     limit, f_hz, zeta = loop_gain_limit_per_s(CFG, Platform(CFG))
     assert 4.0 < f_hz < 5.5 and 0.5 < zeta < 1.0
     assert CFG.control.pdgc.position_gain_per_s < limit < 45.0
+
+
+def test_pdgc_uses_the_calibrated_per_leg_leakage() -> None:
+    leak = np.array([0.8, 0.9, 1.0, 1.1, 1.2, 1.3]) * 1e-12
+    c = PDGC(config.load_dict(RAW), leakage_m3_per_s_pa=leak)
+    pose = np.zeros(6)
+    lengths = c.platform.inverse_kinematics(pose)
+    c.update(0.0, lengths, Reference(pose=pose))
+    p_model = c.terms.force_n / A_M2
+    np.testing.assert_allclose(_valve_flow(c.terms.gravity_ma, 0.0, p_model), leak * p_model, rtol=1e-9)
+    with pytest.raises(ConfigError, match=r"leakage_m3_per_s_pa\[1\]"):
+        PDGC(CFG, leakage_m3_per_s_pa=[0, -1e-12, 0, 0, 0, 0])

@@ -15,7 +15,8 @@ ANGULAR_MAX_RAD = math.radians(0.005)
 
 @pytest.fixture(scope="module")
 def steps(tmp_path_factory):
-    ex = experiment(tmp_path_factory.mktemp("step"), ["pdgc", "pid"], dofs=range(6))
+    # nulls and per-leg leakage from the calibration procedure, as rtctl sim does by default
+    ex = experiment(tmp_path_factory.mktemp("step"), ["pdgc", "pid"], dofs=range(6), calibration="run")
     return ex.step().summary
 
 

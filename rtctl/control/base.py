@@ -18,7 +18,7 @@ from rtctl.trajectory import Reference
 
 from . import kernels as ck
 
-__all__ = ["Controller", "ControlTerms", "check_null", "dac_lsb_ma", "loop_gain_limit_per_s", "check_loop_gain"]
+__all__ = ["Controller", "ControlTerms", "check_null", "check_leakage", "dac_lsb_ma", "loop_gain_limit_per_s", "check_loop_gain"]
 
 
 class ControlTerms:
@@ -59,6 +59,20 @@ def check_null(valve_null_ma: np.ndarray | None, config: RigConfig) -> np.ndarra
         if not np.isfinite(v) or abs(v) > rated:
             raise ConfigError(f"valve_null_ma[{i}]", f"{v!r} mA is outside ± valve.rated_current_ma = {rated:g} mA")
     return arr
+
+
+def check_leakage(leakage_m3_per_s_pa: np.ndarray | None, config: RigConfig) -> np.ndarray:
+    """Per-leg C_te + K_c (6,), from a calibration, or the nominal value for every leg."""
+    if leakage_m3_per_s_pa is None:
+        nominal = config.hydraulics.leakage_m3_per_s_pa + config.valve.flow_pressure_coeff_m3_per_s_pa
+        return np.full(6, nominal)
+    arr = np.asarray(leakage_m3_per_s_pa, dtype=float).reshape(-1)
+    if arr.shape != (6,):
+        raise ConfigError("leakage_m3_per_s_pa", f"expected 6 values (one per leg), got {arr.size}")
+    for i, v in enumerate(arr):
+        if not np.isfinite(v) or not 0.0 <= v <= 1e-9:
+            raise ConfigError(f"leakage_m3_per_s_pa[{i}]", f"{v!r} m³/(s·Pa) is outside [0, 1e-09]")
+    return arr.copy()
 
 
 def dac_lsb_ma(config: RigConfig) -> float:

@@ -139,15 +139,17 @@ def _leg_velocity(state, lengths, dt, lpf_hz, terms):
 
 
 @njit(cache=True)
-def pdgc_step(P, A, B, params, params_legs, params_unit, state, null_ma, t_s, lengths, p_meas, have_p,
+def pdgc_step(P, A, B, params, params_legs, params_unit, state, null_ma, leak, t_s, lengths, p_meas, have_p,
               ref_pose, ref_vel, ref_acc, terms, work, fk_work):
     """One PDGC cycle (eq. 20–22). Returns the FK status (model kernels' FK_* codes).
+
+    ``leak`` (6,): per-leg C_te + K_c in m³/(s·Pa) (the calibrated values, or the nominal one).
 
     ``P``: PDGC_PARAMS values; ``params``: mass properties used (payload factor applied);
     ``params_legs``/``params_unit``: legs alone / platform of 1 kg alone, for payload estimation.
     """
     dt = t_s - state[S_T] if state[S_N] >= 1.0 else 0.0
-    kp, kd, area, leak, cap = P[0], P[1], P[2], P[3], P[4]
+    kp, kd, area, cap = P[0], P[1], P[2], P[4]
     flow_per_ma, rated_drop, supply_drop, rated_ma = P[5], P[6], P[7], P[8]
     ldes = terms[T_LDES]
     ldot_des = work[0:6]
@@ -206,7 +208,7 @@ def pdgc_step(P, A, B, params, params_legs, params_unit, state, null_ma, t_s, le
             # on the pressure the model does not explain, so that it never fights the feed-forward
             q_d += pressure_feedback_flow(state, i, p_meas[i] - fa, dt, P[27], P[28])
         q_vel = area * ldot_des[i] if P[9] > 0.5 else 0.0
-        q_grav = leak * fa if P[10] > 0.5 else 0.0
+        q_grav = leak[i] * fa if P[10] > 0.5 else 0.0
         if P[11] > 0.5 and state[S_FA_VALID] > 0.5 and dt > 0.0:
             q_grav += cap * (fa - state[S_FA + i]) / dt
         state[S_FA + i] = fa

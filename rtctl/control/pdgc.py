@@ -10,7 +10,9 @@ velocity into a load flow, and the valve's rated-flow law turns the flow into a 
       + A·(k_p·e + k_d·ė)                PD on e = l_des − l (k_p in 1/s, k_d dimensionless)
     i = q / (K_N·√((p_s − p_r − sign(q)·p_L)/Δp_N)) + i_null
 
-F = (Jᵀ)⁻¹·(−G*(Θ)) with Θ from forward kinematics of the measured lengths, warm-started from the
+C_te + K_c is per leg when the calibration file identified it (``leakage_m3_per_s_pa``: the
+leakage scatter between legs is otherwise a steady-state error of ΔC·p_L/(A·k_p), ~5 µm per 10 %),
+else the nominal value. F = (Jᵀ)⁻¹·(−G*(Θ)) with Θ from forward kinematics of the measured lengths, warm-started from the
 last solution (eq. 21); with ``inverse_dynamics_feedforward`` F is the full inverse dynamics
 (Jᵀ)⁻¹·(M*·Θ̈_ref + V*·Θ̇_ref − G*) at Θ plus the viscous friction B·l̇_des. With
 ``payload_estimation`` the platform mass (and inertia, in proportion) of the model is the
@@ -32,7 +34,7 @@ from rtctl.model import kernels as mk
 from rtctl.trajectory import Reference
 
 from . import kernels as ck
-from .base import Controller, dac_lsb_ma
+from .base import Controller, check_leakage, dac_lsb_ma
 
 __all__ = ["PDGC"]
 
@@ -43,8 +45,11 @@ class PDGC(Controller):
     name = "pdgc"
 
     def __init__(self, config: RigConfig, platform: Platform | None = None,
-                 valve_null_ma: np.ndarray | None = None) -> None:
+                 valve_null_ma: np.ndarray | None = None, leakage_m3_per_s_pa: np.ndarray | None = None) -> None:
+        """``leakage_m3_per_s_pa``: per-leg C_te + K_c from the calibration file, if it has them;
+        None: the nominal hydraulics.leakage_m3_per_s_pa + valve.flow_pressure_coeff_m3_per_s_pa."""
         c, h, v = config.control.pdgc, config.hydraulics, config.valve
+        self.leakage_m3_per_s_pa = check_leakage(leakage_m3_per_s_pa, config)
         g = config.geometry
         values = {
             "kp": c.position_gain_per_s, "kd": c.derivative_gain, "area": h.piston_area_m2,
@@ -83,7 +88,7 @@ class PDGC(Controller):
                load_pressures_pa: np.ndarray | None = None) -> np.ndarray:
         have_p = load_pressures_pa is not None
         status = ck.pdgc_step(self._p, self.A, self.B, self._params, self._params_legs, self._params_unit,
-                              self._state, self.valve_null_ma, t_s, measured_lengths_m,
+                              self._state, self.valve_null_ma, self.leakage_m3_per_s_pa, t_s, measured_lengths_m,
                               load_pressures_pa if have_p else self._no_pressure, have_p,
                               reference.pose, reference.velocity, reference.acceleration,
                               self.terms.array, self._work, self._fk_work)

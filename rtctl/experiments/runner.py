@@ -43,8 +43,9 @@ VARIANTS: dict[str, tuple[str, dict[str, bool]]] = {
 
 CALIBRATION_NOTE = ("valve nulls read from a calibration file written from the simulated plant's "
                     "seeded null bias (plant.truth.valve_null_bias_ma), not from a calibration run")
-CALIBRATION_RUN_NOTE = ("valve nulls read from a calibration file written by the calibration procedure "
-                        "(rtctl calibrate's session in the executive) run on a plant of the same seed")
+CALIBRATION_RUN_NOTE = ("valve nulls (and PDGC's per-leg leakage) read from a calibration file written by "
+                        "the calibration procedure (rtctl calibrate's session in the executive) run on a "
+                        "plant of the same seed")
 
 
 @dataclass
@@ -84,9 +85,10 @@ def write_truth_calibration(plant: HydraulicPlant, config: RigConfig, path: Path
     return load_calibration(path, config).valve_null_ma
 
 
-def calibrate_by_procedure(config: RigConfig, seed: int, path: Path) -> np.ndarray:
+def calibrate_by_procedure(config: RigConfig, seed: int, path: Path) -> tuple[np.ndarray, np.ndarray | None]:
     """Run the valve-null calibration session on a simulated rig of ``seed``; write its file to
-    ``path`` and return the nulls as read back. A failed session raises CalibrationError."""
+    ``path`` and return (nulls, per-leg leakage or None) as read back. A failed session raises
+    CalibrationError."""
     import io
 
     from rtctl.calibration import CalibrationError
@@ -98,12 +100,14 @@ def calibrate_by_procedure(config: RigConfig, seed: int, path: Path) -> np.ndarr
     if not res.ok or res.calibration is None:
         raise CalibrationError(path, "", f"the calibration run on the simulated rig failed: {res.reason}")
     save_calibration(res.calibration, path)
-    return load_calibration(path, config).valve_null_ma
+    cal = load_calibration(path, config)
+    return cal.valve_null_ma, cal.leakage_m3_per_s_pa
 
 
 def run_closed_loop(config: RigConfig, plant_config: RigConfig, variant: str, samples: ReferenceSamples,
                     valve_null_ma: np.ndarray, seed: int, name: str = "",
-                    progress: Callable[[int], None] | None = None) -> Trace:
+                    progress: Callable[[int], None] | None = None,
+                    leakage_m3_per_s_pa: np.ndarray | None = None) -> Trace:
     """Run ``variant`` against a fresh plant (``plant_config``, ``seed``) through ``samples``.
 
     The plant starts at rest at the first reference pose, its pressures at static equilibrium;
@@ -113,7 +117,8 @@ def run_closed_loop(config: RigConfig, plant_config: RigConfig, variant: str, sa
     plant = HydraulicPlant(plant_config, seed=seed)
     start = samples.pose[0]
     plant.reset(start)
-    ctrl = make_controller(cfg, kind, platform=Platform(cfg), valve_null_ma=valve_null_ma)
+    ctrl = make_controller(cfg, kind, platform=Platform(cfg), valve_null_ma=valve_null_ma,
+                           leakage_m3_per_s_pa=leakage_m3_per_s_pa)
     ctrl.reset(pose_guess=start)
     n = samples.times_s.size
     period = float(samples.times_s[1] - samples.times_s[0])

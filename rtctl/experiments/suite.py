@@ -73,8 +73,9 @@ class Experiment:
         self.progress = progress
         self.platform = Platform(config)
         self.period_s = config.executive.period_s
+        self.leakage_m3_per_s_pa = None
         if calibration == "run":
-            self.valve_null_ma = calibrate_by_procedure(config, self.seed, calibration_path)
+            self.valve_null_ma, self.leakage_m3_per_s_pa = calibrate_by_procedure(config, self.seed, calibration_path)
             self.calibration_note = CALIBRATION_RUN_NOTE
         elif calibration == "truth":
             self.valve_null_ma = write_truth_calibration(HydraulicPlant(config, seed=self.seed), config,
@@ -112,7 +113,7 @@ class Experiment:
         samples = sample_and_check(traj, self.platform, self.config.geometry, self.config.control.limits,
                                    self.period_s)
         return run_closed_loop(self.config, plant_config or self.config, variant, samples, self.valve_null_ma,
-                               self.seed, name, self.progress)
+                               self.seed, name, self.progress, self.leakage_m3_per_s_pa)
 
     def _notes(self) -> list[str]:
         return [self.calibration_note]
