@@ -44,7 +44,7 @@ from rtctl.model import Platform
 from rtctl.trajectory import Reference, SCurveMove, Trajectory
 
 __all__ = ["CalibrationSession", "SessionResult", "METHOD", "CalibrationSource", "CalibrationProbe",
-           "calibrate_in_executive"]
+           "calibrate_in_executive", "ZeroCorrectedDriver"]
 
 METHOD = "flow balance at held poses (rtctl.control.null_calibration), PDGC hold, triangle dither"
 
@@ -442,3 +442,24 @@ def calibrate_in_executive(config: RigConfig, driver: Driver, *, backend: str = 
     res.calibration = _make_calibration(config, res.estimate, res.sensor_zero, backend, stamp)
     res.ok = True
     return res
+
+
+class ZeroCorrectedDriver:
+    """A driver whose length readings have the calibrated transducer zeros removed.
+
+    Every attribute but ``read`` is the wrapped driver's. ``read()`` subtracts
+    ``length_offsets_m`` (measured minus true, from the calibration file) in place from the
+    driver's own measurement, so nothing allocates on the loop path.
+    """
+
+    def __init__(self, driver: Driver, length_offsets_m: np.ndarray) -> None:
+        self._driver = driver
+        self.length_offsets_m = np.array(length_offsets_m, dtype=float)
+
+    def __getattr__(self, name: str):
+        return getattr(self._driver, name)
+
+    def read(self):
+        m = self._driver.read()
+        m.lengths_m -= self.length_offsets_m
+        return m

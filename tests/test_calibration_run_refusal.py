@@ -51,3 +51,27 @@ def test_run_refuses_a_malformed_calibration_on_the_simulator_too(tmp_path, caps
     rc = cli.main(["run", "--calibration", str(bad), "--duration", "0.1", "--out", str(tmp_path / "o"), "--no-plots"])
     assert rc == 2
     assert "missing field" in capsys.readouterr().err
+
+
+def test_run_applies_the_calibrated_nulls_and_transducer_zeros(tmp_path) -> None:
+    import io
+
+    from rtctl import config
+    from rtctl.calibration_run import ZeroCorrectedDriver
+    from rtctl.commands.run import build_executive
+
+    offsets = np.array([1e-4, -2e-4, 0.0, 5e-5, 3e-4, -1e-4])
+    nulls = np.array([0.1, -0.2, 0.3, -0.4, 0.5, -0.6])
+    cal = _cal(tmp_path, valve_null_ma=nulls, length_offsets_m=offsets,
+               length_offsets_uncertainty_m=np.full(6, 5e-6))
+    ex, plant, note = build_executive(config.load(), calibration=str(cal), realtime=False,
+                                      blackbox_dir=str(tmp_path / "bb"), log_stream=io.StringIO(), script=False)
+    try:
+        assert isinstance(ex.driver, ZeroCorrectedDriver) and "transducer zeros applied" in note
+        np.testing.assert_array_equal(ex.controller.valve_null_ma, nulls)
+        raw = ex.driver._driver
+        raw.open(), raw.configure(), raw.activate()
+        got = ex.driver.read().lengths_m.copy()
+        np.testing.assert_allclose(got, plant.measure().lengths_m - offsets, atol=2.5e-5)  # two noisy samples
+    finally:
+        ex.driver.close()
