@@ -30,6 +30,7 @@ from .bridge_links import BridgeLink
 __all__ = ["BridgeEmulator", "STATUS_PERIOD_S"]
 
 STATUS_PERIOD_S = 0.010
+STALL_EVENT_S = 0.005    # a poll overslept by more than this is logged
 
 
 class BridgeEmulator:
@@ -92,6 +93,8 @@ class BridgeEmulator:
         overshoot = self.clock() - t0 - timeout_s    # this process was not scheduled: a real bridge never is late
         if overshoot > self.max_stall_s:
             self.max_stall_s = overshoot
+        if overshoot > STALL_EVENT_S:
+            self._event(f"stalled {overshoot * 1e3:.1f} ms (this process was not scheduled)")
         for msg in msgs:
             if isinstance(msg, Command):
                 self._on_command(msg)

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from test_bridge_e2e import ROOT, RTCTL, _rtctl, _wait_line
+from test_bridge_e2e import ROOT, RTCTL, _rtctl, _wait_line, run_against_bridge
 
 
 def _cli(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
@@ -73,18 +73,9 @@ def test_wire_fault_under_rtctl_run_ends_in_fault_with_valves_off(tmp_path: Path
     hil["driver"]["serial"]["port"] = str(tmp_path / "bridge.pty")
     cfg = tmp_path / "hil.yaml"
     cfg.write_text(yaml.safe_dump(hil))
-    bridge = _rtctl("bridge-sim", "--transport", "serial", "--config", str(cfg), "--duration", "60", "--fault",
-                    "corrupt", "--fault-start", "2.5", stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    try:
-        _wait_line(bridge, '"ready"', 60.0)
-        run = _rtctl("run", "--config", str(cfg), "--allow-uncalibrated", "--duration", "8", "--out",
-                     str(tmp_path / "run"), "--no-plots", "--json", stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-        out, err = run.communicate(timeout=120)
-    finally:
-        bridge.terminate()
-        b_out, _ = bridge.communicate(timeout=10)
-    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
-    assert run.returncode == 1 and summary["final_state"] == "FAULT" and summary["faults"], summary["faults"]
+    summary, code, out, err, b_out, _ = run_against_bridge(cfg, "serial", 8.0, tmp_path / "run", "--fault", "corrupt",
+                                                           "--fault-start", "2.5")
+    assert code == 1 and summary["final_state"] == "FAULT" and summary["faults"], summary["faults"]
     first_fault_s = float(summary["faults"][0].split(" s ")[0])
     if first_fault_s < 2.0:
         late_ms = summary["timing"]["lateness_us"]["max"] / 1e3

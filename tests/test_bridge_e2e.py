@@ -44,6 +44,23 @@ def _wait_line(proc: subprocess.Popen, word: str, timeout_s: float) -> str:
     raise AssertionError(f"bridge-sim did not print {word!r} within {timeout_s} s (exit {proc.poll()})")
 
 
+def run_against_bridge(cfg: Path, transport: str, duration_s: float, out_dir: Path, *bridge_args: str):
+    """`rtctl bridge-sim` in the background, `rtctl run --duration` against it; returns (summary,
+    run's returncode, stdout, stderr, bridge's stdout, bridge's stderr)."""
+    bridge = _rtctl("bridge-sim", "--transport", transport, "--config", str(cfg), "--duration", "150", *bridge_args,
+                    stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        _wait_line(bridge, '"ready"', 60.0)
+        run = _rtctl("run", "--config", str(cfg), "--allow-uncalibrated", "--duration", str(duration_s), "--out",
+                     str(out_dir), "--no-plots", "--json", stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        out, err = run.communicate(timeout=150)
+    finally:
+        bridge.terminate()
+        b_out, b_err = bridge.communicate(timeout=10)
+    summary = json.loads((out_dir / "summary.json").read_text())
+    return summary, run.returncode, out, err, b_out, b_err
+
+
 def _steady_state_errors(recording: str) -> np.ndarray:
     """Max |reference − FK pose| per axis over the ENGAGED cycles where the reference has stood still
     for at least 0.3 s (the ends of the step holds)."""
@@ -76,17 +93,7 @@ def test_ten_second_step_sequence_over_the_emulated_bridge(transport: str, tmp_p
         hil["driver"]["serial"]["port"] = str(tmp_path / "bridge.pty")
     cfg = tmp_path / f"hil-{transport}.yaml"
     cfg.write_text(yaml.safe_dump(hil))
-    bridge = _rtctl("bridge-sim", "--transport", transport, "--config", str(cfg), "--duration", "120",
-                    stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    try:
-        _wait_line(bridge, '"ready"', 60.0)
-        run = _rtctl("run", "--config", str(cfg), "--allow-uncalibrated", "--duration", "10", "--out",
-                     str(tmp_path / "run"), "--no-plots", "--json", stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-        out, err = run.communicate(timeout=150)
-    finally:
-        bridge.terminate()
-        b_out, b_err = bridge.communicate(timeout=10)
-    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    summary, code, out, err, b_out, b_err = run_against_bridge(cfg, transport, 10.0, tmp_path / "run")
     stopped = [json.loads(line) for line in b_out.splitlines() if '"stopped"' in line]
     assert stopped, f"bridge-sim did not stop cleanly: {b_err[-2000:]}"
     faults = summary["faults"]
@@ -102,7 +109,7 @@ def test_ten_second_step_sequence_over_the_emulated_bridge(transport: str, tmp_p
         pytest.xfail("rtctl run's Script parked before engaging: Script.poll sets phase 'run' and, in the same "
                      "call, sees the state still IDLE (rtctl/executive/setpoints.py)")
     assert not faults, (faults, err[-2000:])
-    assert run.returncode == 0 and summary["outcome"] == "parked" and summary["final_state"] == "IDLE"
+    assert code == 0 and summary["outcome"] == "parked" and summary["final_state"] == "IDLE"
     assert summary["duration_s"] >= 10.0
     health = summary["driver_health"]
     assert not health["faulted"] and health["good_frames"] > 9000
