@@ -4,6 +4,7 @@ the answer comes back through the socket, accepted or refused with the reason na
 from __future__ import annotations
 
 import threading
+import time
 
 import pytest
 
@@ -30,16 +31,21 @@ class Socketed:
         self.path = cfg.socket_path
 
     def ask(self, req: dict) -> dict:
-        """Send ``req`` from a client thread while stepping the loop until the answer is back."""
+        """Send ``req`` from a client thread; step the loop only once the command waits in the bridge
+        (so that it lands in the state under test), until the answer is back."""
         out: dict = {}
         t = threading.Thread(target=lambda: out.update(request(self.path, req, timeout_s=30.0)))
         t.start()
-        for _ in range(10000):  # at most 20 s of loop time
-            if not t.is_alive():
-                break
-            self.rig.run(0.002)
-            t.join(0.0001)
-        t.join(5.0)
+        if req["cmd"] != "status":  # status is answered from the snapshot, without the loop
+            deadline = time.monotonic() + 20.0
+            while self.bridge.pending() == 0 and t.is_alive() and time.monotonic() < deadline:
+                time.sleep(0.0005)
+            for _ in range(10000):  # at most 20 s of loop time
+                if not t.is_alive():
+                    break
+                self.rig.run(0.002 if self.bridge.pending() == 0 else 0.001)
+                t.join(0.0001)
+        t.join(30.0)
         return out
 
     def reach(self, state: State) -> None:
