@@ -93,6 +93,7 @@ def test_currents_reach_the_plant_only_when_enabled(rig) -> None:
     l0 = drv.read().lengths_m.copy()
     run_cycles(drv, 100, 10.0)                       # amplifiers still disabled
     assert np.allclose(drv.read().lengths_m, l0, atol=5e-5)
+    drv.write(np.zeros(6))    # (SimDriver integrates the interval before an enable with the held command)
     drv.enable_valves(True)
     currents = np.array([10.0, -10.0, 5.0, 0.0, 20.0, -20.0])
     t0 = time.monotonic()
