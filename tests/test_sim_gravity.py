@@ -55,6 +55,8 @@ def test_bad_trajectory_file_and_usage(tmp_path, capsys) -> None:
     assert "expected t, surge" in capsys.readouterr().err
     assert main(["sim", "step", str(f), "--out", str(tmp_path / "o")]) == 2
     assert "only with it" in capsys.readouterr().err
+    assert main(["sim", "step", "--seed", "-1", "--out", str(tmp_path / "o")]) == 2
+    assert "--seed must be a non-negative" in capsys.readouterr().err
 
 
 def test_trajectory_run_writes_every_output(tmp_path, capsys) -> None:

@@ -41,6 +41,8 @@ def run(args: argparse.Namespace) -> int:
     from rtctl.experiments.suite import Experiment
 
     cfg = config.load(args.config)
+    if args.seed < 0:
+        raise UsageError(f"--seed must be a non-negative integer, got {args.seed}")
     if (args.experiment == "trajectory") != (args.file is not None):
         raise UsageError("give a reference CSV file with 'trajectory', and only with it")
     traj = None
