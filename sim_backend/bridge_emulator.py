@@ -172,10 +172,13 @@ class BridgeEmulator:
         m = self.plant.measure()
         s = self.scaling
         fb = self._fb
+        rail = 0
         for k in range(6):
-            fb.length_codes[k] = s.length_to_code(m.lengths_m[k])
-            fb.pressure_codes[k] = s.pressure_to_code(m.load_pressures_pa[k])
-        fb.seq, fb.flags = seq, self._flags()
+            lc = fb.length_codes[k] = s.length_to_code(m.lengths_m[k])
+            pc = fb.pressure_codes[k] = s.pressure_to_code(m.load_pressures_pa[k])
+            if lc == 0 or lc == s.length_top or pc == 0 or pc == s.pressure_top:
+                rail = Status.SENSOR_FAULT   # an input at a rail: open, shorted or out of range
+        fb.seq, fb.flags = seq, self._flags() | rail
         self.link.send_feedback(fb)
 
     def _status_report(self) -> StatusReport:

@@ -150,3 +150,15 @@ def test_serial_fault_manglers_produce_the_named_decoder_errors() -> None:
         WireFault("bogus")
     with pytest.raises(ValueError, match="rate must be within"):
         WireFault("drop", rate=2.0)
+
+
+def test_an_input_at_a_rail_raises_the_sensor_fault_flag(emu) -> None:
+    e, link, clock, plant = emu
+    link.inbox.append(_cmd(e, 1, False, 0.0))
+    e.poll(0.0)
+    assert not _feedbacks(link)[-1].flags & Status.SENSOR_FAULT
+    plant.l[2] = 0.5                      # below the transducer's range: reads code 0 (as a dropped input does)
+    link.inbox.append(_cmd(e, 2, False, 0.0))
+    e.poll(0.0)
+    fb = _feedbacks(link)[-1]
+    assert fb.flags & Status.SENSOR_FAULT and fb.length_codes[2] == 0
