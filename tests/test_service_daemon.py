@@ -140,3 +140,15 @@ def test_sigterm_when_idle_exits_at_once_and_sighup_reopens(tmp_path) -> None:
     names = [e["event"] for e in events]
     assert names.count("hook_reopen") == 2
     assert events[names.index("loop_stopped")]["transitions"] == []  # never moved
+
+
+def test_status_line_gives_state_faults_timing_and_health() -> None:
+    from rtctl.service.bridge import StatusSnapshot
+    from rtctl.service.daemon import status_line
+
+    assert status_line(None) == "starting"
+    snap = StatusSnapshot(state="FAULT", faults=("OVERRUN",), timing={"lateness_us": {"p99": 41.6}, "overruns": 7},
+                          health={"faulted": True, "frames_lost": 3}, warnings=("SCHED_FIFO refused",))
+    assert status_line(snap) == ("FAULT; faults: OVERRUN; lateness p99 42 us; overruns 7; driver faulted; "
+                                 "frames lost 3; 1 warning(s)")
+    assert status_line(StatusSnapshot(state="IDLE")) == "IDLE"

@@ -54,6 +54,12 @@ def status_line(snap: StatusSnapshot | None) -> str:
         parts.append(f"lateness p99 {lat['p99']:.0f} us")
     if isinstance(snap.timing, Mapping) and "overruns" in snap.timing:
         parts.append(f"overruns {snap.timing['overruns']}")
+    health = snap.health if isinstance(snap.health, Mapping) else {}
+    if health.get("faulted"):
+        parts.append("driver faulted")
+    lost = health.get("frames_lost", 0)
+    if lost:
+        parts.append(f"frames lost {lost}")
     if snap.warnings:
         parts.append(f"{len(snap.warnings)} warning(s)")
     return "; ".join(parts)
