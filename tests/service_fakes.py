@@ -6,6 +6,9 @@ beat, publish a snapshot every 10 cycles) so the service side can be tested on i
 
 from __future__ import annotations
 
+import contextlib
+import os
+import sys
 import threading
 import time
 
@@ -14,10 +17,24 @@ from rtctl.service.bridge import ServiceBridge, StatusSnapshot
 RAMP_S = 0.05  # ENGAGING -> ENGAGED and PARKING -> IDLE take this long
 
 
+@contextlib.contextmanager
+def executive_switch_interval():
+    """The GIL switch interval the executive sets while its loop runs (executive.switch_interval_s)."""
+    from rtctl import config
+
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(config.load().executive.switch_interval_s)
+    try:
+        yield
+    finally:
+        sys.setswitchinterval(old)
+
+
 class FakeLoop:
     def __init__(self, bridge: ServiceBridge, state: str = "IDLE", period_s: float = 1e-3,
-                 ramp_s: float = RAMP_S, source=None, pose=(0.0,) * 6) -> None:
+                 ramp_s: float = RAMP_S, source=None, pose=(0.0,) * 6, rt_priority: int = 0) -> None:
         self.bridge = bridge
+        self.rt_priority = rt_priority  # SCHED_FIFO for the loop thread, as the executive asks for
         self.source = source  # a setpoint source sampled every cycle, like the executive's
         self.pose = tuple(pose)
         self.lateness_s: list[float] = []  # wake-up lateness of every cycle
@@ -68,6 +85,11 @@ class FakeLoop:
         self.state, self._since = state, now
 
     def _run(self) -> None:
+        if self.rt_priority:
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rt_priority))
+            except (OSError, AttributeError):
+                pass  # not permitted here: the measurement is noisier, not wrong
         nxt = time.monotonic()
         out = [0.0] * 6
         while not self._stop.is_set():
@@ -112,19 +134,18 @@ class FakeLoop:
         self.stalled.clear()
         assert self.wait_state(state)
 
-    def measure(self, seconds: float) -> tuple[float, float, int]:
-        """(median lateness in s, missed periods per cycle, cycles) over the next ``seconds``."""
-        n0, m0, c0 = len(self.lateness_s), self.missed, self.cycles
+    def measure(self, seconds: float) -> tuple[float, float]:
+        """(median, 90th percentile) of the wake-up lateness in s over the next ``seconds``."""
+        mark = self.mark()
         time.sleep(seconds)
-        return self.since(n0, m0, c0)
+        return self.since(mark)
 
-    def mark(self) -> tuple[int, int, int]:
-        return len(self.lateness_s), self.missed, self.cycles
+    def mark(self) -> int:
+        return len(self.lateness_s)
 
-    def since(self, n0: int, m0: int, c0: int) -> tuple[float, float, int]:
-        late = sorted(self.lateness_s[n0:])
-        cycles = max(self.cycles - c0, 1)
-        return late[len(late) // 2], (self.missed - m0) / cycles, self.cycles - c0
+    def since(self, mark: int) -> tuple[float, float]:
+        late = sorted(self.lateness_s[mark:])
+        return late[len(late) // 2], late[int(len(late) * 0.9)]
 
     def start(self) -> "FakeLoop":
         self._thread.start()

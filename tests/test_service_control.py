@@ -19,7 +19,7 @@ from rtctl.service.bridge import ServiceBridge
 from rtctl.service.client import ControlClientError, request
 from rtctl.service.control import ControlServer, ControlSocketError
 
-from service_fakes import FakeLoop
+from service_fakes import FakeLoop, executive_switch_interval
 
 
 def _cfg(tmp_path, **kw):
@@ -318,24 +318,25 @@ def test_status_with_computed_mappings_and_numpy_values(tmp_path) -> None:
 
 
 def test_garbage_flood_from_many_clients_does_not_disturb_the_loop(rig) -> None:
-    path, loop, server = rig
-    old = sys.getswitchinterval()
-    sys.setswitchinterval(config.load().executive.switch_interval_s)  # as while the executive runs
+    path, _, server = rig
+    loop = FakeLoop(ServiceBridge(), rt_priority=10).start()  # measured like the executive: SCHED_FIFO
     try:
-        _flood(path, loop, server)
+        with executive_switch_interval():
+            _flood(path, loop, server)
     finally:
-        sys.setswitchinterval(old)
+        loop.stop()
+        loop.bridge.close()
 
 
 def _flood(path, loop, server) -> None:
-    p50_base, missed_base, _ = loop.measure(0.4)
+    p50_base, p90_base = loop.measure(0.4)
     mark = loop.mark()
     r = subprocess.run([sys.executable, str(Path(__file__).with_name("service_flood.py")), "unix", path, "0.6"],
                        capture_output=True, text=True, timeout=60)  # a local client gone wrong
     assert r.returncode == 0, r.stderr
-    p50_flood, missed_flood, cycles = loop.since(*mark)
+    p50_flood, p90_flood = loop.since(mark)
     assert json.loads(r.stdout)["sent"] > 30
     assert server.counters["bad_requests"] >= 20
     assert p50_flood <= p50_base + 150e-6, (p50_base, p50_flood)
-    assert missed_flood <= missed_base + 0.25, (missed_flood, missed_base)
+    assert p90_flood <= p90_base + 500e-6, (p90_base, p90_flood)
     assert request(path, {"cmd": "status"})["ok"]

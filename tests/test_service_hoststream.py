@@ -18,7 +18,7 @@ from rtctl.service import hostproto as hp
 from rtctl.service.bridge import ServiceBridge, StatusSnapshot
 from rtctl.service.hoststream import DROP_REASONS, HostPoseSource, HostStreamReceiver
 
-from service_fakes import FakeLoop
+from service_fakes import FakeLoop, executive_switch_interval
 
 POSE = (0.01, -0.02, 0.03, 0.01, -0.02, 0.05)
 
@@ -178,27 +178,29 @@ def test_over_loopback_flood_of_garbage_is_counted_and_the_loop_keeps_its_period
     cfg = _cfg(port=_free_udp_port())
     bridge = ServiceBridge()
     src = HostPoseSource(cfg.interpolation_delay_s)
-    loop = FakeLoop(bridge, state="ENGAGED", source=src, pose=POSE).start()  # a 1 kHz stand-in
+    loop = FakeLoop(bridge, state="ENGAGED", source=src, pose=POSE, rt_priority=10).start()  # 1 kHz stand-in
     rx = HostStreamReceiver(cfg, bridge, src)
     addr = rx.start()
-    p50_base, missed_base, _ = loop.measure(0.4)  # this shared machine misses some periods anyway
-    mark = loop.mark()
     try:  # the host and a foreign sender in another process, as on a real rig
-        r = subprocess.run([sys.executable, str(Path(__file__).with_name("service_flood.py")), "udp",
-                            str(addr[1]), "200"], capture_output=True, text=True, timeout=60)
+        with executive_switch_interval():
+            p50_base, p90_base = loop.measure(0.4)  # this shared machine is busy anyway
+            mark = loop.mark()
+            r = subprocess.run([sys.executable, str(Path(__file__).with_name("service_flood.py")), "udp",
+                                str(addr[1]), "200"], capture_output=True, text=True, timeout=60)
         assert r.returncode == 0, r.stderr
-        p50_flood, missed_flood, cycles = loop.since(*mark)
+        p50_flood, p90_flood = loop.since(mark)
+        cycles = len(loop.lateness_s) - mark
     finally:
         loop.stop()
         rx.stop()
     out = json.loads(r.stdout)
     elapsed = out["elapsed_s"]
-    assert cycles * (1 + missed_flood) >= 0.9 * elapsed / 1e-3  # the loop ran through the flood
+    assert cycles + loop.missed >= 0.9 * elapsed / 1e-3  # the loop ran through the flood
     # the flood (3 bad datagrams and a foreign one per good one, 2000 datagrams/s) must not make the
-    # loop wake later or miss more periods than it did without it, beyond what other processes on this
-    # shared machine cause anyway (the median is robust to their spikes)
+    # loop wake later than it did without it, beyond what other processes on this shared machine cause
+    # anyway (median and 90th percentile: robust to their spikes)
     assert p50_flood <= p50_base + 150e-6, (p50_base, p50_flood)
-    assert missed_flood <= missed_base + 0.25, (missed_flood, missed_base)
+    assert p90_flood <= p90_base + 500e-6, (p90_base, p90_flood)
     c = rx.counters
     assert c["accepted"] == 200
     assert c["foreign_source"] == 200

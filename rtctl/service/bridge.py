@@ -150,16 +150,6 @@ class ServiceBridge:
             self._queue.append(cmd)
         return cmd
 
-    def wait(self, cmd: Command, timeout_s: float) -> tuple[bool, str] | None:
-        """Block a service thread until the loop answers ``cmd`` (None on timeout)."""
-        deadline = time.monotonic() + timeout_s
-        while cmd.result is None:
-            left = deadline - time.monotonic()
-            if left <= 0:
-                return None
-            time.sleep(min(left, 0.002))
-        return cmd.result
-
     @property
     def wake_fd(self) -> int:
         """Readable when the loop answered a command (for a selector); drain with :meth:`drain_wake`."""
