@@ -13,7 +13,8 @@ from rtctl.calibration import Calibration, save_calibration
 
 def _cal(tmp_path, **kw):
     base = dict(rig_id="paper-rig", created_utc=dt.datetime.now(dt.timezone.utc), valve_null_ma=np.zeros(6),
-                valve_null_uncertainty_ma=np.full(6, 0.002), method="test", backend="sim")
+                valve_null_uncertainty_ma=np.full(6, 0.002), method="test", backend="sim",
+                leakage_m3_per_s_pa=np.full(6, 1.1e-12))
     base.update(kw)
     return save_calibration(Calibration(**base), tmp_path / "cal.yaml")
 
@@ -69,6 +70,7 @@ def test_run_applies_the_calibrated_nulls_and_transducer_zeros(tmp_path) -> None
     try:
         assert isinstance(ex.driver, ZeroCorrectedDriver) and "transducer zeros applied" in note
         np.testing.assert_array_equal(ex.controller.valve_null_ma, nulls)
+        np.testing.assert_array_equal(ex.controller.leakage_m3_per_s_pa, np.full(6, 1.1e-12))  # identified, per leg
         raw = ex.driver._driver
         raw.open(), raw.configure(), raw.activate()
         got = ex.driver.read().lengths_m.copy()

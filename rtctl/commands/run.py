@@ -63,13 +63,13 @@ def make_driver(cfg: Any, *, seed: int = 0, realtime: bool = True) -> tuple[Any,
 
 
 def _valve_null(cfg: Any, plant: Any, path: str | None,
-                allow_uncalibrated: bool = False) -> tuple[np.ndarray | None, str, np.ndarray | None]:
-    """(valve nulls, a note for the summary, transducer zero offsets or None)."""
+                allow_uncalibrated: bool = False) -> tuple[np.ndarray | None, str, Any]:
+    """(valve nulls, a note for the summary, the Calibration or None)."""
     from rtctl.calibration import calibration_for_run
 
     cal = calibration_for_run(cfg, simulated=plant is not None, allow_uncalibrated=allow_uncalibrated, path=path)
     if cal is not None:
-        return cal.valve_null_ma, f"calibration file ({cal.method}, {cal.created_utc:%Y-%m-%d})", cal.length_offsets_m
+        return cal.valve_null_ma, f"calibration file ({cal.method}, {cal.created_utc:%Y-%m-%d})", cal
     if plant is not None:
         # No calibration file: the simulated rig's seeded null bias stands in for `rtctl calibrate`.
         return plant.truth.valve_null_bias_ma, "simulated plant's seeded null bias (no calibration file)", None
@@ -87,13 +87,14 @@ def build_executive(cfg: Any, *, seed: int = 0, realtime: bool = True, trajector
 
     platform = Platform(cfg)
     driver, plant = make_driver(cfg, seed=seed, realtime=realtime)
-    null, note, zeros = _valve_null(cfg, plant, calibration, allow_uncalibrated)
-    if zeros is not None:  # the calibration measured the length transducers' zeros: remove them
+    null, note, cal = _valve_null(cfg, plant, calibration, allow_uncalibrated)
+    if cal is not None and cal.length_offsets_m is not None:  # measured transducer zeros: remove them
         from rtctl.calibration_run import ZeroCorrectedDriver
 
-        driver = ZeroCorrectedDriver(driver, zeros)
+        driver = ZeroCorrectedDriver(driver, cal.length_offsets_m)
         note += "; transducer zeros applied"
-    controller = make_controller(cfg, platform=platform, valve_null_ma=null)
+    controller = make_controller(cfg, platform=platform, valve_null_ma=null,
+                                 leakage_m3_per_s_pa=None if cal is None else cal.leakage_m3_per_s_pa)
     try:
         source = csv_source(trajectory, cfg, platform) if trajectory else \
             sequence_source(paper_sequence(cfg), cfg, platform, "paper sequence")
