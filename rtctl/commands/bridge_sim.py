@@ -125,6 +125,7 @@ def run(args: argparse.Namespace) -> int:
     rt = realtime_priority()
     gc.collect()
     gc.freeze()
+    gc.disable()     # the serving loop makes no reference cycles; refcounting frees all it allocates
     _emit(event="ready", transport=args.transport, **where, watchdog_ms=emu.watchdog_s * 1e3, seed=args.seed,
           fault=args.fault, realtime=rt or "SCHED_FIFO")
     t_end = None if args.duration is None else time.monotonic() + args.duration
