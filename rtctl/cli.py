@@ -66,4 +66,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    # Run as a script this file is a second module object, whose UsageError would not be the one
+    # the commands raise: dispatch through the imported module instead.
+    from rtctl.cli import main as _main
+
+    sys.exit(_main())
