@@ -10,6 +10,7 @@ import socket
 import subprocess
 import sys
 import time
+import uuid
 from pathlib import Path
 
 import pytest
@@ -32,12 +33,18 @@ def _kill_leftovers():
 
 
 class Proc:
-    def __init__(self, tmp_path: Path, ramp_s: float, engage: bool, watchdog_usec: int | None = 100_000):
+    def __init__(self, tmp_path: Path, ramp_s: float, engage: bool, watchdog_usec: int | None = 100_000,
+                 abstract: bool = False):
         self.sock_path = str(tmp_path / "ctl.sock")
         self.notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-        self.notify.bind(str(tmp_path / "notify.sock"))
+        if abstract:  # systemd may hand out an abstract name: "@..." in $NOTIFY_SOCKET
+            name = f"@rtctl-test-{uuid.uuid4().hex}"
+            self.notify.bind(b"\0" + name[1:].encode())
+        else:
+            name = str(tmp_path / "notify.sock")
+            self.notify.bind(name)
         self.notify.settimeout(0.05)
-        env = dict(os.environ, NOTIFY_SOCKET=str(tmp_path / "notify.sock"), PYTHONUNBUFFERED="1")
+        env = dict(os.environ, NOTIFY_SOCKET=name, PYTHONUNBUFFERED="1")
         if watchdog_usec:
             env["WATCHDOG_USEC"] = str(watchdog_usec)
         env.pop("WATCHDOG_PID", None)
@@ -111,7 +118,7 @@ def test_sigterm_parks_then_exits_0_with_ready_watchdog_stopping(tmp_path) -> No
 
 
 def test_second_signal_aborts_with_fault_settle_and_nonzero_exit(tmp_path) -> None:
-    d = Proc(tmp_path, ramp_s=1.5, engage=True, watchdog_usec=None)
+    d = Proc(tmp_path, ramp_s=1.5, engage=True, watchdog_usec=200_000, abstract=True)
     assert d.wait_note("READY")
     assert _wait(lambda: d.state() == "ENGAGED", 5.0)
     d.p.send_signal(signal.SIGINT)
@@ -123,6 +130,7 @@ def test_second_signal_aborts_with_fault_settle_and_nonzero_exit(tmp_path) -> No
     assert "shutdown_abort" in names and "parked" not in names
     transitions = events[names.index("loop_stopped")]["transitions"]
     assert transitions[-1] == ["PARKING", "FAULT"]
+    assert any(n.get("WATCHDOG") == "1" for n in d.notes)
     assert "STOPPING" in d.notes[-1]
 
 

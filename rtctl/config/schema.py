@@ -449,6 +449,9 @@ class SafetyConfig:
     length_rate_max_mps: float = num(0.0, 100.0, lo_open=True, unit="m/s")      # faster: implausible
     stuck_time_s: float = num(0.001, 60.0, unit="s")       # reading frozen this long under command
     stuck_current_ma: float = num(0.0, 1000.0, lo_open=True, unit="mA")
+    # a reading frozen (any command) longer than the noise model allows a live sensor, if that is shorter
+    # than this: stuck; 0 turns the check off
+    stuck_quiet_time_max_s: float = num(0.0, 60.0, unit="s")
     stale_frames_max: int = num(1, 10**6)                  # consecutive reads without a fresh frame
     max_current_ma: float = num(0.0, 1000.0, lo_open=True, unit="mA")   # output clamp
     pose_limit_m_rad: tuple[float, ...] = num(0.0, 2.0, lo_open=True, length=6, unit="m, rad")  # ± per axis
