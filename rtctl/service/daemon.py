@@ -158,9 +158,9 @@ class Daemon:
                 self.pinger.start()
             return self._serve()
         finally:
-            self.notifier.stopping(status_line(self.bridge.snapshot()))
-            if self.pinger is not None:
+            if self.pinger is not None:  # no ping after STOPPING=1
                 self.pinger.stop()
+            self.notifier.stopping(status_line(self.bridge.snapshot()))
             for stop in (self.loop.stop, self.server.stop, self.receiver.stop if self.receiver else None):
                 if stop is not None:
                     try:
