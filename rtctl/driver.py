@@ -198,31 +198,39 @@ class Driver:
         A missing frame is not an exception: it is counted (late frame), fills the bucket and comes
         back with ``fresh=False``. Raises :class:`DriverOperationError` once the bucket is full.
         """
-        self._expect("read", DriverState.INACTIVE, DriverState.ACTIVE)
+        st = self.state
+        if st is not DriverState.ACTIVE and st is not DriverState.INACTIVE:
+            self._expect("read", DriverState.INACTIVE, DriverState.ACTIVE)
+        h = self.health
+        meas = self._meas
         t0 = self.clock()
-        errors_before = self._error_count()
+        errors_before = h.frames_lost + h.crc_errors + h.late_frames + h.bus_errors
         try:
-            fresh = bool(self._do_read(self._meas, self.read_budget_s))
+            fresh = bool(self._do_read(meas, self.read_budget_s))
         except DriverTimeoutError:
             fresh = False
         except DriverError as exc:
             self._count_error(ErrorKind.BUS)
-            self._meas.fresh = False
+            meas.fresh = False
             self._check_bucket(f"read failed: {exc}")
-            return self._meas
+            return meas
         if fresh and self.clock() - t0 - self._excluded_s > self.read_budget_s:
             self._count_error(ErrorKind.LATE)
-        elif fresh:
-            self._count_good()
+        elif fresh:  # _count_good, inline: this is the 1 kHz path
+            h.good_frames += 1
+            if h.error_bucket > 0:
+                h.error_bucket = max(0, h.error_bucket - self.GOOD_WEIGHT)
         elif self._error_count() == errors_before:  # nothing arrived, and the hook reported nothing
             self._count_error(ErrorKind.LATE)
-        self._meas.fresh = fresh
-        self._check_bucket("too many errors")
-        return self._meas
+        meas.fresh = fresh
+        if h.faulted or h.error_bucket >= h.error_limit:
+            self._check_bucket("too many errors")
+        return meas
 
     def write(self, currents_ma: np.ndarray) -> None:
         """Send six valve currents in mA (the backend converts to D/A codes). Only when ACTIVE."""
-        self._expect("write", DriverState.ACTIVE)
+        if self.state is not DriverState.ACTIVE:
+            self._expect("write", DriverState.ACTIVE)
         try:
             self._do_write(currents_ma)
         except DriverError as exc:

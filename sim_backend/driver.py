@@ -41,7 +41,8 @@ class SimDriver(Driver):
     ``plant``: a plant object, or None to build ``HydraulicPlant(config, seed)``.
     ``period_s``: the step of a non-real-time read; ``max_step_s`` caps a real-time step (after a
     pause of the caller, the plant is not asked to integrate seconds in one call).
-    ``last_step_s``: wall time of the plant's last step, so benchmarks can subtract it.
+    ``last_step_s``: wall time the plant itself took in the last read (its step and its sampling of
+    the A/D channels, work a real rig's hardware does), so benchmarks can subtract it.
     """
 
     def __init__(self, config: Any, plant: PlantLike | None = None, *, seed: int = 0,
@@ -104,16 +105,16 @@ class SimDriver(Driver):
         else:
             dt = self.period_s
         self._last_read = now
+        t0 = time.perf_counter()
         if dt > 0.0:
-            t0 = time.perf_counter()
             plant.step(self._command if self.valves_enabled else self._zero, dt)
-            self.last_step_s = time.perf_counter() - t0
-            self._excluded_s = self.last_step_s  # the plant's work is not a late frame
             self.steps += 1
         if self._stale > 0:
             self._stale -= 1
+            self.last_step_s = self._excluded_s = time.perf_counter() - t0
             return False
         m = plant.measure()
+        self.last_step_s = self._excluded_s = time.perf_counter() - t0  # the plant's work is not a late frame
         out.lengths_m[:] = m.lengths_m
         out.load_pressures_pa[:] = m.load_pressures_pa
         out.time_s = float(m.time_s)

@@ -28,10 +28,9 @@ class _JumpSource:
     [0.0, 0.0, 1.0, 0.0, 0.0, 0.0],          # heave far above the workspace
     [-2.0, 0.0, 0.0, 0.0, 0.0, 0.0],         # surge far out
     [0.0, 0.0, 0.0, 1.5, 0.0, 0.0],          # roll 86°
-    # everything at once: the leg-space stroke guard brakes single legs and the pose that follows them
-    # passes the pose v/a limits by a few per cent (known limitation, see the README)
-    pytest.param([0.5, -0.5, -0.5, 0.5, -0.5, 1.0], marks=pytest.mark.xfail(strict=True, reason=
-                 "stroke guard acts in leg space; the resulting pose can exceed pose limits by ~1 %")),
+    # everything at once: the stroke look-ahead in pose space brakes the commanded pose before the
+    # leg-space guard has to act on single legs
+    [0.5, -0.5, -0.5, 0.5, -0.5, 1.0],
 ])
 def test_far_reference_step_is_limited(tmp_path, far) -> None:
     rig = Rig(tmp_path, source=_JumpSource(far))
@@ -67,8 +66,12 @@ def test_far_reference_step_is_limited(tmp_path, far) -> None:
         assert legs.min() >= g.length_min_m + margin - 1e-9 and legs.max() <= g.length_max_m - margin + 1e-9
         leg_v = np.abs(np.diff(legs, axis=0)) / dt
         assert leg_v.max() <= rig.cfg.safety.leg_velocity_max_mps * (1 + 1e-6)
-        # it did move toward the far pose and stopped at a limit (not at pose 0)
-        assert np.max(np.abs(pose[-1])) > 0.05
+        # it did move toward the far pose: to a limit (not pose 0) when it stayed engaged; when the
+        # loop could not follow every axis at its limit at once (the allowed fault), along every axis
+        if rig.ex.state is State.ENGAGED:
+            assert np.max(np.abs(pose[-1])) > 0.05
+        else:
+            assert np.all(pose[-1] * np.sign(far) > 0.005), pose[-1]
         tl = np.array(rig.truth_lengths)[k0:]
         assert tl.min() >= g.length_min_m and tl.max() <= g.length_max_m
     finally:

@@ -211,6 +211,8 @@ safety:                        # the supervisor (rtctl/executive/safety.py)
   length_rate_max_mps: 1.5     # a reading moving faster than this is implausible
   stuck_time_s: 0.2            # a reading frozen this long ...
   stuck_current_ma: 8.0        # ... while its valve is commanded at least this: stuck sensor
+  stuck_quiet_time_max_s: 1.0  # frozen under any command for as long as the length noise makes
+                               # impossible for a live sensor (P < 1e-12; ~0.56 s here), if <= this
   stale_frames_max: 10         # consecutive reads without a fresh frame
   max_current_ma: 40.0         # output clamp (the valve's rated current)
   pose_limit_m_rad: [0.3, 0.3, 0.3, 0.35, 0.35, 0.5]   # commanded pose kept within +/- these

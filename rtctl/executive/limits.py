@@ -25,7 +25,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["Limiter", "stop_distance", "max_speed_within"]
+__all__ = ["Limiter", "stop_distance", "max_speed_within", "limiter_step", "at_rest_on"]
 
 
 @njit(cache=True)
@@ -92,29 +92,56 @@ def _limit_step(x: np.ndarray, v: np.ndarray, target: np.ndarray, target_prev: n
     return limited
 
 
+#: Rows of a limiter's packed state (``Limiter.buf``, shape (N_ROWS, n)).
+X, V, A, PREV, XMIN, XMAX, VMAX, AMAX = range(8)
+N_ROWS = 8
+
+
+@njit(cache=True)
+def limiter_step(buf: np.ndarray, target: np.ndarray, dt: float) -> int:
+    """One cycle of the limiter whose packed state is ``buf`` (rows X … AMAX) toward ``target``;
+    returns the mask of limited channels. The compiled cycle kernels call this directly."""
+    m = _limit_step(buf[X], buf[V], target, buf[PREV], buf[XMIN], buf[XMAX], buf[VMAX], buf[AMAX], dt, buf[A])
+    for i in range(target.shape[0]):
+        buf[PREV, i] = target[i]
+    return m
+
+
+@njit(cache=True)
+def at_rest_on(buf: np.ndarray, target: np.ndarray, tol: float) -> bool:
+    """True when the output sits on ``target`` (clamped to the limits) with zero velocity."""
+    for i in range(target.shape[0]):
+        t = min(max(target[i], buf[XMIN, i]), buf[XMAX, i])
+        if not (abs(buf[X, i] - t) <= tol and abs(buf[V, i]) <= tol):  # NaN is not at rest
+            return False
+    return True
+
+
 class Limiter:
     """Per-axis limit3 over ``n`` channels. ``x``/``v``/``a`` are the limited position, velocity and
     acceleration of the last step (owned arrays, overwritten each step).
 
     ``x_min``/``x_max``: position limits; ``v_max`` (> 0) and ``a_max`` (> 0) per channel. All units
-    per channel (m, m/s, m/s² or rad, rad/s, rad/s²).
+    per channel (m, m/s, m/s² or rad, rad/s, rad/s²). Every array is a row view of ``buf`` (see
+    ``X`` … ``AMAX``), so that a compiled kernel can take the whole limiter as one argument.
     """
 
     def __init__(self, x_min: np.ndarray, x_max: np.ndarray, v_max: np.ndarray, a_max: np.ndarray) -> None:
-        self.x_min = np.array(x_min, dtype=float)
-        self.x_max = np.array(x_max, dtype=float)
-        self.v_max = np.array(v_max, dtype=float)
-        self.a_max = np.array(a_max, dtype=float)
-        n = self.x_min.shape[0]
-        for name in ("x_max", "v_max", "a_max"):
-            if getattr(self, name).shape != (n,):
+        x_min = np.array(x_min, dtype=float).reshape(-1)
+        n = x_min.shape[0]
+        rows = {"x_max": x_max, "v_max": v_max, "a_max": a_max}
+        for name, value in rows.items():
+            if np.shape(value) != (n,):
                 raise ValueError(f"Limiter: {name} must have {n} values")
+        self.buf = np.zeros((N_ROWS, n))
+        self.x, self.v, self.a, self._target_prev = self.buf[X], self.buf[V], self.buf[A], self.buf[PREV]
+        self.x_min, self.x_max, self.v_max, self.a_max = self.buf[XMIN], self.buf[XMAX], self.buf[VMAX], self.buf[AMAX]
+        self.x_min[:] = x_min
+        self.x_max[:] = x_max
+        self.v_max[:] = v_max
+        self.a_max[:] = a_max
         if np.any(self.x_min > self.x_max) or np.any(self.v_max <= 0) or np.any(self.a_max <= 0):
             raise ValueError("Limiter: need x_min <= x_max and positive v_max, a_max")
-        self.x = np.zeros(n)
-        self.v = np.zeros(n)
-        self.a = np.zeros(n)
-        self._target_prev = np.zeros(n)
         self.limited_mask = 0
 
     def reset(self, x: np.ndarray, v: np.ndarray | None = None) -> None:
@@ -127,12 +154,9 @@ class Limiter:
 
     def step(self, target: np.ndarray, dt: float) -> np.ndarray:
         """One cycle toward ``target``; returns the limited position (``self.x``)."""
-        self.limited_mask = _limit_step(self.x, self.v, target, self._target_prev, self.x_min, self.x_max,
-                                        self.v_max, self.a_max, dt, self.a)
-        self._target_prev[:] = target
+        self.limited_mask = limiter_step(self.buf, target, dt)
         return self.x
 
     def at_rest_on(self, target: np.ndarray, tol: float = 1e-9) -> bool:
         """True when the output sits on ``target`` (clamped to the limits) with zero velocity."""
-        t = np.minimum(np.maximum(target, self.x_min), self.x_max)
-        return bool(np.all(np.abs(self.x - t) <= tol) and np.all(np.abs(self.v) <= tol))
+        return bool(at_rest_on(self.buf, target, tol))

@@ -20,12 +20,12 @@ from collections.abc import Callable, Iterator, Mapping
 from typing import Any
 
 import numpy as np
-from numba import njit
 
 from rtctl.driver import Driver, DriverError, Status
 from rtctl.model import kernels as mk
 from rtctl.trajectory import Reference
 
+from . import cycle as kc
 from .limits import Limiter
 from .safety import SensorChecks, open_loop_settle_current_ma
 from .states import SENSOR_FAULTS, TRANSITIONS, Fault, State
@@ -35,47 +35,6 @@ from .timing import Histogram, PeriodTimer, RtSetup, restore_realtime, setup_rea
 __all__ = ["Executive", "Request"]
 
 _BAD_STATUS = int(Status.BRIDGE_WATCHDOG | Status.BRIDGE_FAULT | Status.SUPPLY_LOW | Status.SENSOR_FAULT)
-
-
-@njit(cache=True)
-def _max_abs_diff(a: np.ndarray, b: np.ndarray) -> float:
-    m = 0.0
-    for i in range(a.shape[0]):
-        d = abs(a[i] - b[i])
-        if d > m or d != d:  # NaN propagates
-            m = d
-    return m
-
-
-@njit(cache=True)
-def _clip_finite(x: np.ndarray, lim: float, out: np.ndarray) -> bool:
-    """out = clip(x, -lim, lim); False if any x is not finite."""
-    ok = True
-    for i in range(x.shape[0]):
-        v = x[i]
-        if not math.isfinite(v):
-            ok = False
-        out[i] = min(max(v, -lim), lim)
-    return ok
-
-
-@njit(cache=True)
-def _fill_row(row, t_s, cycle, state, fault, lateness_us, fresh, ref_pose, ref_vel, cmd_l, meas_l, press, pose, cur):
-    """One ring row in the layout of telemetry.COLUMNS (compute_us and plant_us are set after)."""
-    row[0] = t_s
-    row[1] = cycle
-    row[2] = state
-    row[3] = fault
-    row[4] = lateness_us
-    row[7] = 1.0 if fresh else 0.0
-    for i in range(6):
-        row[8 + i] = ref_pose[i]
-        row[14 + i] = ref_vel[i]
-        row[20 + i] = cmd_l[i]
-        row[26 + i] = meas_l[i]
-        row[32 + i] = press[i]
-        row[38 + i] = pose[i]
-        row[44 + i] = cur[i]
 
 
 class Request:
@@ -159,11 +118,13 @@ class Executive:
         self._lmin, self._lmax = g.length_min_m, g.length_max_m
         self._fk_tol, self._fk_iter, self._fk_cond = config.fk.tolerance_m, config.fk.max_iterations, \
             config.fk.max_condition_number
+        self._fkp = np.array([self._lmin, self._lmax, self._fk_tol, self._fk_iter, self._fk_cond])
         self._work = mk.new_work()
         self._units = np.zeros((3, 6))
         self._ra = np.zeros((3, 6))
         self._J = np.zeros((6, 6))
         self._tmp6 = np.zeros(6)
+        self._scr = np.zeros(kc.TRACK_SCRATCH)
         self._zero6 = np.zeros(6)
         self.pose = np.zeros(6)             # FK of the measured lengths
         self._pose_guess = np.zeros(6)
@@ -187,10 +148,13 @@ class Executive:
                        "settle": sf.settle_acceleration_mps2}
         self.leg_limiter = Limiter(np.full(6, self._lmin + margin), np.full(6, self._lmax - margin),
                                    np.full(6, sf.leg_velocity_max_mps), np.full(6, sf.leg_acceleration_max_mps2))
+        self._soft_lo, self._soft_hi = self._lmin + margin, self._lmax - margin
+        self.pose_braked_cycles = 0   # cycles the pose-space stroke look-ahead braked the commanded pose
         self._leg_mode = "track"
         self.leg_target = self.park_lengths.copy()
         self.pose_target = np.zeros(6)
-        self.reference = Reference()
+        self._ref = np.zeros((3, 6))   # pose, velocity, acceleration: one array for the kernels
+        self.reference = Reference(self._ref[0], self._ref[1], self._ref[2])
         self.follow_max_m = sf.following_error_max_m
         self.max_current_ma = sf.max_current_ma
         self.stale_max = sf.stale_frames_max
@@ -198,6 +162,8 @@ class Executive:
         self.good_frames = 0
         self._settled_tol = ex.settled_tolerance_m
         self.checks = SensorChecks(config, self.period_s)
+        if self.checks.warning:
+            self.warnings.append(self.checks.warning)
         self.retract_ma = open_loop_settle_current_ma(config)
         null = getattr(controller, "valve_null_ma", None)
         self.valve_null_ma = np.zeros(6) if null is None else np.asarray(null, dtype=float)
@@ -224,7 +190,8 @@ class Executive:
         tel = config.telemetry
         self.ring = Ring(int(math.ceil(tel.ring_s / self.period_s)))
         self._bb_rows = int(math.ceil(tel.blackbox_s / self.period_s))
-        self._sl = self.ring.slices
+        self._bb_pending: tuple[int, dict[str, Any]] | None = None  # a fault's black box waiting for a free bank
+        self.blackboxes_skipped = 0
         self.events = EventLog(tel.event_queue_size)
         self.writer = TelemetryWriter(self.ring, self.events, blackbox_dir or tel.blackbox_dir,
                                       json_output=tel.log_json, stream=log_stream)
@@ -261,16 +228,26 @@ class Executive:
         self.controller.update(0.0, self.neutral_lengths.copy(), ref, np.zeros(6))
         if hasattr(self.controller, "reset"):
             self.controller.reset()
-        lim = Limiter(np.zeros(1), np.ones(1), np.ones(1), np.ones(1))
-        lim.step(np.ones(1), self.period_s)
-        self.checks.check(self.neutral_lengths, 0.0, self.currents_ma, self.valve_null_ma)
-        self.checks.reset()
-        self._ik_jac(self.neutral_pose)
-        mk.solve_into(self._J, self._tmp6, np.zeros(6), self._work)
-        _max_abs_diff(self.meas_lengths, self.park_lengths)
-        _clip_finite(self.currents_ma, 1.0, np.zeros(6))
         z = np.zeros(6)
-        _fill_row(np.zeros(self.ring.width), 0.0, 0, 0, 0, 0.0, True, z, z, z, z, z, z, z)
+        pl = Limiter(-np.ones(6), np.ones(6), np.ones(6), np.ones(6))
+        ll = Limiter(np.zeros(6), np.full(6, 9.0), np.ones(6), np.ones(6))
+        ll.reset(self.neutral_lengths)
+        r = np.zeros((3, 6))
+        kc.sense(self.A, self.B, self.neutral_lengths, 0.0, self.checks.lim, self.checks.state.copy(),
+                 self.checks.stuck_count.copy(), self.checks.quiet_count.copy(), z, z, self._fkp, np.zeros(6),
+                 np.zeros(6), self._work, self.park_lengths, self._settled_tol)
+        kc.track(self.A, self.B, pl.buf, z, ll.buf, np.zeros(6), self.period_s, r, z, self._fkp, 0.0, 9.0,
+                 np.zeros(6), self._units, self._ra, self._J, self._tmp6, self._scr, self._work)
+        kc.legs(self.A, self.B, ll.buf, self.neutral_lengths, self.period_s, r, z, self._fkp, np.zeros(6),
+                self._units, self._ra, self._J, self._tmp6, self._work)
+        kc.clip_finite(self.currents_ma, 1.0, np.zeros(6))
+        kc.max_abs_diff(z, z)
+        pl.at_rest_on(z)
+        self.checks.check(self.neutral_lengths, 0.0, z, z)
+        self.checks.reset()
+        h = self.lateness
+        kc.record(np.zeros((1, self.ring.width)), 0, 0.0, 0, 0, 0, 0.0, 0.0, 0.0, True, r, z, z, z, z, z,
+                  h.bins.copy(), h.stats.copy(), h.bins.copy(), h.stats.copy(), h.bins.copy(), h.stats.copy())
 
     def request(self, name: str, **args: Any) -> Request:
         """Queue a command for the loop (engage, park, reset, estop, fault, record); see ``Request``."""
@@ -284,10 +261,18 @@ class Executive:
             return
         self._shut = True
         self._run_handlers((("valves off", lambda: self.driver.enable_valves(False)),
+                            ("pending black box", self._flush_pending_blackbox),
                             ("driver deactivate", self.driver.deactivate),
                             ("driver close", self.driver.close),
                             ("event", lambda: self._event("shutdown", state=self.state.name)),
                             ("telemetry", self.writer.stop)))
+
+    def _flush_pending_blackbox(self) -> None:
+        if self._bb_pending is not None:
+            self.writer.flush()  # writes and releases the bank it holds
+            end, meta = self._bb_pending
+            self._bb_pending = None
+            self._blackbox(end, meta)
 
     def _run_handlers(self, handlers: tuple[tuple[str, Callable[[], Any]], ...]) -> None:
         for name, fn in handlers:
@@ -317,10 +302,22 @@ class Executive:
         self.fault, self.fault_cause = fault, cause
         self.fault_log.append((self.t_s, fault.name, cause))
         meta = {"fault": fault.name, "cause": cause, "t_s": self.t_s, "state": self.state.name, "cycle": self.cycle}
-        self._run_handlers((("black box", lambda: self.writer.blackbox(self.ring.last(self._bb_rows), meta)),
+        self._run_handlers((("black box", lambda: self._blackbox(self.ring.head, meta)),
                             ("state", lambda: self._goto(State.FAULT, f"{fault.name}: {cause}")),
                             ("event", lambda: self._event("fault", level="error", fault=fault.name, cause=cause)),
                             ("settle", lambda: self._begin_settle(fault))))
+
+    def _blackbox(self, end: int, meta: dict[str, Any]) -> None:
+        """Hand the ring rows up to absolute row ``end`` to the writer (no copy: the ring switches
+        banks). While the writer still holds the other bank, wait for it (``step`` retries each
+        cycle); a newer fault never displaces a waiting one."""
+        frozen = self.ring.freeze()
+        if frozen is not None:
+            self.writer.blackbox(frozen, end, self._bb_rows, meta)
+        elif self._bb_pending is None:
+            self._bb_pending = (end, meta)
+        else:
+            self.blackboxes_skipped += 1
 
     def _begin_settle(self, fault: Fault) -> None:
         self._source_active = False
@@ -443,20 +440,10 @@ class Executive:
         self._goto(State.IDLE, "reset command")
 
     # ------------------------------------------------------------------ kinematics helpers
-    def _ik_jac(self, pose: np.ndarray) -> None:
-        mk.ik_into(self.A, self.B, pose, self._tmp6, self._units, self._ra)
-        mk.jacobian_into(self._units, self._ra, self._J)
-
     def _reference_from_legs(self) -> None:
         """Reference pose = FK(commanded legs), velocity = J⁻¹·l̇ (the leg limiter has the last word)."""
-        ref = self.reference
-        _, _, status = mk.fk_into(self.A, self.B, self.leg_limiter.x, ref.pose, self._lmin, self._lmax,
-                                  self._fk_tol, self._fk_iter, self._fk_cond, self._pose_guess, self._work)
-        if status == mk.FK_OK:
-            ref.pose[:] = self._pose_guess
-        self._ik_jac(ref.pose)
-        mk.solve_into(self._J, self.leg_limiter.v, ref.velocity, self._work)
-        ref.acceleration[:] = 0.0
+        kc.reference_from_legs(self.A, self.B, self.leg_limiter.buf, self._ref, self._fkp, self._pose_guess,
+                               self._units, self._ra, self._J, self._tmp6, self._work)
 
     # ------------------------------------------------------------------ one cycle
     _last_frame_fault = Fault.NONE
@@ -475,6 +462,10 @@ class Executive:
                 self._apply(cmd)
         if self.script is not None:
             self.script.poll(self)
+        if self._bb_pending is not None and self.ring.can_freeze():
+            end, meta = self._bb_pending
+            self._bb_pending = None
+            self._blackbox(end, meta)
 
         # 2. read
         frame_fault, cause = Fault.NONE, ""
@@ -492,21 +483,20 @@ class Executive:
                 input_fault, input_cause = Fault.ESTOP, "e-stop input active"
             elif int(m.status) & _BAD_STATUS:
                 input_fault, input_cause = Fault.BRIDGE, f"bridge status {Status(int(m.status) & _BAD_STATUS)!r}"
-        # 3. plausibility, staleness, hard limits, FK
-        if frame_fault is Fault.NONE:
-            if fresh:
-                self.stale_count = 0
-                f, c = self.checks.check(self.meas_lengths, m.time_s, self.currents_ma, self.valve_null_ma)
-                if f is Fault.NONE:
-                    _, _, status = mk.fk_into(self.A, self.B, self.meas_lengths, self.pose, self._lmin, self._lmax,
-                                              self._fk_tol, self._fk_iter, self._fk_cond, self._pose_guess,
-                                              self._work)
-                    if status == mk.FK_OK:
-                        self.pose[:] = self._pose_guess
-                    else:
-                        f, c = Fault.FK, f"forward kinematics failed: {mk.FK_STATUS_NAMES[status]}"
-                frame_fault, cause = f, c
-            else:
+        # 3. plausibility, staleness, hard limits, FK (one kernel)
+        if frame_fault is Fault.NONE and fresh:
+            self.stale_count = 0
+            ch = self.checks
+            frame_dt = m.time_s - ch.state[0]  # for the message only (sense updates the state)
+            r, self.settled = kc.sense(self.A, self.B, self.meas_lengths, m.time_s, ch.lim, ch.state,
+                                       ch.stuck_count, ch.quiet_count, self.currents_ma, self.valve_null_ma,
+                                       self._fkp, self.pose, self._pose_guess, self._work, self.park_lengths,
+                                       self._settled_tol)
+            if r:
+                frame_fault, cause = self._frame_fault(r, frame_dt)
+        else:
+            self.settled = kc.max_abs_diff(self.meas_lengths, self.park_lengths) <= self._settled_tol
+            if frame_fault is Fault.NONE:
                 self.stale_count += 1
                 if self.stale_count > self.stale_max:
                     frame_fault = Fault.STALE_FRAMES
@@ -515,7 +505,6 @@ class Executive:
         if frame_fault is Fault.NONE and input_fault is not Fault.NONE:  # e-stop, bridge: sensors still good
             frame_fault, cause = input_fault, input_cause
         self._last_frame_fault, self._last_frame_cause = frame_fault, cause
-        self.settled = _max_abs_diff(self.meas_lengths, self.park_lengths) <= self._settled_tol
 
         # 4. state logic and reference
         st = self.state
@@ -529,9 +518,8 @@ class Executive:
         elif frame_fault is not Fault.NONE and st is not State.FAULT and not (st is State.IDLE and frame_fault is Fault.HARD_LIMIT):
             self.trip(frame_fault, cause)
         st = self.state
-        active = st in (State.ENGAGING, State.ENGAGED, State.PARKING) or (
-            st is State.FAULT and not self._settle_done)
-        if active:
+        if st is State.ENGAGED or st is State.ENGAGING or st is State.PARKING or (
+                st is State.FAULT and not self._settle_done):
             self._command(t_s)
         else:
             self.currents_ma[:] = 0.0
@@ -547,6 +535,13 @@ class Executive:
             self.bridge.beat()
             if self.cycle % 50 == 0:
                 self._publish()
+
+    def _frame_fault(self, r: int, dt: float) -> tuple[Fault, str]:
+        """The fault and message of a non-zero ``cycle.sense`` result (only when a check trips)."""
+        code, detail = divmod(int(r), 256)
+        if code == kc.FK_CODE:
+            return Fault.FK, f"forward kinematics failed: {mk.FK_STATUS_NAMES[detail]}"
+        return self.checks.describe(r, self.meas_lengths, dt, self.currents_ma)
 
     def _command(self, t_s: float) -> None:
         """Reference, controller and output clamp for the active states (and the fault settle)."""
@@ -565,24 +560,20 @@ class Executive:
                 ok = self.source.sample(t_s - self._source_t0, self.pose_target)
                 if not ok:
                     self.pose_target[:] = self.pose_limiter.x
-            self.pose_limiter.step(self.pose_target, self.period_s)
-            self.reference.pose[:] = self.pose_limiter.x
-            self.reference.velocity[:] = self.pose_limiter.v
-            self.reference.acceleration[:] = self.pose_limiter.a
-            mk.ik_into(self.A, self.B, self.pose_limiter.x, self.leg_target, self._units, self._ra)
-            lim.step(self.leg_target, self.period_s)
-            if lim.limited_mask:  # the stroke guard changed the command: keep pose and legs consistent
-                self._reference_from_legs()
-                self.pose_limiter.x[:] = self.reference.pose
-                self.pose_limiter.v[:] = self.reference.velocity
-                self.pose_limiter.a[:] = 0.0
+            _, braked, err = kc.track(self.A, self.B, self.pose_limiter.buf, self.pose_target, lim.buf,
+                                      self.leg_target, self.period_s, self._ref, self.meas_lengths, self._fkp,
+                                      self._soft_lo, self._soft_hi, self._pose_guess, self._units, self._ra,
+                                      self._J, self._tmp6, self._scr, self._work)
+            if braked:
+                self.pose_braked_cycles += 1
         else:
             if st is State.FAULT and self._leg_mode == "settle":
-                fast = _max_abs_diff(lim.v, self._zero6) > self._leg_v["settle"]
+                fast = kc.max_abs_diff(lim.v, self._zero6) > self._leg_v["settle"]
                 lim.a_max[:] = self._leg_a["track"] if fast else self._leg_a["settle"]
-            lim.step(self.leg_target, self.period_s)
-            self._reference_from_legs()
-            if lim.at_rest_on(self.leg_target):
+            at_rest, err = kc.legs(self.A, self.B, lim.buf, self.leg_target, self.period_s, self._ref,
+                                   self.meas_lengths, self._fkp, self._pose_guess, self._units, self._ra, self._J,
+                                   self._tmp6, self._work)
+            if at_rest:
                 self._rest_cycles += 1
                 # the descent is done once settled, or 1 s after the command arrived (a steady error
                 # of the loop under load must not keep the valves powered for ever)
@@ -603,22 +594,23 @@ class Executive:
                     return
             else:
                 self._rest_cycles = 0
-        if st in (State.ENGAGING, State.ENGAGED, State.PARKING):
-            err = _max_abs_diff(lim.x, self.meas_lengths)
+        if st is not State.FAULT:
             if err > self.follow_max_m:
                 self.trip(Fault.FOLLOWING_ERROR, f"following error {err * 1e3:.2f} mm above "
                           f"safety.following_error_max_m = {self.follow_max_m * 1e3:g} mm")
                 return
-            limit_s = self.config.executive.engage_timeout_s if st is State.ENGAGING else self.config.executive.park_timeout_s
-            if st is not State.ENGAGED and t_s - self.t_state_s > limit_s:
-                self.trip(Fault.TIMEOUT, f"{st.name} took longer than {limit_s:g} s")
-                return
+            if st is not State.ENGAGED:
+                limit_s = self.config.executive.engage_timeout_s if st is State.ENGAGING else \
+                    self.config.executive.park_timeout_s
+                if t_s - self.t_state_s > limit_s:
+                    self.trip(Fault.TIMEOUT, f"{st.name} took longer than {limit_s:g} s")
+                    return
         try:
             out = self.controller.update(t_s, self.meas_lengths, self.reference, self.meas_pressures)
         except Exception as exc:  # noqa: BLE001 - a controller bug is a fault, not a crash of the loop
             self.trip(Fault.CONTROLLER, f"controller raised {type(exc).__name__}: {exc}")
             return
-        if not _clip_finite(out, self.max_current_ma, self.currents_ma):
+        if not kc.clip_finite(out, self.max_current_ma, self.currents_ma):
             self.currents_ma[:] = self.valve_null_ma
             self.trip(Fault.CONTROLLER, "controller returned a non-finite current")
 
@@ -630,18 +622,15 @@ class Executive:
 
     # ------------------------------------------------------------------ telemetry
     def _record(self, t_s: float, lateness_s: float, fresh: bool, t_start: float) -> None:
-        row = self.ring.next_row()
-        _fill_row(row, t_s, self.cycle, int(self.state), int(self.fault), lateness_s * 1e6, fresh,
-                  self.reference.pose, self.reference.velocity, self.leg_limiter.x, self.meas_lengths,
-                  self.meas_pressures, self.pose, self.currents_ma)
+        """One ring row and the timing histograms (compute: from the start of ``step`` to here)."""
         plant_s = getattr(self.driver, "last_step_s", 0.0)
-        compute_s = self.clock() - t_start
-        row[5] = compute_s * 1e6
-        row[6] = plant_s * 1e6
-        self.ring.commit()
-        self.lateness.add(lateness_s * 1e6)
-        self.compute.add(compute_s * 1e6)
-        self.control_compute.add((compute_s - plant_s) * 1e6)
+        compute_us = (self.clock() - t_start) * 1e6
+        ring, la, co, cc = self.ring, self.lateness, self.compute, self.control_compute
+        kc.record(ring.data, ring.head, t_s, self.cycle, int(self.state), int(self.fault), lateness_s * 1e6,
+                  compute_us, plant_s * 1e6, fresh, self._ref, self.leg_limiter.x, self.meas_lengths,
+                  self.meas_pressures, self.pose, self.currents_ma, la.bins, la.stats, co.bins, co.stats,
+                  cc.bins, cc.stats)
+        ring.head += 1
 
     def timing_summary(self) -> dict[str, Any]:
         """Percentiles of wake lateness and compute (µs) and the overrun counts (off the loop)."""

@@ -14,73 +14,128 @@ from numba import njit
 
 from .states import Fault
 
-__all__ = ["SensorChecks", "open_loop_settle_current_ma", "check_frame"]
+__all__ = ["SensorChecks", "open_loop_settle_current_ma", "check_frame", "quiet_frames"]
 
 # kernel result codes (leg index in the low byte)
-_OK, _RANGE, _RATE, _STUCK, _HARD = 0, 1, 2, 3, 4
+_OK, _RANGE, _RATE, _STUCK, _HARD, _QUIET = 0, 1, 2, 3, 4, 5
 _CODE_TO_FAULT = {_RANGE: Fault.SENSOR_RANGE, _RATE: Fault.SENSOR_RATE, _STUCK: Fault.SENSOR_STUCK,
-                  _HARD: Fault.HARD_LIMIT}
+                  _HARD: Fault.HARD_LIMIT, _QUIET: Fault.SENSOR_STUCK}
+
+#: Layout of the check limits ``SensorChecks.lim``.
+L_SENS_LO, L_SENS_HI, L_STROKE_LO, L_STROKE_HI, L_RATE, L_STUCK_MA, L_STUCK_N, L_QUIET_N = range(8)
+#: Layout of the check state ``SensorChecks.state``: previous frame's time, have-previous flag, lengths.
+S_PREV_T, S_HAVE, S_PREV = 0, 1, 2
+
+#: A live sensor may hold one A/D code for N frames with probability at most this (see ``quiet_frames``).
+QUIET_FALSE_ALARM = 1e-12
 
 
 @njit(cache=True)
-def check_frame(lengths, prev, have_prev, dt_s, sens_lo, sens_hi, stroke_lo, stroke_hi, rate_max,
-                cmd_ma, null_ma, stuck_ma, stuck_count, stuck_limit):
-    """Plausibility and hard limits of one frame; returns ``code * 256 + leg`` (0: all good).
+def check_frame(lengths, t_s, lim, state, stuck_count, quiet_count, cmd_ma, null_ma):
+    """Plausibility and hard limits of one frame at time ``t_s``; returns ``code * 256 + leg`` (0: good).
 
-    ``stuck_count`` (int (6,)) is updated in place: cycles a reading stayed bit-identical while
-    its valve was commanded at least ``stuck_ma`` away from its null.
+    ``lim``: limits (L_* layout); ``state``: previous time, flag and lengths (S_* layout), updated
+    when the frame is good. ``stuck_count`` / ``quiet_count`` (int (6,)), updated in place: frames a
+    reading stayed bit-identical while its valve was commanded at least ``stuck_ma`` away from its
+    null / under any command (the quiet check trips at ``L_QUIET_N`` frames; 0 = off).
     """
+    have_prev = state[S_HAVE] > 0.0
+    dt_s = t_s - state[S_PREV_T]
     for i in range(6):
         x = lengths[i]
-        if not (x > sens_lo and x < sens_hi):  # NaN fails both
+        if not (x > lim[L_SENS_LO] and x < lim[L_SENS_HI]):  # NaN fails both
             return _RANGE * 256 + i
     if have_prev and dt_s > 0.0:
         for i in range(6):
-            if abs(lengths[i] - prev[i]) > rate_max * dt_s:
+            if abs(lengths[i] - state[S_PREV + i]) > lim[L_RATE] * dt_s:
                 return _RATE * 256 + i
+    quiet_n = lim[L_QUIET_N]
     for i in range(6):
-        if have_prev and lengths[i] == prev[i] and abs(cmd_ma[i] - null_ma[i]) >= stuck_ma:
+        same = have_prev and lengths[i] == state[S_PREV + i]
+        if same and abs(cmd_ma[i] - null_ma[i]) >= lim[L_STUCK_MA]:
             stuck_count[i] += 1
-            if stuck_count[i] >= stuck_limit:
+            if stuck_count[i] >= lim[L_STUCK_N]:
                 return _STUCK * 256 + i
         else:
             stuck_count[i] = 0
+        if same:
+            quiet_count[i] += 1
+            if quiet_n > 0.0 and quiet_count[i] >= quiet_n:
+                return _QUIET * 256 + i
+        else:
+            quiet_count[i] = 0
     for i in range(6):
-        if lengths[i] < stroke_lo or lengths[i] > stroke_hi:
+        if lengths[i] < lim[L_STROKE_LO] or lengths[i] > lim[L_STROKE_HI]:
             return _HARD * 256 + i
+    state[S_PREV_T] = t_s
+    state[S_HAVE] = 1.0
+    for i in range(6):
+        state[S_PREV + i] = lengths[i]
     return 0
 
 
+def quiet_frames(noise_m: float, lsb_m: float, false_alarm: float = QUIET_FALSE_ALARM) -> float:
+    """Frames after which a reading that never changed cannot be a live sensor (inf if never).
+
+    A reading with Gaussian noise σ holds its A/D code (step q) for one more frame with probability
+    at most p = erf(q / (2·√2·σ)) (true value at the code's centre); N frames in a row have p^N.
+    N = ln(false_alarm) / ln(p).
+    """
+    if noise_m <= 0.0:
+        return math.inf
+    p = math.erf(lsb_m / (2.0 * math.sqrt(2.0) * noise_m))
+    if p >= 1.0:
+        return math.inf
+    return math.ceil(math.log(false_alarm) / math.log(p))
+
+
 class SensorChecks:
-    """Holds the limits and the state (previous frame, stuck counters) of the per-frame checks."""
+    """Holds the limits and the state (previous frame, stuck counters) of the per-frame checks.
+
+    ``warning`` is set when the config turns the quiet stuck check off or the noise model cannot
+    support it.
+    """
 
     def __init__(self, config, period_s: float) -> None:
         s, g, sf = config.sensors, config.geometry, config.safety
+        self.stuck_limit = max(1, int(math.ceil(sf.stuck_time_s / period_s)))
+        lsb = (s.length_max_m - s.length_min_m) / 2.0 ** s.length_adc_bits
+        n = quiet_frames(s.length_noise_m, lsb)
+        self.warning = ""
+        if sf.stuck_quiet_time_max_s > 0 and n * period_s <= sf.stuck_quiet_time_max_s:
+            self.quiet_limit = int(n)
+        else:
+            self.quiet_limit = 0
+            if sf.stuck_quiet_time_max_s > 0:
+                self.warning = (f"stuck-sensor check near the reference is off: with sensors.length_noise_m = "
+                                f"{s.length_noise_m:g} m over an A/D step of {lsb:.3g} m a live reading can hold "
+                                f"one code longer than safety.stuck_quiet_time_max_s = {sf.stuck_quiet_time_max_s:g} s")
+        self.lim = np.array([s.length_min_m, s.length_max_m, g.length_min_m, g.length_max_m, sf.length_rate_max_mps,
+                             sf.stuck_current_ma, self.stuck_limit, self.quiet_limit], dtype=float)
         self.sens_lo, self.sens_hi = s.length_min_m, s.length_max_m
         self.stroke_lo, self.stroke_hi = g.length_min_m, g.length_max_m
         self.rate_max = sf.length_rate_max_mps
         self.stuck_ma = sf.stuck_current_ma
-        self.stuck_limit = max(1, int(math.ceil(sf.stuck_time_s / period_s)))
-        self.prev = np.zeros(6)
-        self.prev_t = 0.0
-        self.have_prev = False
+        self.state = np.zeros(S_PREV + 6)
+        self.prev = self.state[S_PREV:]
         self.stuck_count = np.zeros(6, dtype=np.int64)
+        self.quiet_count = np.zeros(6, dtype=np.int64)
 
     def reset(self) -> None:
-        self.have_prev = False
+        self.state[S_HAVE] = 0.0
         self.stuck_count[:] = 0
+        self.quiet_count[:] = 0
 
     def check(self, lengths: np.ndarray, t_s: float, cmd_ma: np.ndarray, null_ma: np.ndarray) -> tuple[Fault, str]:
         """(Fault.NONE, "") or the first failed check with a message naming the leg and the limit."""
-        dt = t_s - self.prev_t
-        r = check_frame(lengths, self.prev, self.have_prev, dt, self.sens_lo, self.sens_hi, self.stroke_lo,
-                        self.stroke_hi, self.rate_max, cmd_ma, null_ma, self.stuck_ma, self.stuck_count,
-                        self.stuck_limit)
+        dt = t_s - self.state[S_PREV_T]
+        r = check_frame(lengths, t_s, self.lim, self.state, self.stuck_count, self.quiet_count, cmd_ma, null_ma)
         if r == 0:
-            self.prev[:] = lengths
-            self.prev_t = t_s
-            self.have_prev = True
             return Fault.NONE, ""
+        return self.describe(r, lengths, dt, cmd_ma)
+
+    def describe(self, r: int, lengths: np.ndarray, dt: float, cmd_ma: np.ndarray) -> tuple[Fault, str]:
+        """The fault and message of ``check_frame``'s result ``r`` (not 0) for these lengths."""
         code, leg = divmod(int(r), 256)
         x = float(lengths[leg])
         if code == _RANGE:
@@ -93,6 +148,10 @@ class SensorChecks:
         elif code == _STUCK:
             msg = (f"leg {leg} length reading frozen at {x:.6f} m for {self.stuck_limit} cycles while its valve "
                    f"was commanded {float(cmd_ma[leg]):.2f} mA (safety.stuck_time_s, safety.stuck_current_ma)")
+        elif code == _QUIET:
+            msg = (f"leg {leg} length reading frozen at {x:.6f} m for {self.quiet_limit} cycles, which the "
+                   f"transducer noise (sensors.length_noise_m) makes impossible for a live sensor "
+                   f"(P < {QUIET_FALSE_ALARM:g}; safety.stuck_quiet_time_max_s)")
         else:
             msg = (f"leg {leg} measured {x:.4f} m, beyond the stroke [{self.stroke_lo:g}, {self.stroke_hi:g}] m")
         return _CODE_TO_FAULT[code], msg

@@ -18,6 +18,8 @@ import numpy as np
 from rtctl.control.limits import ReferenceSamples, sample_and_check
 from rtctl.trajectory import SCurveMove, SineComponent, SumOfSines, Trajectory, load_csv
 
+from .states import State
+
 __all__ = ["SampledSource", "csv_source", "sequence_source", "paper_sequence", "Script"]
 
 
@@ -105,25 +107,32 @@ class Script:
     def __init__(self) -> None:
         self.phase = "engage"
         self._left_idle = False
+        self._engage: Any = None
         self.finished = False
         self.outcome = ""
 
     def poll(self, ex: Any) -> None:
-        from .states import State
-
         st = ex.state
-        if self.phase == "engage":
-            if st is State.IDLE and ex.settled:
-                ex.request("engage")
-                self.phase = "run"
-        elif self.phase == "run":
-            if st is State.ENGAGED and ex.source_done():
-                ex.request("park")
-                self.phase = "park"
-        if st is not State.IDLE and self.phase != "engage":
-            self._left_idle = True
-        if self.phase in ("run", "park") and self._left_idle:
-            if st is State.IDLE:  # parked (by the script, an operator or a duration limit)
-                self.phase, self.finished, self.outcome = "done", True, "parked"
-        if st is State.FAULT and not self.finished:
+        phase = self.phase
+        if phase == "done":
+            return
+        if st is State.FAULT:
             self.phase, self.finished, self.outcome = "done", True, f"fault: {ex.fault.name}: {ex.fault_cause}"
+            return
+        if phase == "engage":
+            if st is State.IDLE and ex.settled:
+                self._engage = ex.request("engage")
+                self.phase = "run"
+            return
+        if st is State.IDLE and not self._left_idle:
+            r = self._engage
+            if r is not None and r.result is not None and not r.result[0]:
+                self.phase = "engage"  # refused (e.g. settled flickered): ask again once settled
+            return
+        if phase == "run" and st is State.ENGAGED and ex.source_done():
+            ex.request("park")
+            self.phase = "park"
+        if st is not State.IDLE:
+            self._left_idle = True
+        else:  # back in IDLE: parked (by the script, an operator or a duration limit)
+            self.phase, self.finished, self.outcome = "done", True, "parked"

@@ -41,15 +41,28 @@ def column_slices(columns: tuple[tuple[str, int], ...] = COLUMNS) -> dict[str, s
 
 
 class Ring:
-    """Every cycle's record, the last ``capacity`` of them; ``head`` counts rows ever written."""
+    """Every cycle's record in two preallocated banks; ``head`` counts rows ever written.
+
+    Row ``k`` (absolute) lives at ``k % capacity`` of the live bank. On a fault the loop calls
+    :meth:`freeze`: the live bank is handed, as it is, to the telemetry writer (no copy on the
+    loop) and the other bank becomes live. The frozen bank is written to the black box and then
+    :meth:`release`-d; until then it cannot be made live again, so a second fault cannot
+    overwrite the first record (its :meth:`freeze` returns None and the caller retries).
+    Readers (:meth:`rows`, :meth:`last`, :meth:`since`) stitch the two banks and copy.
+    """
 
     def __init__(self, capacity: int, extra_columns: tuple[tuple[str, int], ...] = ()) -> None:
         self.columns = COLUMNS + tuple(extra_columns)
         self.slices = column_slices(self.columns)
         self.width = sum(w for _, w in self.columns)
         self.capacity = int(capacity)
-        self.data = np.zeros((self.capacity, self.width))
+        self.banks = (np.zeros((self.capacity, self.width)), np.zeros((self.capacity, self.width)))
+        self.live = 0
+        self.data = self.banks[0]
         self.head = 0
+        self.base = 0                     # absolute index of the live bank's first row
+        self.other = (0, 0)               # absolute [start, end) the other bank still holds
+        self.busy = [False, False]        # a bank handed to the writer and not yet released
 
     def next_row(self) -> np.ndarray:
         """The row to fill for this cycle (a view); call :meth:`commit` once it is filled."""
@@ -58,21 +71,67 @@ class Ring:
     def commit(self) -> None:
         self.head += 1
 
+    # ---- loop side -------------------------------------------------------------------------
+    def can_freeze(self) -> bool:
+        return not self.busy[1 - self.live]
+
+    def freeze(self) -> tuple[int, int, int] | None:
+        """Hand the live bank over: (bank, first row, end row) absolute; None while the other is busy."""
+        nxt = 1 - self.live
+        if self.busy[nxt]:
+            return None
+        bank, head = self.live, self.head
+        start = max(self.base, head - self.capacity)
+        self.busy[bank] = True
+        self.other = (start, head)
+        self.live, self.data, self.base = nxt, self.banks[nxt], head
+        return bank, start, head
+
+    # ---- writer side -----------------------------------------------------------------------
+    def release(self, bank: int) -> None:
+        self.busy[bank] = False
+
+    def _span(self, bank_start: int, bank_end: int, start: int, end: int, data: np.ndarray) -> list[np.ndarray]:
+        lo, hi = max(start, bank_start), min(end, bank_end)
+        if lo >= hi:
+            return []
+        a, n = lo % self.capacity, hi - lo
+        if a + n <= self.capacity:
+            return [data[a:a + n]]
+        return [data[a:], data[:a + n - self.capacity]]
+
+    def frozen_rows(self, frozen: tuple[int, int, int], end: int, n: int) -> np.ndarray:
+        """A copy of the last ``n`` rows before absolute ``end`` held by a frozen bank (see :meth:`freeze`)."""
+        bank, start, stop = frozen
+        parts = self._span(start, stop, max(start, end - n), min(end, stop), self.banks[bank])
+        return np.concatenate(parts) if parts else self.data[:0].copy()
+
+    def rows(self, start: int, end: int | None = None) -> tuple[np.ndarray, int]:
+        """A copy of absolute rows [start, end) still held (end default: head), and how many are gone."""
+        head = self.head
+        end = head if end is None else min(end, head)
+        start = max(start, 0)
+        if end <= start:
+            return self.data[:0].copy(), 0
+        live_start = max(self.base, head - self.capacity)
+        o_start, o_end = self.other
+        parts = self._span(o_start, o_end, start, end, self.banks[1 - self.live]) + \
+            self._span(live_start, head, start, end, self.data)
+        out = np.concatenate(parts) if parts else self.data[:0].copy()
+        if len(parts) == 1:
+            out = out.copy()
+        return out, (end - start) - out.shape[0]
+
     def last(self, n: int) -> np.ndarray:
-        """A copy of the last ``min(n, available)`` rows, oldest first."""
-        n = min(n, self.head, self.capacity)
-        end = self.head % self.capacity
-        if n <= end:
-            return self.data[end - n:end].copy()
-        return np.concatenate([self.data[self.capacity - (n - end):], self.data[:end]])
+        """A copy of the last ``min(n, held)`` rows, oldest first."""
+        rows, _ = self.rows(self.head - n)
+        return rows
 
     def since(self, start: int) -> tuple[np.ndarray, int, int]:
         """Rows from absolute index ``start`` to now: (rows, next start, rows lost to overwrite)."""
         head = self.head
-        lost = max(0, head - self.capacity - start)
-        start += lost
-        n = head - start
-        return (self.last(n) if n > 0 else self.data[:0].copy()), head, lost
+        rows, lost = self.rows(start, head)
+        return rows, head, lost
 
 
 class EventLog:
@@ -112,9 +171,10 @@ def _structlog_logger(json_output: bool, stream: Any) -> Any:
 class TelemetryWriter:
     """The slow thread: logs events, appends the recording, writes black boxes (all off the loop).
 
-    ``blackbox(rows, meta)`` is called from the loop at a fault with a *copy* of the last rows; the
-    file is written by this thread at once (ahead of any event logging), and ``blackboxes`` lists the
-    paths written.
+    ``blackbox(frozen, end, n, meta)`` is called from the loop at a fault with a bank the loop has
+    just frozen (:meth:`Ring.freeze`; no copy on the loop): this thread writes its last ``n`` rows
+    before absolute row ``end`` at once (ahead of any event logging), drains the recording from it,
+    then releases the bank; ``blackboxes`` lists the paths written.
     """
 
     def __init__(self, ring: Ring, events: EventLog, blackbox_dir: str | Path, *, json_output: bool = True,
@@ -130,7 +190,7 @@ class TelemetryWriter:
         self.records_lost = 0
         self._rec_file: Any = None
         self._rec_cursor = 0
-        self._pending_bb: deque[tuple[np.ndarray, dict[str, Any]]] = deque()
+        self._pending_bb: deque[tuple[tuple[int, int, int], int, int, dict[str, Any]]] = deque()
         self._wake = threading.Event()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -138,8 +198,8 @@ class TelemetryWriter:
         self._lock = threading.Lock()  # between service threads and this thread only; never the loop
 
     # ---- loop side (cheap) ------------------------------------------------------------------
-    def blackbox(self, rows: np.ndarray, meta: dict[str, Any]) -> None:
-        self._pending_bb.append((rows, meta))
+    def blackbox(self, frozen: tuple[int, int, int], end: int, n: int, meta: dict[str, Any]) -> None:
+        self._pending_bb.append((frozen, end, n, meta))
         self._wake.set()
 
     # ---- control (service threads) ----------------------------------------------------------
@@ -191,17 +251,28 @@ class TelemetryWriter:
 
     def _write_blackboxes(self) -> None:
         while self._pending_bb:
-            rows, meta = self._pending_bb.popleft()
+            frozen, end, n, meta = self._pending_bb.popleft()
             self._bb_count += 1
             try:
+                rows = self.ring.frozen_rows(frozen, end, n)
                 self.blackbox_dir.mkdir(parents=True, exist_ok=True)
                 path = self.blackbox_dir / f"blackbox-{int(time.time())}-{self._bb_count:03d}-{meta.get('fault', 'fault').lower()}.npz"
-                np.savez(path, rows=rows, columns=json.dumps(self.ring.columns), meta=json.dumps(meta))
+                self._save(path, rows, meta)
                 self.blackboxes.append(path)
                 self.log.warning("blackbox_written", path=str(path), rows=int(rows.shape[0]), **meta)
             except OSError as exc:
                 self.errors.append(f"black box not written to {self.blackbox_dir}: {exc}")
                 self.log.error("blackbox_failed", error=str(exc), **meta)
+            finally:
+                try:
+                    self._drain_recording()  # the recording's rows in the frozen bank, before it is reused
+                except OSError as exc:
+                    self.errors.append(f"recording: {exc}")
+                finally:
+                    self.ring.release(frozen[0])
+
+    def _save(self, path: Path, rows: np.ndarray, meta: dict[str, Any]) -> None:
+        np.savez(path, rows=rows, columns=json.dumps(self.ring.columns), meta=json.dumps(meta))
 
     def _log_events(self) -> None:
         for event, t_s, fields in self.events.drain():

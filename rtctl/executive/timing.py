@@ -16,38 +16,55 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
-__all__ = ["Histogram", "PeriodTimer", "RtSetup", "setup_realtime", "restore_realtime"]
+__all__ = ["Histogram", "hist_add", "PeriodTimer", "RtSetup", "setup_realtime", "restore_realtime"]
+
+
+@njit(cache=True)
+def hist_add(bins: np.ndarray, stats: np.ndarray, value_us: float) -> None:
+    """Add one sample (µs) to a histogram's ``bins`` and ``stats`` = [count, max, total] in place."""
+    if not value_us > 0.0:  # negative (clock step) or NaN
+        value_us = 0.0
+    last = bins.shape[0] - 1
+    i = int(value_us) if value_us < last else last
+    bins[i] += 1
+    stats[0] += 1.0
+    stats[2] += value_us
+    if value_us > stats[1]:
+        stats[1] = value_us
 
 
 class Histogram:
     """Fixed 1 µs bins up to ``max_us`` (larger values go to the last bin; the true max is kept).
 
-    ``add`` does one integer index, no allocation. Percentiles are bin upper edges: exact to 1 µs.
+    ``add`` does one integer index, no allocation; the loop's compiled record kernel calls
+    :func:`hist_add` on ``bins`` and ``stats`` directly. Percentiles are bin upper edges: exact to 1 µs.
     """
 
     def __init__(self, max_us: int = 20000) -> None:
         self.bins = np.zeros(max_us + 1, dtype=np.int64)
+        self.stats = np.zeros(3)  # count, max, total
         self.max_us = max_us
-        self.count = 0
-        self.max = 0.0
-        self.total = 0.0
+
+    @property
+    def count(self) -> int:
+        return int(self.stats[0])
+
+    @property
+    def max(self) -> float:
+        return float(self.stats[1])
+
+    @property
+    def total(self) -> float:
+        return float(self.stats[2])
 
     def add(self, value_us: float) -> None:
-        if value_us < 0.0:
-            value_us = 0.0
-        i = int(value_us)
-        self.bins[i if i < self.max_us else self.max_us] += 1
-        self.count += 1
-        self.total += value_us
-        if value_us > self.max:
-            self.max = value_us
+        hist_add(self.bins, self.stats, value_us)
 
     def reset(self) -> None:
         self.bins[:] = 0
-        self.count = 0
-        self.max = 0.0
-        self.total = 0.0
+        self.stats[:] = 0.0
 
     def percentile(self, q: float) -> float:
         """The q-th percentile (0..100) in µs: the upper edge of the bin holding it (0 if empty)."""

@@ -1,0 +1,265 @@
+"""Compiled (numba, ``cache=True``) arithmetic of one executive cycle, on preallocated arrays.
+
+``Executive.step`` stays plain Python for the decisions (states, commands, messages); the numbers
+of a cycle go through four kernels, one call each, so that a cycle costs a handful of Python-level
+calls instead of some thirty:
+
+* :func:`sense` — plausibility and hard limits of the frame (:func:`rtctl.executive.safety.check_frame`),
+  forward kinematics of the measured lengths (eq. 3), and whether the legs sit at the park lengths.
+* :func:`track` — ENGAGED: pose limiter (limit3) with a stroke look-ahead in pose space, inverse
+  kinematics (eq. 1), leg limiter (the stroke guard), the reference the legs imply if the guard
+  acted, and the following error.
+* :func:`legs` — ENGAGING, PARKING and the closed-loop fault settle: leg limiter, the reference the
+  commanded legs imply, at-rest test and the following error.
+* :func:`record` — one ring row in the layout of :data:`rtctl.executive.telemetry.COLUMNS` and the
+  three timing histograms.
+
+Each has a plain-Python counterpart in the tests (tests/test_executive_cycle.py) built from the
+separate pieces it replaces. Pure: times are arguments, no clock, no I/O.
+
+Array layouts: ``fkp`` = [length_min_m, length_max_m, tol_m, max_iterations, max_condition];
+``ref`` (3, 6) = reference pose, generalised velocity (ċ, ω), acceleration; ``pl``/``ll`` are the
+packed states of the pose and leg limiters (:class:`rtctl.executive.limits.Limiter` ``buf``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from rtctl.model import kernels as mk
+
+from .limits import A as ACC
+from .limits import AMAX, PREV, V, VMAX, X, XMAX, XMIN, at_rest_on, limiter_step, stop_distance
+from .safety import check_frame
+from .timing import hist_add
+
+__all__ = ["FK_CODE", "TRACK_SCRATCH", "sense", "track", "legs", "record", "max_abs_diff", "clip_finite", "reference_from_legs"]
+
+#: ``sense`` result code of a forward-kinematics failure: ``FK_CODE * 256 + FK status``.
+FK_CODE = 16
+
+
+@njit(cache=True)
+def max_abs_diff(a: np.ndarray, b: np.ndarray) -> float:
+    """max |a − b| over the channels (NaN propagates)."""
+    m = 0.0
+    for i in range(a.shape[0]):
+        d = abs(a[i] - b[i])
+        if d > m or d != d:
+            m = d
+    return m
+
+
+@njit(cache=True)
+def clip_finite(x: np.ndarray, lim: float, out: np.ndarray) -> bool:
+    """out = clip(x, −lim, lim); False if any x is not finite."""
+    ok = True
+    for i in range(x.shape[0]):
+        v = x[i]
+        if not math.isfinite(v):
+            ok = False
+        out[i] = min(max(v, -lim), lim)
+    return ok
+
+
+@njit(cache=True)
+def sense(A, B, lengths, t_s, lim, chk_state, stuck_count, quiet_count, cmd_ma, null_ma, fkp, pose, guess, work,
+          park_lengths, settled_tol):
+    """Checks, FK and the settled test of one fresh frame: (code, settled).
+
+    code 0: good, ``pose`` updated to FK(lengths) (warm-started from ``pose``); otherwise the
+    ``check_frame`` code, or ``FK_CODE * 256 + status`` when FK failed (``pose`` untouched).
+    """
+    settled = max_abs_diff(lengths, park_lengths) <= settled_tol
+    r = check_frame(lengths, t_s, lim, chk_state, stuck_count, quiet_count, cmd_ma, null_ma)
+    if r != 0:
+        return r, settled
+    _, _, status = mk.fk_into(A, B, lengths, pose, fkp[0], fkp[1], fkp[2], int(fkp[3]), fkp[4], guess, work)
+    if status != mk.FK_OK:
+        return FK_CODE * 256 + status, settled
+    for i in range(6):
+        pose[i] = guess[i]
+    return 0, settled
+
+
+@njit(cache=True)
+def reference_from_legs(A, B, ll, ref, fkp, guess, units, ra, J, tmp6, work):
+    """Reference pose = FK(commanded legs) (kept if FK fails), velocity = J⁻¹·l̇, acceleration 0."""
+    _, _, status = mk.fk_into(A, B, ll[X], ref[0], fkp[0], fkp[1], fkp[2], int(fkp[3]), fkp[4], guess, work)
+    if status == mk.FK_OK:
+        for i in range(6):
+            ref[0, i] = guess[i]
+    mk.ik_into(A, B, ref[0], tmp6, units, ra)
+    mk.jacobian_into(units, ra, J)
+    mk.solve_into(J, ll[V], ref[1], work)
+    for i in range(6):
+        ref[2, i] = 0.0
+
+
+#: Size of the scratch array of :func:`track`.
+TRACK_SCRATCH = 48
+_SEARCH_STEPS = 12
+
+
+@njit(cache=True)
+def _set_pose_step(pl, scr, s, dt):
+    """Pose limiter state for the step ``s`` ∈ [−1, 1] from the previous state (x0, v0): the new
+    velocity runs from full braking (−1) through coasting at v0 (0) to the limiter's own step (1).
+    Every such step keeps the acceleration limit (|v' − v0| ≤ a·dt)."""
+    for i in range(6):
+        x0, v0 = scr[i], scr[6 + i]
+        end = scr[18 + i] if s >= 0.0 else scr[12 + i]
+        vn = v0 + abs(s) * (end - v0)
+        pl[X, i] = x0 + vn * dt
+        pl[ACC, i] = (vn - v0) / dt
+        pl[V, i] = vn
+
+
+@njit(cache=True)
+def _pose_step_ok(A, B, pl, ll, leg_target, dt, soft_lo, soft_hi, scr, tmp6, units, ra):
+    """Whether the pose limiter's current step is acceptable, and the leg guard's mask for it.
+
+    Acceptable: every axis can still stop braking inside its position limits and the pose where
+    it would stop has every leg inside [soft_lo, soft_hi]; no axis is faster than its limit (or
+    than it was); and the legs IK(x) pass the leg limiter unchanged (leg stroke with its braking
+    look-ahead, leg v and a). Leaves the leg limiter stepped toward IK(x) when the pose part passes.
+    """
+    for i in range(6):
+        v = pl[V, i]
+        if not (abs(v) <= pl[VMAX, i] * (1.0 + 1e-9) or abs(v) <= abs(scr[6 + i])):
+            return False, 0
+        d = stop_distance(v, pl[AMAX, i], dt)
+        tmp6[i] = pl[X, i] + (d if v > 0.0 else -d)
+        if not (tmp6[i] <= pl[XMAX, i] + 1e-9 and tmp6[i] >= pl[XMIN, i] - 1e-9):
+            return False, 0
+    mk.ik_into(A, B, tmp6, leg_target, units, ra)
+    for i in range(6):
+        if not (leg_target[i] >= soft_lo and leg_target[i] <= soft_hi):
+            return False, 0
+    for k in range(4):  # restore the leg limiter's rows X, V, A, PREV (0..3) to this cycle's start
+        for i in range(6):
+            ll[k, i] = scr[24 + 6 * k + i]
+    mk.ik_into(A, B, pl[X], leg_target, units, ra)
+    mask = limiter_step(ll, leg_target, dt)
+    return mask == 0, mask
+
+
+@njit(cache=True)
+def _best_step(A, B, pl, ll, leg_target, dt, soft_lo, soft_hi, scr, tmp6, units, ra, lo, hi):
+    """Bisect for the largest acceptable step in [lo, hi] (``lo`` acceptable); leaves it applied."""
+    for _ in range(_SEARCH_STEPS):
+        mid = 0.5 * (lo + hi)
+        _set_pose_step(pl, scr, mid, dt)
+        good, _m = _pose_step_ok(A, B, pl, ll, leg_target, dt, soft_lo, soft_hi, scr, tmp6, units, ra)
+        if good:
+            lo = mid
+        else:
+            hi = mid
+    _set_pose_step(pl, scr, lo, dt)
+    return _pose_step_ok(A, B, pl, ll, leg_target, dt, soft_lo, soft_hi, scr, tmp6, units, ra)
+
+
+@njit(cache=True)
+def track(A, B, pl, pose_target, ll, leg_target, dt, ref, meas, fkp, soft_lo, soft_hi, guess, units, ra, J,
+          tmp6, scr, work):
+    """ENGAGED: one cycle of the commanded pose and legs. Returns (leg guard mask, pose step cut, error).
+
+    1. The pose limiter steps toward ``pose_target`` (per axis: position, velocity, acceleration).
+    2. The step is kept if it is acceptable (:func:`_pose_step_ok`: the leg guard would not have
+       to act on IK(pose), and the pose where every axis would stop braking keeps the legs inside
+       the soft stroke). Otherwise the pose's velocity change is cut back toward coasting, or past
+       it toward full braking, to the largest acceptable step (bisection). Every candidate keeps
+       the pose v/a limits, so the commanded pose keeps them while the legs keep theirs.
+    3. legs = IK(pose) through the leg limiter. Only when not even full braking is acceptable does
+       the guard change the legs; then the reference becomes FK of the guarded legs and the pose
+       limiter restarts there (the last resort: the legs' limits win over the pose's).
+    4. error = max |commanded − measured| leg length.
+    """
+    for i in range(6):
+        scr[i] = pl[X, i]
+        scr[6 + i] = pl[V, i]
+        scr[24 + i] = ll[X, i]
+        scr[30 + i] = ll[V, i]
+        scr[36 + i] = ll[ACC, i]
+        scr[42 + i] = ll[PREV, i]
+    limiter_step(pl, pose_target, dt)
+    for i in range(6):
+        v0 = scr[6 + i]
+        dv = pl[AMAX, i] * dt
+        scr[12 + i] = v0 - dv if v0 > dv else (v0 + dv if v0 < -dv else 0.0)   # full braking
+        scr[18 + i] = pl[V, i]                                                # the limiter's step
+    ok, mask = _pose_step_ok(A, B, pl, ll, leg_target, dt, soft_lo, soft_hi, scr, tmp6, units, ra)
+    cut = not ok
+    if not ok:
+        _set_pose_step(pl, scr, 0.0, dt)
+        ok, mask = _pose_step_ok(A, B, pl, ll, leg_target, dt, soft_lo, soft_hi, scr, tmp6, units, ra)
+        if ok:
+            ok, mask = _best_step(A, B, pl, ll, leg_target, dt, soft_lo, soft_hi, scr, tmp6, units, ra, 0.0, 1.0)
+        else:
+            _set_pose_step(pl, scr, -1.0, dt)
+            ok, mask = _pose_step_ok(A, B, pl, ll, leg_target, dt, soft_lo, soft_hi, scr, tmp6, units, ra)
+            if ok:
+                ok, mask = _best_step(A, B, pl, ll, leg_target, dt, soft_lo, soft_hi, scr, tmp6, units, ra,
+                                      -1.0, 0.0)
+        if not ok:  # nothing acceptable: the leg guard acts on IK(full braking pose)
+            _set_pose_step(pl, scr, -1.0, dt)
+            for k in range(4):
+                for i in range(6):
+                    ll[k, i] = scr[24 + 6 * k + i]
+            mk.ik_into(A, B, pl[X], leg_target, units, ra)
+            mask = limiter_step(ll, leg_target, dt)
+    # reference: pose, (ċ, ω) and its derivative (ω̇ ≈ T·q̈, the Ṫ·q̇ term neglected)
+    for i in range(6):
+        ref[0, i] = pl[X, i]
+    for i in range(3):
+        ref[1, i] = pl[V, i]
+        ref[2, i] = pl[ACC, i]
+    mk.omega_into(pl[X, 3:6], pl[V, 3:6], ref[1, 3:6])
+    mk.omega_into(pl[X, 3:6], pl[ACC, 3:6], ref[2, 3:6])
+    if mask != 0:  # the stroke guard changed the command: keep pose and legs consistent
+        reference_from_legs(A, B, ll, ref, fkp, guess, units, ra, J, tmp6, work)
+        for i in range(6):
+            pl[X, i] = ref[0, i]
+            pl[ACC, i] = 0.0
+        for i in range(3):
+            pl[V, i] = ref[1, i]
+        mk.euler_rates_into(ref[0, 3:6], ref[1, 3:6], pl[V, 3:6])
+    return mask, cut, max_abs_diff(ll[X], meas)
+
+
+@njit(cache=True)
+def legs(A, B, ll, leg_target, dt, ref, meas, fkp, guess, units, ra, J, tmp6, work):
+    """ENGAGING / PARKING / settle: leg limiter toward ``leg_target`` and the reference it implies.
+    Returns (at rest on the target, following error)."""
+    limiter_step(ll, leg_target, dt)
+    reference_from_legs(A, B, ll, ref, fkp, guess, units, ra, J, tmp6, work)
+    return at_rest_on(ll, leg_target, 1e-9), max_abs_diff(ll[X], meas)
+
+
+@njit(cache=True)
+def record(data, head, t_s, cycle, state, fault, lateness_us, compute_us, plant_us, fresh, ref, cmd_l, meas_l,
+           press, pose, cur, late_bins, late_stats, comp_bins, comp_stats, ctrl_bins, ctrl_stats):
+    """Row ``head % capacity`` of ``data`` (telemetry.COLUMNS layout) and the timing histograms."""
+    row = data[head % data.shape[0]]
+    row[0] = t_s
+    row[1] = cycle
+    row[2] = state
+    row[3] = fault
+    row[4] = lateness_us
+    row[5] = compute_us
+    row[6] = plant_us
+    row[7] = 1.0 if fresh else 0.0
+    for i in range(6):
+        row[8 + i] = ref[0, i]
+        row[14 + i] = ref[1, i]
+        row[20 + i] = cmd_l[i]
+        row[26 + i] = meas_l[i]
+        row[32 + i] = press[i]
+        row[38 + i] = pose[i]
+        row[44 + i] = cur[i]
+    hist_add(late_bins, late_stats, lateness_us)
+    hist_add(comp_bins, comp_stats, compute_us)
+    hist_add(ctrl_bins, ctrl_stats, compute_us - plant_us)
