@@ -9,6 +9,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 import uuid
 from pathlib import Path
@@ -27,6 +28,7 @@ def _kill_leftovers():
     yield
     while _procs:
         d = _procs.pop()
+        d._done.set()
         if d.p.poll() is None:  # a failed test left it running
             d.p.kill()
             d.p.communicate()
@@ -52,19 +54,26 @@ class Proc:
         self.p = subprocess.Popen(args + (["engage"] if engage else []), env=env, stdout=subprocess.PIPE,
                                   stderr=subprocess.PIPE, text=True)
         self.notes: list[dict[str, str]] = []
+        self._done = threading.Event()
+        self._thread = threading.Thread(target=self._reader, daemon=True)
+        self._thread.start()
         _procs.append(self)
 
-    def read_notes(self, seconds: float) -> list[dict[str, str]]:
-        end = time.monotonic() + seconds
-        new = []
-        while time.monotonic() < end:
+    def _reader(self) -> None:  # like systemd, read every notification as it comes (the queue is short)
+        while not self._done.is_set():
             try:
                 data = self.notify.recv(4096)
             except TimeoutError:
                 continue
-            new.append(dict(line.split("=", 1) for line in data.decode().split("\n")))
-        self.notes += new
-        return new
+            except OSError:
+                return
+            self.notes.append(dict(line.split("=", 1) for line in data.decode().split("\n")))
+
+    def read_notes(self, seconds: float) -> list[dict[str, str]]:
+        """The notifications that arrive in the next ``seconds``."""
+        n0 = len(self.notes)
+        time.sleep(seconds)
+        return self.notes[n0:]
 
     def wait_note(self, key: str, timeout_s: float = 10.0) -> bool:
         end = time.monotonic() + timeout_s
@@ -83,7 +92,9 @@ class Proc:
             self.p.kill()
             out, err = self.p.communicate()
             raise AssertionError(f"the daemon did not exit within {timeout_s} s; stdout {out!r}, stderr {err!r}")
-        self.read_notes(0.1)
+        self.read_notes(0.2)
+        self._done.set()
+        self._thread.join()
         self.notify.close()
         events = [json.loads(line) for line in out.splitlines() if line.startswith("{")]
         return self.p.returncode, events
@@ -102,7 +113,6 @@ def test_sigterm_parks_then_exits_0_with_ready_watchdog_stopping(tmp_path) -> No
     d = Proc(tmp_path, ramp_s=0.3, engage=True)
     assert d.wait_note("READY")
     assert _wait(lambda: d.state() == "ENGAGED")
-    d.read_notes(0.05)  # drop the backlog
     pings = [n for n in d.read_notes(0.5) if n.get("WATCHDOG") == "1"]
     assert 5 <= len(pings) <= 12  # every 50 ms
     d.p.send_signal(signal.SIGTERM)
@@ -131,7 +141,7 @@ def test_second_signal_aborts_with_fault_settle_and_nonzero_exit(tmp_path) -> No
     transitions = events[names.index("loop_stopped")]["transitions"]
     assert transitions[-1] == ["PARKING", "FAULT"]
     assert any(n.get("WATCHDOG") == "1" for n in d.notes)
-    assert "STOPPING" in d.notes[-1]
+    assert "STOPPING" in d.notes[-1], d.notes[-6:]
 
 
 def test_sigterm_when_idle_exits_at_once_and_sighup_reopens(tmp_path) -> None:
