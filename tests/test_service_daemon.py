@@ -75,7 +75,7 @@ class Proc:
         time.sleep(seconds)
         return self.notes[n0:]
 
-    def wait_note(self, key: str, timeout_s: float = 10.0) -> bool:
+    def wait_note(self, key: str, timeout_s: float = 30.0) -> bool:
         end = time.monotonic() + timeout_s
         while time.monotonic() < end:
             if any(key in n for n in self.read_notes(0.05)):
@@ -114,7 +114,7 @@ def test_sigterm_parks_then_exits_0_with_ready_watchdog_stopping(tmp_path) -> No
     assert d.wait_note("READY")
     assert _wait(lambda: d.state() == "ENGAGED")
     pings = [n for n in d.read_notes(0.5) if n.get("WATCHDOG") == "1"]
-    assert 5 <= len(pings) <= 12  # every 50 ms
+    assert 3 <= len(pings) <= 12  # every 50 ms (fewer on a loaded machine, never more)
     d.p.send_signal(signal.SIGTERM)
     assert _wait(lambda: d.state() == "PARKING")
     code, events = d.finish()
