@@ -300,7 +300,7 @@ def test_status_with_computed_mappings_and_numpy_values(tmp_path) -> None:
         def __len__(self):
             return 2
 
-    cfg = _cfg(tmp_path)
+    cfg = _cfg(tmp_path, command_timeout_s=0.2)
     bridge = ServiceBridge()
     bridge.publish_status(StatusSnapshot(state="IDLE", timing=LazyTiming(), pose=tuple(np.zeros(6))))
     server = ControlServer(cfg, bridge)
