@@ -67,10 +67,11 @@ def clip_finite(x: np.ndarray, lim: float, out: np.ndarray) -> bool:
 
 @njit(cache=True)
 def sense(A, B, lengths, t_s, lim, chk_state, stuck_count, quiet_count, cmd_ma, null_ma, fkp, pose, guess, work,
-          park_lengths, settled_tol):
+          park_lengths, settled_tol, home):
     """Checks, FK and the settled test of one fresh frame: (code, settled).
 
-    code 0: good, ``pose`` updated to FK(lengths) (warm-started from ``pose``); otherwise the
+    code 0: good, ``pose`` updated to FK(lengths), warm-started from ``pose`` and, if that fails,
+    from ``home`` (as LinuxCNC's genhexkins falls back to its home pose); otherwise the
     ``check_frame`` code, or ``FK_CODE * 256 + status`` when FK failed (``pose`` untouched).
     """
     settled = max_abs_diff(lengths, park_lengths) <= settled_tol
@@ -78,6 +79,8 @@ def sense(A, B, lengths, t_s, lim, chk_state, stuck_count, quiet_count, cmd_ma, 
     if r != 0:
         return r, settled
     _, _, status = mk.fk_into(A, B, lengths, pose, fkp[0], fkp[1], fkp[2], int(fkp[3]), fkp[4], guess, work)
+    if status != mk.FK_OK:
+        _, _, status = mk.fk_into(A, B, lengths, home, fkp[0], fkp[1], fkp[2], int(fkp[3]), fkp[4], guess, work)
     if status != mk.FK_OK:
         return FK_CODE * 256 + status, settled
     for i in range(6):
@@ -102,6 +105,9 @@ def reference_from_legs(A, B, ll, ref, fkp, guess, units, ra, J, tmp6, work):
 #: Size of the scratch array of :func:`track`.
 TRACK_SCRATCH = 48
 _SEARCH_STEPS = 12
+#: The stroke look-ahead assumes the pose brakes at this fraction of its acceleration limit.
+STROKE_BRAKE_FRACTION = 0.5
+_BRAKE_GRID = 8
 
 
 @njit(cache=True)
@@ -122,8 +128,9 @@ def _set_pose_step(pl, scr, s, dt):
 def _pose_step_ok(A, B, pl, ll, leg_target, dt, soft_lo, soft_hi, scr, tmp6, units, ra):
     """Whether the pose limiter's current step is acceptable, and the leg guard's mask for it.
 
-    Acceptable: every axis can still stop braking inside its position limits and the pose where
-    it would stop has every leg inside [soft_lo, soft_hi]; no axis is faster than its limit (or
+    Acceptable: every axis can still stop braking inside its position limits, and the pose where
+    it would stop braking at ``STROKE_BRAKE_FRACTION`` of its limit, and the pose now, have every
+    leg inside [soft_lo, soft_hi] (any braking from that fraction up to full keeps the first); no axis is faster than its limit (or
     than it was); and the legs IK(x) pass the leg limiter unchanged (leg stroke with its braking
     look-ahead, leg v and a). Leaves the leg limiter stepped toward IK(x) when the pose part passes.
     """
@@ -132,9 +139,13 @@ def _pose_step_ok(A, B, pl, ll, leg_target, dt, soft_lo, soft_hi, scr, tmp6, uni
         if not (abs(v) <= pl[VMAX, i] * (1.0 + 1e-9) or abs(v) <= abs(scr[6 + i])):
             return False, 0
         d = stop_distance(v, pl[AMAX, i], dt)
-        tmp6[i] = pl[X, i] + (d if v > 0.0 else -d)
-        if not (tmp6[i] <= pl[XMAX, i] + 1e-9 and tmp6[i] >= pl[XMIN, i] - 1e-9):
+        x_stop = pl[X, i] + (d if v > 0.0 else -d)
+        if not (x_stop <= pl[XMAX, i] + 1e-9 and x_stop >= pl[XMIN, i] - 1e-9):
             return False, 0
+        # for the stroke, braking at a fraction of the pose limit: braking every axis at once at its
+        # full limit can ask a leg for more than the leg acceleration limit
+        d = stop_distance(v, STROKE_BRAKE_FRACTION * pl[AMAX, i], dt)
+        tmp6[i] = pl[X, i] + (d if v > 0.0 else -d)
     mk.ik_into(A, B, tmp6, leg_target, units, ra)
     for i in range(6):
         if not (leg_target[i] >= soft_lo and leg_target[i] <= soft_hi):
@@ -143,8 +154,12 @@ def _pose_step_ok(A, B, pl, ll, leg_target, dt, soft_lo, soft_hi, scr, tmp6, uni
         for i in range(6):
             ll[k, i] = scr[24 + 6 * k + i]
     mk.ik_into(A, B, pl[X], leg_target, units, ra)
+    inside = True
+    for i in range(6):  # the path to the stop pose may bulge: the legs now must be inside too
+        if not (leg_target[i] >= soft_lo and leg_target[i] <= soft_hi):
+            inside = False
     mask = limiter_step(ll, leg_target, dt)
-    return mask == 0, mask
+    return inside and mask == 0, mask
 
 
 @njit(cache=True)
@@ -171,7 +186,8 @@ def track(A, B, pl, pose_target, ll, leg_target, dt, ref, meas, fkp, soft_lo, so
     2. The step is kept if it is acceptable (:func:`_pose_step_ok`: the leg guard would not have
        to act on IK(pose), and the pose where every axis would stop braking keeps the legs inside
        the soft stroke). Otherwise the pose's velocity change is cut back toward coasting, or past
-       it toward full braking, to the largest acceptable step (bisection). Every candidate keeps
+       it toward full braking, to the largest acceptable step (a coarse grid, then bisection).
+       Every candidate keeps
        the pose v/a limits, so the commanded pose keeps them while the legs keep theirs.
     3. legs = IK(pose) through the leg limiter. Only when not even full braking is acceptable does
        the guard change the legs; then the reference becomes FK of the guarded legs and the pose
@@ -198,12 +214,15 @@ def track(A, B, pl, pose_target, ll, leg_target, dt, ref, meas, fkp, soft_lo, so
         ok, mask = _pose_step_ok(A, B, pl, ll, leg_target, dt, soft_lo, soft_hi, scr, tmp6, units, ra)
         if ok:
             ok, mask = _best_step(A, B, pl, ll, leg_target, dt, soft_lo, soft_hi, scr, tmp6, units, ra, 0.0, 1.0)
-        else:
-            _set_pose_step(pl, scr, -1.0, dt)
-            ok, mask = _pose_step_ok(A, B, pl, ll, leg_target, dt, soft_lo, soft_hi, scr, tmp6, units, ra)
-            if ok:
-                ok, mask = _best_step(A, B, pl, ll, leg_target, dt, soft_lo, soft_hi, scr, tmp6, units, ra,
-                                      -1.0, 0.0)
+        else:  # brake: the least braking that passes (too hard a brake can break the legs' a limit)
+            for j in range(1, _BRAKE_GRID + 1):
+                s = -j / _BRAKE_GRID
+                _set_pose_step(pl, scr, s, dt)
+                ok, mask = _pose_step_ok(A, B, pl, ll, leg_target, dt, soft_lo, soft_hi, scr, tmp6, units, ra)
+                if ok:
+                    ok, mask = _best_step(A, B, pl, ll, leg_target, dt, soft_lo, soft_hi, scr, tmp6, units, ra,
+                                          s, s + 1.0 / _BRAKE_GRID)
+                    break
         if not ok:  # nothing acceptable: the leg guard acts on IK(full braking pose)
             _set_pose_step(pl, scr, -1.0, dt)
             for k in range(4):

@@ -235,7 +235,7 @@ class Executive:
         r = np.zeros((3, 6))
         kc.sense(self.A, self.B, self.neutral_lengths, 0.0, self.checks.lim, self.checks.state.copy(),
                  self.checks.stuck_count.copy(), self.checks.quiet_count.copy(), z, z, self._fkp, np.zeros(6),
-                 np.zeros(6), self._work, self.park_lengths, self._settled_tol)
+                 np.zeros(6), self._work, self.park_lengths, self._settled_tol, self.park_pose)
         kc.track(self.A, self.B, pl.buf, z, ll.buf, np.zeros(6), self.period_s, r, z, self._fkp, 0.0, 9.0,
                  np.zeros(6), self._units, self._ra, self._J, self._tmp6, self._scr, self._work)
         kc.legs(self.A, self.B, ll.buf, self.neutral_lengths, self.period_s, r, z, self._fkp, np.zeros(6),
@@ -491,7 +491,7 @@ class Executive:
             r, self.settled = kc.sense(self.A, self.B, self.meas_lengths, m.time_s, ch.lim, ch.state,
                                        ch.stuck_count, ch.quiet_count, self.currents_ma, self.valve_null_ma,
                                        self._fkp, self.pose, self._pose_guess, self._work, self.park_lengths,
-                                       self._settled_tol)
+                                       self._settled_tol, self.park_pose)
             if r:
                 frame_fault, cause = self._frame_fault(r, frame_dt)
         else:

@@ -115,6 +115,8 @@ class Ring:
             return self.data[:0].copy(), 0
         live_start = max(self.base, head - self.capacity)
         o_start, o_end = self.other
+        if live_start > self.base:  # the live bank wrapped: the other bank's rows are not contiguous
+            o_start = o_end = 0
         parts = self._span(o_start, o_end, start, end, self.banks[1 - self.live]) + \
             self._span(live_start, head, start, end, self.data)
         out = np.concatenate(parts) if parts else self.data[:0].copy()

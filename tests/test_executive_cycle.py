@@ -1,0 +1,252 @@
+"""The compiled cycle kernels (rtctl/executive/cycle.py) against the plain pieces they replace, and
+the commanded pose of ``track`` checked by finite differences against every limit it must keep."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from rtctl import config
+from rtctl.executive import cycle as kc
+from rtctl.executive.limits import Limiter
+from rtctl.executive.safety import SensorChecks
+from rtctl.executive.telemetry import Ring
+from rtctl.executive.timing import Histogram, hist_add
+from rtctl.model import Platform
+from rtctl.model import kernels as mk
+
+CFG = config.load()
+PLATFORM = Platform(CFG)
+A, B = np.ascontiguousarray(PLATFORM.A), np.ascontiguousarray(PLATFORM.B)
+G = CFG.geometry
+DT = CFG.executive.period_s
+FKP = np.array([G.length_min_m, G.length_max_m, CFG.fk.tolerance_m, CFG.fk.max_iterations, CFG.fk.max_condition_number])
+L0 = PLATFORM.inverse_kinematics(np.zeros(6))
+MARGIN = max(CFG.control.limits.stroke_margin_m, CFG.safety.soft_stroke_margin_m)
+SOFT_LO, SOFT_HI = G.length_min_m + MARGIN, G.length_max_m - MARGIN
+LIM = CFG.control.limits
+POSE_V = np.array([LIM.linear_velocity_mps] * 3 + [LIM.angular_velocity_radps] * 3)
+POSE_A = np.array([LIM.linear_acceleration_mps2] * 3 + [LIM.angular_acceleration_radps2] * 3)
+POSE_LIM = np.array(CFG.safety.pose_limit_m_rad)
+
+
+def _limiters() -> tuple[Limiter, Limiter]:
+    pl = Limiter(-POSE_LIM, POSE_LIM, POSE_V, POSE_A)
+    ll = Limiter(np.full(6, SOFT_LO), np.full(6, SOFT_HI), np.full(6, CFG.safety.leg_velocity_max_mps),
+                 np.full(6, CFG.safety.leg_acceleration_max_mps2))
+    ll.reset(L0)
+    return pl, ll
+
+
+def _scratch() -> dict:
+    return {"guess": np.zeros(6), "units": np.zeros((3, 6)), "ra": np.zeros((3, 6)), "J": np.zeros((6, 6)),
+            "tmp6": np.zeros(6), "scr": np.zeros(kc.TRACK_SCRATCH), "work": mk.new_work()}
+
+
+def _plain_reference_from_legs(lengths: np.ndarray, leg_v: np.ndarray, guess: np.ndarray) -> np.ndarray:
+    """FK by the model's Platform API, velocity by numpy's solve of its Jacobian."""
+    fk = PLATFORM.forward_kinematics(lengths, guess=guess)
+    assert fk.converged
+    pose = np.asarray(fk.pose, dtype=float)
+    return np.vstack([pose, np.linalg.solve(PLATFORM.jacobian(pose), leg_v), np.zeros(6)])
+
+
+# ---------------------------------------------------------------- sense
+def test_sense_matches_checks_and_fk_on_good_and_bad_frames() -> None:
+    rng = np.random.default_rng(4)
+    checks_k, checks_p = SensorChecks(CFG, DT), SensorChecks(CFG, DT)
+    pose_k, pose_p = np.zeros(6), np.zeros(6)
+    s = _scratch()
+    park = np.full(6, G.neutral_leg_length_m + CFG.executive.park_stroke_m)
+    z = np.zeros(6)
+    poses = [np.zeros(6)] + [rng.uniform(-1, 1, 6) * [0.05, 0.05, 0.05, 0.05, 0.05, 0.05] for _ in range(20)]
+    t = 0.0
+    for k, target in enumerate(poses):
+        lengths = PLATFORM.inverse_kinematics(target)
+        if k == 7:
+            lengths[2] = np.nan          # range
+        if k == 12:
+            lengths[4] += 0.1            # rate
+        t += DT
+        code, settled = kc.sense(A, B, lengths, t, checks_k.lim, checks_k.state, checks_k.stuck_count,
+                                 checks_k.quiet_count, z, z, FKP, pose_k, s["guess"], s["work"], park, 0.005,
+                                 np.zeros(6))
+        fault, _ = checks_p.check(lengths, t, z, z)
+        assert settled == (np.max(np.abs(lengths - park)) <= 0.005)
+        if fault.name != "NONE":
+            assert code != 0 and checks_k.describe(code, lengths, DT, z)[0] is fault
+            continue
+        out = np.zeros(6)
+        _, _, status = mk.fk_into(A, B, lengths, pose_p, *FKP[:2], FKP[2], int(FKP[3]), FKP[4], out, mk.new_work())
+        assert status == mk.FK_OK and code == 0
+        pose_p[:] = out
+        np.testing.assert_allclose(pose_k, pose_p, atol=1e-12)
+        np.testing.assert_allclose(pose_k, target, atol=1e-8)  # and it is the pose the lengths came from
+        np.testing.assert_array_equal(checks_k.state, checks_p.state)
+
+
+def test_sense_reports_fk_failure_and_leaves_the_pose() -> None:
+    checks = SensorChecks(CFG, DT)
+    s = _scratch()
+    lengths = L0 + 0.25 * np.array([1, -1, 1, -1, 1, -1.0])  # in the stroke, no pose near pose 0 has them
+    pose = np.zeros(6)
+    code, _ = kc.sense(A, B, lengths, DT, checks.lim, checks.state, checks.stuck_count, checks.quiet_count,
+                       np.zeros(6), np.zeros(6), FKP, pose, s["guess"], s["work"], L0, 0.005, np.zeros(6))
+    assert code // 256 == kc.FK_CODE and code % 256 != mk.FK_OK
+    assert np.all(pose == 0.0)
+
+
+# ---------------------------------------------------------------- legs
+def test_legs_matches_limiter_and_plain_reference() -> None:
+    _, ll_k = _limiters()
+    _, ll_p = _limiters()
+    s = _scratch()
+    ref = np.zeros((3, 6))
+    target = L0 - 0.2
+    meas = L0 + 0.001
+    for k in range(400):
+        rest, err = kc.legs(A, B, ll_k.buf, target, DT, ref, meas, FKP, s["guess"], s["units"], s["ra"], s["J"],
+                            s["tmp6"], s["work"])
+        ll_p.step(target, DT)
+        np.testing.assert_array_equal(ll_k.buf, ll_p.buf)
+        if k % 50 == 0:
+            np.testing.assert_allclose(ref, _plain_reference_from_legs(ll_p.x, ll_p.v, ref[0]), atol=1e-9)
+        assert rest == ll_p.at_rest_on(target)
+        assert err == pytest.approx(np.max(np.abs(ll_p.x - meas)), abs=1e-15)
+
+
+# ---------------------------------------------------------------- track
+def _plain_track(pl: Limiter, ll: Limiter, target: np.ndarray) -> np.ndarray:
+    """What the loop did before the kernel, when the stroke guard does not act: limit, IK, limit."""
+    pl.step(target, DT)
+    legs = PLATFORM.inverse_kinematics(pl.x)
+    ll.step(legs, DT)
+    return legs
+
+
+def test_track_on_a_feasible_reference_matches_the_plain_chain() -> None:
+    pl_k, ll_k = _limiters()
+    pl_p, ll_p = _limiters()
+    s = _scratch()
+    ref = np.zeros((3, 6))
+    leg_target = np.zeros(6)
+    for k in range(600):
+        t = k * DT
+        # starts at rest, every axis at once, well inside every limit: a feasible reference
+        target = np.array([0.02, -0.01, 0.015, 0.02, -0.01, 0.03]) * (1.0 - math.cos(2.0 * math.pi * t))
+        mask, cut, err = kc.track(A, B, pl_k.buf, target, ll_k.buf, leg_target, DT, ref, L0, FKP, SOFT_LO, SOFT_HI,
+                                  s["guess"], s["units"], s["ra"], s["J"], s["tmp6"], s["scr"], s["work"])
+        legs = _plain_track(pl_p, ll_p, target)
+        assert mask == 0 and not cut and ll_p.limited_mask == 0
+        np.testing.assert_allclose(pl_k.buf, pl_p.buf, atol=1e-12)
+        np.testing.assert_allclose(ll_k.buf[:3], ll_p.buf[:3], atol=1e-12)
+        np.testing.assert_allclose(leg_target, legs, atol=1e-12)
+        # the reference carries the angular velocity ω = T(q)·q̇, not the Euler rates
+        omega = np.zeros(3)
+        mk.omega_into(pl_p.x[3:], pl_p.v[3:], omega)
+        np.testing.assert_allclose(ref[1], np.concatenate([pl_p.v[:3], omega]), atol=1e-12)
+        assert err == pytest.approx(np.max(np.abs(ll_p.x - L0)), abs=1e-12)
+
+
+@given(st.lists(st.floats(-3.0, 3.0), min_size=6, max_size=6), st.integers(0, 1))
+@settings(max_examples=25)
+def test_track_toward_any_far_pose_keeps_pose_and_leg_limits(far: list[float], start_moving: int) -> None:
+    pl, ll = _limiters()
+    s = _scratch()
+    ref = np.zeros((3, 6))
+    leg_target = np.zeros(6)
+    far_pose = np.array(far)
+    poses, legs = [], []
+    for k in range(700):
+        target = far_pose if (k > 5 or start_moving) else np.zeros(6)
+        kc.track(A, B, pl.buf, target, ll.buf, leg_target, DT, ref, L0, FKP, SOFT_LO, SOFT_HI, s["guess"],
+                 s["units"], s["ra"], s["J"], s["tmp6"], s["scr"], s["work"])
+        poses.append(ref[0].copy())
+        legs.append(ll.x.copy())
+    pose, leg = np.array(poses), np.array(legs)
+    v = np.diff(pose, axis=0) / DT
+    a = np.diff(v, axis=0) / DT
+    tol = 1 + 1e-6
+    assert np.all(np.abs(pose) <= POSE_LIM * tol)
+    assert np.all(np.abs(v) <= POSE_V * tol)
+    assert np.all(np.abs(a) <= POSE_A * tol + 1e-6)
+    assert leg.min() >= SOFT_LO - 1e-9 and leg.max() <= SOFT_HI + 1e-9
+    lv = np.diff(leg, axis=0) / DT
+    assert np.abs(lv).max() <= CFG.safety.leg_velocity_max_mps * tol
+    assert np.abs(np.diff(lv, axis=0) / DT).max() <= CFG.safety.leg_acceleration_max_mps2 * tol + 1e-6
+    # the commanded legs are the inverse kinematics of the commanded pose
+    np.testing.assert_allclose(leg[-1], PLATFORM.inverse_kinematics(pose[-1]), atol=1e-9)
+
+
+# ---------------------------------------------------------------- record, histograms, ring
+def test_record_writes_the_row_and_histograms_like_the_plain_code() -> None:
+    ring = Ring(5)
+    hk = [Histogram(100) for _ in range(3)]
+    rng = np.random.default_rng(1)
+    sl = ring.slices
+    for k in range(7):
+        ref = rng.normal(size=(3, 6))
+        vecs = [rng.normal(size=6) for _ in range(5)]
+        late, comp, plant = rng.uniform(0, 150, 3)
+        kc.record(ring.data, ring.head, k * DT, k, 3, 0, late, comp, plant, k % 2 == 0, ref, *vecs,
+                  hk[0].bins, hk[0].stats, hk[1].bins, hk[1].stats, hk[2].bins, hk[2].stats)
+        ring.head += 1
+        row = ring.last(1)[0]
+        assert row[sl["t_s"]][0] == k * DT and row[sl["cycle"]][0] == k and row[sl["fresh"]][0] == (k % 2 == 0)
+        assert row[sl["lateness_us"]][0] == late and row[sl["compute_us"]][0] == comp and row[sl["plant_us"]][0] == plant
+        for name, v in zip(("ref_pose", "ref_velocity"), ref[:2]):
+            np.testing.assert_array_equal(row[sl[name]], v)
+        for name, v in zip(("cmd_lengths_m", "meas_lengths_m", "pressures_pa", "pose", "currents_ma"), vecs):
+            np.testing.assert_array_equal(row[sl[name]], v)
+        for h, value in zip(hk, (late, comp, comp - plant)):
+            assert h.bins[min(int(max(value, 0.0)), 100)] >= 1
+    assert [h.count for h in hk] == [7, 7, 7]
+
+
+@given(st.lists(st.floats(-10.0, 3e4, allow_nan=False), min_size=1, max_size=200))
+def test_hist_add_matches_a_plain_histogram(values: list[float]) -> None:
+    bins, stats = np.zeros(1001, dtype=np.int64), np.zeros(3)
+    for v in values:
+        hist_add(bins, stats, v)
+    clipped = [max(v, 0.0) for v in values]
+    expect = np.zeros(1001, dtype=np.int64)
+    for v in clipped:
+        expect[min(int(v), 1000)] += 1
+    np.testing.assert_array_equal(bins, expect)
+    assert stats[0] == len(values) and stats[1] == max(clipped) and stats[2] == pytest.approx(sum(clipped))
+
+
+@given(st.lists(st.integers(1, 9), min_size=1, max_size=12), st.integers(3, 7))
+def test_ring_banks_keep_every_row_a_reader_can_ask_for(chunks: list[int], capacity: int) -> None:
+    """Rows written in chunks, a freeze (bank switch) after each chunk when the other bank is free:
+    ``rows`` returns exactly the rows a plain list says are still held, and a frozen bank is never
+    written while it is busy."""
+    ring = Ring(capacity)
+    written: list[float] = []
+    held_from = 0
+    frozen_banks: list[tuple[int, int, int]] = []
+    for n, chunk in enumerate(chunks):
+        for _ in range(chunk):
+            row = ring.next_row()
+            for bank, _, _ in frozen_banks:
+                assert not np.shares_memory(row, ring.banks[bank])
+            row[:] = len(written)
+            written.append(len(written))
+            ring.commit()
+        if n % 2 == 0:
+            fr = ring.freeze()
+            if fr is None:
+                ring.release(frozen_banks.pop()[0])
+                fr = ring.freeze()
+            bank, start, end = fr
+            np.testing.assert_array_equal(ring.frozen_rows(fr, end, capacity)[:, 0], written[start:end])
+            frozen_banks.append(fr)
+        rows, lost = ring.rows(0)
+        assert rows.shape[0] + lost == len(written)
+        np.testing.assert_array_equal(rows[:, 0], written[lost:])
+        held_from = lost
+    assert held_from >= 0
