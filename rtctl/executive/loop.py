@@ -81,12 +81,14 @@ class Executive:
     ``valve_null_ma`` and ``terms`` are used when present). ``source``: a setpoint source with
     ``sample(t_s, out_pose) -> bool`` and ``done(t_s) -> bool`` (time from the start of ENGAGED).
     ``bridge``: the service bridge (``poll_commands``, ``beat``, ``publish_status``) or None.
-    ``clock``: monotonic seconds, used by ``run`` only; ``step`` receives its time.
+    ``clock``: monotonic seconds, and ``sleep``, used by ``run`` only (tests inject virtual ones);
+    ``step`` receives its time.
     """
 
     def __init__(self, config: Any, driver: Driver, controller: Any, platform: Any, *, source: Any = None,
                  bridge: Any = None, clock: Callable[[], float] = time.perf_counter,
-                 blackbox_dir: str | None = None, log_stream: Any = None) -> None:
+                 blackbox_dir: str | None = None, log_stream: Any = None,
+                 sleep: Callable[[float], None] = time.sleep) -> None:
         ex, sf, g = config.executive, config.safety, config.geometry
         self.config = config
         self.driver = driver
@@ -95,6 +97,7 @@ class Executive:
         self.source = source
         self.bridge = bridge
         self.clock = clock
+        self.sleep = sleep
         self.period_s = ex.period_s
         self.state = State.POWER_UP
         self.fault = Fault.NONE
@@ -675,7 +678,7 @@ class Executive:
             self.warnings.append(w)
             self._event("realtime_warning", level="warning", warning=w)
         self._event("realtime", applied=list(self.rt.applied))
-        timer = PeriodTimer(self.period_s, ex.spin_margin_s, clock=self.clock)
+        timer = PeriodTimer(self.period_s, ex.spin_margin_s, clock=self.clock, sleep=self.sleep)
         t0 = self.clock()
         timer.start(t0)
         try:
@@ -684,18 +687,7 @@ class Executive:
                 now = self.clock()
                 t = timer.next_s - t0
                 self.step(t, late)
-                missed = timer.advance(self.clock())
-                if missed:
-                    self.overruns += 1
-                    self.skipped_periods += missed
-                    self.consecutive_overruns += 1
-                    if self.consecutive_overruns > self.max_consecutive_overruns:
-                        self.max_consecutive_overruns = self.consecutive_overruns
-                    if self.consecutive_overruns >= self.overrun_limit and self.state is not State.FAULT:
-                        self.trip(Fault.OVERRUN, f"{self.consecutive_overruns} consecutive overruns "
-                                  f"(executive.overrun_fault_count = {self.overrun_limit})")
-                else:
-                    self.consecutive_overruns = 0
+                self._count_overrun(timer.advance(self.clock()))
                 if duration_s is not None and now - t0 >= duration_s:
                     break
                 if until is not None and until(self):
@@ -703,6 +695,22 @@ class Executive:
         finally:
             restore_realtime(self.rt)
             self.finished.set()
+
+    def _count_overrun(self, missed: int) -> None:
+        """After a cycle: ``missed`` periods were skipped because it ended past the next deadline
+        (0: on time). Consecutive overruns (cycles, however many periods each skipped) fault at
+        ``executive.overrun_fault_count``; an on-time cycle resets the count."""
+        if not missed:
+            self.consecutive_overruns = 0
+            return
+        self.overruns += 1
+        self.skipped_periods += missed
+        self.consecutive_overruns += 1
+        if self.consecutive_overruns > self.max_consecutive_overruns:
+            self.max_consecutive_overruns = self.consecutive_overruns
+        if self.consecutive_overruns >= self.overrun_limit and self.state is not State.FAULT:
+            self.trip(Fault.OVERRUN, f"{self.consecutive_overruns} consecutive overruns "
+                      f"(executive.overrun_fault_count = {self.overrun_limit})")
 
     def stop(self) -> None:
         self.stop_requested.set()

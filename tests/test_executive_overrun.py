@@ -1,0 +1,86 @@
+"""The real-time loop's overrun logic, on a virtual clock: absolute deadlines, a late cycle counted
+once with its missed periods skipped (never run in a burst), the consecutive count reset by an
+on-time cycle, and the fault at exactly ``executive.overrun_fault_count`` consecutive overruns."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rtctl.executive.states import Fault, State
+from sim_backend.driver import SimDriver
+from tests.executive_rig import Rig
+
+QUIET_RT = {"executive": {"rt_priority": 0, "lock_memory": False, "freeze_gc": False, "timer_slack_ns": 0,
+                          "spin_margin_s": 0.0, "overrun_fault_count": 5}}
+
+
+class _VirtualClock:
+    def __init__(self) -> None:
+        self.t = 100.0
+
+    def __call__(self) -> float:
+        return self.t
+
+    def sleep(self, s: float) -> None:
+        self.t += max(s, 0.0)
+
+
+class _StallingDriver(SimDriver):
+    """Each read costs 20 µs of virtual time, read number n additionally ``stalls[n]`` seconds."""
+
+    def __init__(self, *a, vclock: _VirtualClock, stalls: dict[int, float], **kw) -> None:
+        super().__init__(*a, **kw)
+        self.vclock, self.stalls, self.reads = vclock, stalls, 0
+
+    def _do_read(self, out, timeout_s):
+        self.reads += 1
+        self.vclock.t += 20e-6 + self.stalls.get(self.reads, 0.0)
+        return super()._do_read(out, timeout_s)
+
+
+def _rig(tmp_path, stalls: dict[int, float]) -> tuple[Rig, _VirtualClock]:
+    rig = Rig(tmp_path, QUIET_RT)
+    vc = _VirtualClock()
+    drv = _StallingDriver(rig.cfg, rig.plant, vclock=vc, stalls=stalls)
+    rig.ex.driver = rig.driver = drv
+    drv.open(), drv.configure(), drv.activate()
+    rig.ex.clock, rig.ex.sleep = vc, vc.sleep
+    return rig, vc
+
+
+def _cycle_times(rig: Rig) -> np.ndarray:
+    return rig.ex.ring.last(rig.ex.cycle)[:, 0]
+
+
+def test_one_long_stall_is_one_overrun_and_its_periods_are_skipped(tmp_path) -> None:
+    rig, vc = _rig(tmp_path, {100: 0.0505})
+    try:
+        rig.ex.run(duration_s=0.3)
+        ex = rig.ex
+        assert ex.overruns == 1 and ex.max_consecutive_overruns == 1 and ex.state is not State.FAULT
+        t = _cycle_times(rig)
+        gaps = np.round(np.diff(t) / ex.period_s).astype(int)
+        assert np.all(np.abs(np.diff(t) - gaps * ex.period_s) < 1e-9)  # every cycle on a deadline
+        assert sorted(set(gaps.tolist())) == [1, 1 + ex.skipped_periods]   # one gap, never a burst
+        assert ex.skipped_periods == 50    # ended 50.5 ms after its deadline: the 50 deadlines it passed are not run
+        assert ex.cycle + ex.skipped_periods == int(round((t[-1] - t[0]) / ex.period_s)) + 1
+        assert ex.lateness.max == 0.0       # the next wake was on time
+    finally:
+        rig.close()
+
+
+def test_consecutive_overruns_fault_at_the_configured_count_only(tmp_path) -> None:
+    slow = 1.4e-3  # longer than a period: the cycle ends past the next deadline
+    stalls = {n: slow for n in range(100, 104)}        # four in a row: below the count of five
+    stalls.update({n: slow for n in range(150, 155)})  # five in a row
+    rig, vc = _rig(tmp_path, stalls)
+    try:
+        rig.ex.run(duration_s=0.5, until=lambda ex: ex.state is State.FAULT)
+        ex = rig.ex
+        assert ex.fault is Fault.OVERRUN and "5 consecutive overruns" in ex.fault_cause
+        assert ex.overruns == 9 and ex.max_consecutive_overruns == 5
+        assert ex.cycle == 154  # tripped in the run loop right after the fifth (the 154th cycle)
+        rig.ex.writer.flush()
+        assert list(rig.bb_dir.glob("*-overrun.npz"))
+    finally:
+        rig.close()
