@@ -40,6 +40,7 @@ def bench_loop(cfg: Any, duration_s: float) -> dict[str, Any]:
     return {"duration_s": duration_s, "lateness_us": t["lateness_us"], "compute_us": t["compute_us"],
             "control_compute_us": t["control_compute_us"], "overruns": t["overruns"],
             "skipped_periods": t["skipped_periods"], "max_consecutive_overruns": t["max_consecutive_overruns"],
+            "compute_overruns": t["compute_overruns"],
             "overrun_fault": t["overrun_fault"], "cycles": t["cycles"], "period_us": t["period_us"],
             "final_state": ex.state.name, "faults": [f"{tt:.3f} s {f}: {c}" for tt, f, c in ex.fault_log],
             "realtime_applied": ex.rt.applied if ex.rt else [], "warnings": list(ex.warnings)}
@@ -56,8 +57,9 @@ def run(args: argparse.Namespace) -> int:
     for key in ("lateness_us", "compute_us", "control_compute_us"):
         h = res[key]
         print(f"{key:19s} p50 {h['p50']:8.1f}  p99 {h['p99']:8.1f}  p99.9 {h['p99.9']:8.1f}  max {h['max']:9.1f}")
-    print(f"overruns {res['overruns']} (skipped periods {res['skipped_periods']}, longest run "
-          f"{res['max_consecutive_overruns']}, fault {res['overrun_fault']}); state {res['final_state']}")
+    print(f"overruns {res['overruns']} ({res['compute_overruns']} by the control compute itself; skipped periods "
+          f"{res['skipped_periods']}, longest run {res['max_consecutive_overruns']}, fault {res['overrun_fault']}); "
+          f"state {res['final_state']}")
     for w in res["warnings"]:
         print(f"warning: {w}", file=sys.stderr)
     return 0

@@ -222,7 +222,8 @@ def _print(s: dict[str, Any], as_json: bool) -> None:
         h = t[key]
         print(f"  {key:19s} p50 {h['p50']:8.1f}  p99 {h['p99']:8.1f}  p99.9 {h['p99.9']:8.1f}  max {h['max']:9.1f}",
               file=sys.stderr)
-    print(f"  overruns {t['overruns']} (skipped periods {t['skipped_periods']}, longest run "
+    print(f"  overruns {t['overruns']} ({t['compute_overruns']} by the control compute itself; skipped periods "
+          f"{t['skipped_periods']}, longest run "
           f"{t['max_consecutive_overruns']}), cycles {t['cycles']}", file=sys.stderr)
     tr = s["tracking_engaged"]
     print("  tracking while engaged (max |ref - FK|): " + ", ".join(

@@ -187,6 +187,8 @@ class Executive:
         self.control_compute = Histogram()   # compute less the simulated plant's own step
         self.overruns = 0
         self.skipped_periods = 0
+        self.compute_overruns = 0   # overruns whose own control compute exceeded the period
+        self._last_control_us = 0.0
         self.consecutive_overruns = 0
         self.max_consecutive_overruns = 0
         self.overrun_limit = ex.overrun_fault_count
@@ -628,6 +630,7 @@ class Executive:
         """One ring row and the timing histograms (compute: from the start of ``step`` to here)."""
         plant_s = getattr(self.driver, "last_step_s", 0.0)
         compute_us = (self.clock() - t_start) * 1e6
+        self._last_control_us = compute_us - plant_s * 1e6
         ring, la, co, cc = self.ring, self.lateness, self.compute, self.control_compute
         kc.record(ring.data, ring.head, t_s, self.cycle, int(self.state), int(self.fault), lateness_s * 1e6,
                   compute_us, plant_s * 1e6, fresh, self._ref, self.leg_limiter.x, self.meas_lengths,
@@ -640,6 +643,7 @@ class Executive:
         return {"lateness_us": self.lateness.summary(), "compute_us": self.compute.summary(),
                 "control_compute_us": self.control_compute.summary(), "overruns": self.overruns,
                 "skipped_periods": self.skipped_periods, "max_consecutive_overruns": self.max_consecutive_overruns,
+                "compute_overruns": self.compute_overruns,
                 "overrun_fault": any(f == Fault.OVERRUN.name for _, f, _ in self.fault_log),
                 "period_us": self.period_s * 1e6, "cycles": self.cycle}
 
@@ -705,6 +709,8 @@ class Executive:
             return
         self.overruns += 1
         self.skipped_periods += missed
+        if self._last_control_us > self.period_s * 1e6:
+            self.compute_overruns += 1
         self.consecutive_overruns += 1
         if self.consecutive_overruns > self.max_consecutive_overruns:
             self.max_consecutive_overruns = self.consecutive_overruns
