@@ -11,6 +11,15 @@ Watchdog: once the host has enabled the valves, a gap of more than the watchdog 
 config, or as the host's CONFIG message sets it) between valid commands nulls the currents,
 disables the amplifiers and latches the BRIDGE_WATCHDOG flag. A command with the enable bit clear
 re-arms it; a later enable powers the valves again.
+
+Stalls of this process: a real bridge never stalls, but the emulator is a process on a shared (here
+virtual) machine, and the whole machine can be frozen for tens of milliseconds (measured: both
+vCPUs of this VM get no timer tick for 10-200 ms several times a second, while the host runs
+something else). When a poll returns later than it asked to (by more than ``STALL_DISCOUNT_S``),
+the emulated rig's clock skips the excess: the plant is not advanced over it and the watchdog does
+not count it, exactly as if time had stood still for the rig too. The host's loop, frozen with it,
+then resumes against the same rig state; a host that stops while the emulator runs (a killed
+daemon, a silent bus) still trips the watchdog on time. ``stall_discount=False`` turns this off.
 """
 
 from __future__ import annotations
@@ -31,14 +40,16 @@ __all__ = ["BridgeEmulator", "STATUS_PERIOD_S"]
 
 STATUS_PERIOD_S = 0.010
 STALL_EVENT_S = 0.005    # a poll overslept by more than this is logged
+STALL_DISCOUNT_S = 0.001  # a poll overslept by more than this: the rig's clock skips the excess
 
 
 class BridgeEmulator:
     """``plant``: an object with ``step(currents_ma, dt_s)`` and ``measure()`` (HydraulicPlant).
-    ``max_step_s`` caps one plant step (after a stall of this process)."""
+    ``max_step_s`` caps one plant step. ``stall_discount``: this process's own stalls do not
+    count as rig time (see the module docstring)."""
 
     def __init__(self, config, link: BridgeLink, plant, *, clock: Callable[[], float] = time.monotonic,
-                 max_step_s: float = 0.05) -> None:
+                 max_step_s: float = 0.05, stall_discount: bool = True) -> None:
         self.link = link
         self.plant = plant
         self.clock = clock
@@ -55,6 +66,9 @@ class BridgeEmulator:
         self.last_cmd_seq = 0
         self.events: list[tuple[float, str]] = []   # (run time s, what): for logs and tests
         self.max_stall_s = 0.0              # longest this process overslept a poll (machine load)
+        self.stall_discount = stall_discount
+        self.stalls = 0                     # polls overslept by more than STALL_DISCOUNT_S
+        self.stalled_s = 0.0                # their total excess: rig time skipped
         self.stop_event = threading.Event()
         self._armed = False
         self._last_cmd_t = 0.0
@@ -93,6 +107,11 @@ class BridgeEmulator:
         overshoot = self.clock() - t0 - timeout_s    # this process was not scheduled: a real bridge never is late
         if overshoot > self.max_stall_s:
             self.max_stall_s = overshoot
+        if overshoot > STALL_DISCOUNT_S:
+            self.stalls += 1
+            self.stalled_s += overshoot
+            if self.stall_discount:
+                self._skip(overshoot)
         if overshoot > STALL_EVENT_S:
             self._event(f"stalled {overshoot * 1e3:.1f} ms (this process was not scheduled)")
         for msg in msgs:
@@ -107,6 +126,12 @@ class BridgeEmulator:
         if now >= self._next_status:
             self._next_status = max(self._next_status + STATUS_PERIOD_S, now)
             self.link.send_status(self._status_report())
+
+    def _skip(self, dt_s: float) -> None:
+        """Rig time stands still for ``dt_s`` (this process was not running): the plant is not
+        advanced over it and the watchdog does not count it."""
+        self._plant_t += dt_s
+        self._last_cmd_t += dt_s
 
     def _on_command(self, cmd: Command) -> None:
         now = self.clock()

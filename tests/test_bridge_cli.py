@@ -5,6 +5,7 @@ black box written, and the bridge's valves off."""
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 from pathlib import Path
 
@@ -42,6 +43,27 @@ def test_bad_config_and_occupied_port_exit_2(tmp_path: Path) -> None:
     r = _cli("bridge-sim", "--transport", "serial", "--config", str(cfg))
     assert r.returncode == 2 and f"driver.serial.port: {occupied} exists and is not a symlink" in r.stderr
     assert occupied.read_text() == "a regular file, not a link"
+
+
+@pytest.mark.parametrize("transport", ["serial", "can"])
+def test_rtctl_run_without_a_bridge_exits_2_with_one_line(transport: str, tmp_path: Path) -> None:
+    """A bridge that is not there (no pty at the port; no heartbeat on the bus) is a setup error."""
+    hil = yaml.safe_load((ROOT / "deploy" / "examples" / f"hil-{transport}.yaml").read_text())
+    if transport == "can":
+        from bridge_rig import need_multicast
+
+        need_multicast()
+        hil["driver"]["can"]["udp_port"] = 20000 + (os.getpid() + 7) % 40000    # a bus nobody serves
+        want = "driver.can: CAN bridge did not confirm the config (watchdog 20 ms, version 1) within"
+    else:
+        hil["driver"]["serial"]["port"] = str(tmp_path / "nobody.pty")
+        want = f"driver.serial: cannot open serial port '{tmp_path / 'nobody.pty'}'"
+    cfg = tmp_path / "hil.yaml"
+    cfg.write_text(yaml.safe_dump(hil))
+    r = _cli("run", "--config", str(cfg), "--allow-uncalibrated", "--duration", "1", "--out", str(tmp_path / "o"),
+             "--no-plots")
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr[-2000:]
+    assert len(r.stderr.strip().splitlines()) == 1 and want in r.stderr
 
 
 def test_injected_crash_exits_70_after_the_first_command(tmp_path: Path) -> None:

@@ -162,3 +162,40 @@ def test_an_input_at_a_rail_raises_the_sensor_fault_flag(emu) -> None:
     e.poll(0.0)
     fb = _feedbacks(link)[-1]
     assert fb.flags & Status.SENSOR_FAULT and fb.length_codes[2] == 0
+
+
+class StallingLink(FakeLink):
+    """A poll that returns ``stall_s`` later than it was asked to (this process not scheduled)."""
+
+    stall_s = 0.0
+
+    def _recv_raw(self, timeout_s: float) -> list:
+        self.clock.t += timeout_s + self.stall_s
+        return super()._recv_raw(timeout_s)
+
+
+@pytest.mark.parametrize("discount", [True, False])
+def test_own_stall_is_not_rig_time_but_a_silent_host_still_trips(discount: bool) -> None:
+    clock = Clock()
+    cfg = load_dict({"driver": {"hardware_watchdog_ms": 5.0}})
+    link = StallingLink(clock)
+    plant = LinearPlant()
+    e = BridgeEmulator(cfg, link, plant, clock=clock, stall_discount=discount)
+    host = Scaling.from_config(cfg)
+    link.inbox.append(Command(1, True, [host.current_to_code(10.0)] * 6))
+    e.poll(0.0)
+    t_cmd = plant.t
+    link.stall_s = 0.040                  # asked to wait 2 ms, came back after 42 ms
+    e.poll(0.002)
+    assert e.stalls == 1 and e.stalled_s == pytest.approx(0.040) and e.max_stall_s == pytest.approx(0.040)
+    if not discount:                      # the plant ran the 42 ms at 10 mA and the watchdog counted them
+        assert e.tripped and plant.t - t_cmd == pytest.approx(0.042)
+        return
+    assert not e.tripped and e.enabled    # only the 2 ms it was awake count, for the watchdog and the plant
+    assert plant.t - t_cmd == pytest.approx(0.002)
+    link.stall_s = 0.0
+    e.poll(0.0029)                        # awake 4.9 ms since the command: within the 5 ms watchdog
+    assert not e.tripped
+    e.poll(0.0002)                        # 5.1 ms awake without a command: trips on time
+    assert e.tripped and e.watchdog_trips == 1 and "no command for 5.1 ms" in e.events[-1][1]
+    assert plant.t - t_cmd == pytest.approx(0.0051)

@@ -124,8 +124,9 @@ def test_sequence_numbers_advance_and_estop_is_reported(rig) -> None:
     for _ in range(20):
         m = drv.read()
         drv.write(np.zeros(6))
-        seqs.append(m.seq)
-    assert len(set(seqs)) == len(seqs)
+        if m.fresh:                 # a late answer leaves the previous measurement (and its seq) in place
+            seqs.append(m.seq)
+    assert len(seqs) >= 10 and len(set(seqs)) == len(seqs), seqs
     assert not drv.read().estop
     rig.estop(True)
     assert _fresh_after_write(drv).estop

@@ -147,7 +147,8 @@ def run(args: argparse.Namespace) -> int:
         if link_path is not None and link_path.is_symlink():
             link_path.unlink()
     _emit(event="stopped", commands=emu.commands, watchdog_trips=emu.watchdog_trips, frames_sent=link.sent,
-          frame_errors=link.frame_errors, max_stall_ms=round(emu.max_stall_s * 1e3, 2),
+          frame_errors=link.frame_errors, max_stall_ms=round(emu.max_stall_s * 1e3, 2), stalls=emu.stalls,
+          stalled_ms=round(emu.stalled_s * 1e3, 1),
           valves_enabled=emu.enabled, currents_ma=[round(float(c), 4) for c in emu.currents_ma])
     link.close()
     return code

@@ -116,7 +116,13 @@ def run(args: argparse.Namespace) -> int:
     ex, plant, note = build_executive(cfg, seed=args.seed, trajectory=args.trajectory,
                                       calibration=args.calibration, blackbox_dir=str(out / "blackbox"),
                                       log_stream=sys.stdout, allow_uncalibrated=args.allow_uncalibrated)
-    ex.start()
+    from rtctl.driver import DriverInitError
+
+    try:
+        ex.start()
+    except DriverInitError as exc:  # the bridge or board is not there: bad setup, not a crash
+        ex.shutdown()
+        raise UsageError(f"driver.{cfg.driver.backend}: {exc}") from exc
     rec = ex.writer.start_recording(out / "run")
     parked_for_duration = threading.Event()
 
