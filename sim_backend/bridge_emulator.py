@@ -5,7 +5,9 @@ separate process; tests may run it on a thread.
 Each host command is answered at once: the plant is advanced to the present holding the previous
 currents, the new command is applied, the A/D boards are sampled and one feedback set goes out with
 the command's sequence number. Between commands the plant keeps running in real time, and a
-heartbeat (status with counters) goes out every 10 ms.
+heartbeat (status with counters) goes out every 10 ms. Before the host's first command the plant
+stands still at its reset pose (the rig is powered up with its host), so that a daemon started a
+while after the emulator finds the rig settled, not leaked down towards its end stops.
 
 Watchdog: once the host has enabled the valves, a gap of more than the watchdog time (from the
 config, or as the host's CONFIG message sets it) between valid commands nulls the currents,
@@ -179,6 +181,11 @@ class BridgeEmulator:
     def _advance(self, now: float) -> None:
         dt = now - self._plant_t
         if dt <= 0.0:
+            return
+        if self.commands == 0:
+            # the rig is powered up with the host: until its first command the plant rests where it
+            # was reset (its valves would leak it off the settled pose while no host is there yet)
+            self._plant_t = now
             return
         self._plant_t = now
         self.plant.step(self.currents_ma if self.enabled else self._null, min(dt, self.max_step_s))

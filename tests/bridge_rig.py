@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import gc
 import os
+import pty
 import time
 import types
 
@@ -52,6 +53,16 @@ def need_multicast() -> None:
     why = ensure_loopback_multicast()
     if why is not None:
         pytest.skip(f"emulated CAN needs loopback multicast: {why}")
+
+
+def need_pty() -> None:
+    """The serial emulator serves a pty: skip where none can be opened (no /dev/ptmx, e.g. a bare chroot)."""
+    try:
+        master, slave = pty.openpty()
+    except OSError as exc:
+        pytest.skip(f"the emulated serial bridge needs a pty: {exc}")
+    os.close(master)
+    os.close(slave)
 
 
 def emulated(transport: str, override=None, plant=linear_plant, **kw) -> EmulatedBridge:

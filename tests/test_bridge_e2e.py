@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 import yaml
 
-from bridge_rig import need_multicast
+from bridge_rig import need_multicast, need_pty
 
 ROOT = Path(__file__).resolve().parents[1]
 # steady-state bounds: the paper's PDGC results (0.41 mm, 0.04°) with slack for the transport
@@ -84,8 +84,7 @@ def _steady_state_errors(recording: str) -> np.ndarray:
 
 @pytest.mark.parametrize("transport", ["can", "serial"])
 def test_ten_second_step_sequence_over_the_emulated_bridge(transport: str, tmp_path: Path) -> None:
-    if transport == "can":
-        need_multicast()
+    need_multicast() if transport == "can" else need_pty()
     hil = yaml.safe_load((ROOT / "deploy" / "examples" / f"hil-{transport}.yaml").read_text())
     if transport == "can":
         hil["driver"]["can"]["udp_port"] = 20000 + os.getpid() % 40000      # a bus of its own
@@ -97,23 +96,22 @@ def test_ten_second_step_sequence_over_the_emulated_bridge(transport: str, tmp_p
     stopped = [json.loads(line) for line in b_out.splitlines() if '"stopped"' in line]
     assert stopped, f"bridge-sim did not stop cleanly: {b_err[-2000:]}"
     faults = summary["faults"]
-    # evidence that the machine, not the bridge, stalled: the emulator overslept, the loop woke late,
-    # or a cycle took far longer than the driver's read budget can (the read is bounded by it)
+    # how much this (virtual) machine froze the two processes: for the failure message only. The
+    # emulator does not count its own stalls as rig time, and deploy/examples/hil-*.yaml tolerate
+    # the host's freezes of the VM (README, bridge section): a stall is no reason to skip.
     timing = summary["timing"]
-    stall_ms = max(stopped[0]["max_stall_ms"], timing["lateness_us"]["max"] / 1e3,
-                   timing["compute_us"]["max"] / 1e3 - hil["driver"]["read_budget_ms"] - 1.0)
-    if faults and stall_ms > 2.0:
-        pytest.skip(f"this machine stalled the bridge emulator or the 1 kHz loop by {stall_ms:.0f} ms (a real "
-                    f"bridge never stalls), and the run faulted: {faults[0]}")
-    if summary["outcome"] == "parked" and summary["duration_s"] < 1.0:
-        pytest.xfail("rtctl run's Script parked before engaging: Script.poll sets phase 'run' and, in the same "
-                     "call, sees the state still IDLE (rtctl/executive/setpoints.py)")
-    assert not faults, (faults, err[-2000:])
-    assert code == 0 and summary["outcome"] == "parked" and summary["final_state"] == "IDLE"
+    machine = (f"emulator stalled {stopped[0]['stalls']} times, {stopped[0]['stalled_ms']} ms in all, longest "
+               f"{stopped[0]['max_stall_ms']} ms; loop woke up to {timing['lateness_us']['max'] / 1e3:.1f} ms late, "
+               f"{timing['overruns']} overruns")
+    assert not faults, (faults, machine, err[-2000:])
+    assert code == 0 and summary["outcome"] == "parked" and summary["final_state"] == "IDLE", (summary["outcome"], machine)
     assert summary["duration_s"] >= 10.0
     health = summary["driver_health"]
-    assert not health["faulted"] and health["good_frames"] > 9000
+    assert not health["faulted"] and health["good_frames"] > 9000, (health, machine)
     ss = _steady_state_errors(summary["recording"])
+    print(f"\ne2e over {transport}: steady-state max |ref - FK| {np.round(ss[:3] * 1e3, 3)} mm, "
+          f"{np.round(np.degrees(ss[3:]), 4)} deg; {health['good_frames']} good frames, "
+          f"{health['late_frames']} late; {machine}")
     assert np.all(ss[:3] <= LINEAR_BOUND_M), f"steady-state error {ss[:3] * 1e3} mm"
     assert np.all(ss[3:] <= ANGULAR_BOUND_RAD), f"steady-state error {np.degrees(ss[3:])}°"
     assert stopped[0]["commands"] > 9000 and stopped[0]["watchdog_trips"] == 0

@@ -199,3 +199,16 @@ def test_own_stall_is_not_rig_time_but_a_silent_host_still_trips(discount: bool)
     e.poll(0.0002)                        # 5.1 ms awake without a command: trips on time
     assert e.tripped and e.watchdog_trips == 1 and "no command for 5.1 ms" in e.events[-1][1]
     assert plant.t - t_cmd == pytest.approx(0.0051)
+
+
+def test_the_plant_stands_still_until_the_hosts_first_command(emu) -> None:
+    e, link, clock, plant = emu
+    for _ in range(10):                   # a second of heartbeats with no host
+        clock.t += 0.1
+        e.poll(0.0)
+    assert plant.t == 0.0 and any(isinstance(f, StatusReport) for f in link.out)
+    link.inbox.append(_cmd(e, 1, False, 0.0))
+    e.poll(0.0)
+    clock.t += 0.04
+    e.poll(0.0)
+    assert plant.t == pytest.approx(0.04)   # from the first command on, real time
