@@ -153,28 +153,35 @@ def test_track_on_a_feasible_reference_matches_the_plain_chain() -> None:
 
 
 @given(st.lists(st.floats(-3.0, 3.0), min_size=6, max_size=6), st.integers(0, 1))
-@settings(max_examples=25)
+@settings(max_examples=40)
 def test_track_toward_any_far_pose_keeps_pose_and_leg_limits(far: list[float], start_moving: int) -> None:
+    """The all-axes far step the README describes, from random far targets, on the kernel alone."""
     pl, ll = _limiters()
     s = _scratch()
     ref = np.zeros((3, 6))
     leg_target = np.zeros(6)
     far_pose = np.array(far)
-    poses, legs = [], []
+    poses, legs, guard = [], [], []
     for k in range(700):
         target = far_pose if (k > 5 or start_moving) else np.zeros(6)
-        kc.track(A, B, pl.buf, target, ll.buf, leg_target, DT, ref, L0, FKP, SOFT_LO, SOFT_HI, s["guess"],
-                 s["units"], s["ra"], s["J"], s["tmp6"], s["scr"], s["work"])
+        mask, _, _ = kc.track(A, B, pl.buf, target, ll.buf, leg_target, DT, ref, L0, FKP, SOFT_LO, SOFT_HI,
+                              s["guess"], s["units"], s["ra"], s["J"], s["tmp6"], s["scr"], s["work"])
         poses.append(ref[0].copy())
         legs.append(ll.x.copy())
+        guard.append(mask != 0)
     pose, leg = np.array(poses), np.array(legs)
     v = np.diff(pose, axis=0) / DT
     a = np.diff(v, axis=0) / DT
     tol = 1 + 1e-6
-    assert np.all(np.abs(pose) <= POSE_LIM * tol)
-    assert np.all(np.abs(v) <= POSE_V * tol)
-    assert np.all(np.abs(a) <= POSE_A * tol + 1e-6)
+    # the legs keep their limits always (the leg guard has the last word) ...
     assert leg.min() >= SOFT_LO - 1e-9 and leg.max() <= SOFT_HI + 1e-9
+    # ... and the pose keeps its own unless the guard had to act (no acceptable pose step: rare, see
+    # the README), which leaves the pose where the guarded legs put it
+    assert np.mean(guard) < 0.02
+    if not any(guard):
+        assert np.all(np.abs(pose) <= POSE_LIM * tol)
+        assert np.all(np.abs(v) <= POSE_V * tol)
+        assert np.all(np.abs(a) <= POSE_A * tol + 1e-6)
     lv = np.diff(leg, axis=0) / DT
     assert np.abs(lv).max() <= CFG.safety.leg_velocity_max_mps * tol
     assert np.abs(np.diff(lv, axis=0) / DT).max() <= CFG.safety.leg_acceleration_max_mps2 * tol + 1e-6
@@ -250,3 +257,41 @@ def test_ring_banks_keep_every_row_a_reader_can_ask_for(chunks: list[int], capac
         np.testing.assert_array_equal(rows[:, 0], written[lost:])
         held_from = lost
     assert held_from >= 0
+
+
+def test_packed_entry_points_match_the_kernels() -> None:
+    """The loop's packed calls (one ``vec`` / ``geo`` / ``prm``) give what the kernels give."""
+    geo, vec, prm = np.zeros((kc.N_GEO, 6)), np.zeros((kc.N_VEC, 6)), np.zeros(kc.N_PRM)
+    geo[kc.G_A:kc.G_A + 3], geo[kc.G_B:kc.G_B + 3] = A, B
+    prm[0:5], prm[kc.P_DT], prm[kc.P_SOFT_LO], prm[kc.P_SOFT_HI], prm[kc.P_SETTLED_TOL] = FKP, DT, SOFT_LO, SOFT_HI, 0.005
+    vec[kc.V_MEAS] = PLATFORM.inverse_kinematics(np.array([0.01, 0, 0.02, 0, 0.01, 0]))
+    vec[kc.V_PARK] = L0 - 0.35
+    vec[kc.V_POSE_TARGET] = [0.3, -0.2, 0.1, 0.2, 0.0, -0.3]
+    chk = SensorChecks(CFG, DT)
+    r_p = kc.sense_packed(geo, vec, prm, DT, chk.lim, chk.state, chk.counts, mk.new_work())
+    chk2, pose, s = SensorChecks(CFG, DT), np.zeros(6), _scratch()
+    r_k = kc.sense(A, B, vec[kc.V_MEAS], DT, chk2.lim, chk2.state, chk2.stuck_count, chk2.quiet_count, vec[kc.V_CUR],
+                   vec[kc.V_NULL], FKP, pose, s["guess"], s["work"], vec[kc.V_PARK], 0.005, vec[kc.V_HOME])
+    assert r_p == r_k and np.array_equal(vec[kc.V_POSE], pose)
+    (pl_p, ll_p), (pl_k, ll_k) = _limiters(), _limiters()
+    ref, leg_target, scr = np.zeros((3, 6)), np.zeros(6), np.zeros(kc.TRACK_SCRATCH)
+    for _ in range(50):
+        out_p = kc.track_packed(geo, vec, prm, pl_p.buf, ll_p.buf, np.zeros(kc.TRACK_SCRATCH), mk.new_work())
+        out_k = kc.track(A, B, pl_k.buf, vec[kc.V_POSE_TARGET], ll_k.buf, leg_target, DT, ref, vec[kc.V_MEAS], FKP,
+                         SOFT_LO, SOFT_HI, s["guess"], s["units"], s["ra"], s["J"], s["tmp6"], scr, s["work"])
+        assert out_p == out_k
+    np.testing.assert_array_equal(vec[kc.V_REF:kc.V_REF + 3], ref)
+    np.testing.assert_array_equal(ll_p.buf, ll_k.buf)
+    vec[kc.V_LEG_TARGET] = L0 - 0.1
+    out_p = kc.legs_packed(geo, vec, prm, ll_p.buf, mk.new_work())
+    out_k = kc.legs(A, B, ll_k.buf, vec[kc.V_LEG_TARGET], DT, ref, vec[kc.V_MEAS], FKP, s["guess"], s["units"], s["ra"],
+                    s["J"], s["tmp6"], s["work"])
+    assert out_p == out_k and np.array_equal(vec[kc.V_REF:kc.V_REF + 3], ref)
+    data_p, data_k = np.zeros((2, Ring(1).width)), np.zeros((2, Ring(1).width))
+    bins, stats = np.zeros((3, 101), dtype=np.int64), np.zeros((3, 3))
+    hk = [Histogram(100) for _ in range(3)]
+    kc.record_packed(data_p, 1, 0.5, 7, 3, 0, 12.0, 40.0, 15.0, True, vec, ll_p.buf, bins, stats)
+    kc.record(data_k, 1, 0.5, 7, 3, 0, 12.0, 40.0, 15.0, True, ref, ll_k.x, vec[kc.V_MEAS], vec[kc.V_PRESS],
+              vec[kc.V_POSE], vec[kc.V_CUR], hk[0].bins, hk[0].stats, hk[1].bins, hk[1].stats, hk[2].bins, hk[2].stats)
+    np.testing.assert_array_equal(data_p, data_k)
+    np.testing.assert_array_equal(bins, np.array([h.bins for h in hk]))

@@ -70,7 +70,7 @@ def test_one_long_stall_is_one_overrun_and_its_periods_are_skipped(tmp_path) -> 
 
 
 def test_consecutive_overruns_fault_at_the_configured_count_only(tmp_path) -> None:
-    slow = 1.4e-3  # longer than a period: the cycle ends past the next deadline
+    slow = 3e-3  # longer than a period: the cycle ends past the next deadline
     stalls = {n: slow for n in range(100, 104)}        # four in a row: below the count of five
     stalls.update({n: slow for n in range(150, 155)})  # five in a row
     rig, vc = _rig(tmp_path, stalls)

@@ -36,7 +36,9 @@ from .limits import AMAX, PREV, V, VMAX, X, XMAX, XMIN, at_rest_on, limiter_step
 from .safety import check_frame
 from .timing import hist_add
 
-__all__ = ["FK_CODE", "TRACK_SCRATCH", "sense", "track", "legs", "record", "max_abs_diff", "clip_finite", "reference_from_legs"]
+__all__ = ["FK_CODE", "TRACK_SCRATCH", "sense", "track", "legs", "record", "max_abs_diff", "clip_finite",
+           "reference_from_legs", "sense_packed", "track_packed", "legs_packed", "record_packed",
+           "reference_from_legs_packed", "N_VEC", "N_GEO", "N_PRM"]
 
 #: ``sense`` result code of a forward-kinematics failure: ``FK_CODE * 256 + FK status``.
 FK_CODE = 16
@@ -105,8 +107,9 @@ def reference_from_legs(A, B, ll, ref, fkp, guess, units, ra, J, tmp6, work):
 #: Size of the scratch array of :func:`track`.
 TRACK_SCRATCH = 48
 _SEARCH_STEPS = 12
-#: The stroke look-ahead assumes the pose brakes at this fraction of its acceleration limit.
-STROKE_BRAKE_FRACTION = 0.5
+#: The look-ahead (pose limits, stroke) assumes the pose brakes at this fraction of its acceleration
+#: limit, gentle enough that braking every axis at once stays inside the legs' acceleration limit.
+STROKE_BRAKE_FRACTION = 0.3
 _BRAKE_GRID = 8
 
 
@@ -128,9 +131,10 @@ def _set_pose_step(pl, scr, s, dt):
 def _pose_step_ok(A, B, pl, ll, leg_target, dt, soft_lo, soft_hi, scr, tmp6, units, ra):
     """Whether the pose limiter's current step is acceptable, and the leg guard's mask for it.
 
-    Acceptable: every axis can still stop braking inside its position limits, and the pose where
-    it would stop braking at ``STROKE_BRAKE_FRACTION`` of its limit, and the pose now, have every
-    leg inside [soft_lo, soft_hi] (any braking from that fraction up to full keeps the first); no axis is faster than its limit (or
+    Acceptable: braking at ``STROKE_BRAKE_FRACTION`` of its acceleration limit, every axis stops
+    inside its position limits, and the pose where they stop, and the pose now, have every leg
+    inside [soft_lo, soft_hi] (braking at that fraction keeps the stop pose exactly, harder braking
+    brings it closer, and the legs' accelerations stay well inside their limit); no axis is faster than its limit (or
     than it was); and the legs IK(x) pass the leg limiter unchanged (leg stroke with its braking
     look-ahead, leg v and a). Leaves the leg limiter stepped toward IK(x) when the pose part passes.
     """
@@ -138,14 +142,12 @@ def _pose_step_ok(A, B, pl, ll, leg_target, dt, soft_lo, soft_hi, scr, tmp6, uni
         v = pl[V, i]
         if not (abs(v) <= pl[VMAX, i] * (1.0 + 1e-9) or abs(v) <= abs(scr[6 + i])):
             return False, 0
-        d = stop_distance(v, pl[AMAX, i], dt)
-        x_stop = pl[X, i] + (d if v > 0.0 else -d)
-        if not (x_stop <= pl[XMAX, i] + 1e-9 and x_stop >= pl[XMIN, i] - 1e-9):
-            return False, 0
-        # for the stroke, braking at a fraction of the pose limit: braking every axis at once at its
+        # where the axis stops braking at a fraction of its limit: braking every axis at once at its
         # full limit can ask a leg for more than the leg acceleration limit
         d = stop_distance(v, STROKE_BRAKE_FRACTION * pl[AMAX, i], dt)
         tmp6[i] = pl[X, i] + (d if v > 0.0 else -d)
+        if not (tmp6[i] <= pl[XMAX, i] + 1e-9 and tmp6[i] >= pl[XMIN, i] - 1e-9):
+            return False, 0
     mk.ik_into(A, B, tmp6, leg_target, units, ra)
     for i in range(6):
         if not (leg_target[i] >= soft_lo and leg_target[i] <= soft_hi):
@@ -282,3 +284,60 @@ def record(data, head, t_s, cycle, state, fault, lateness_us, compute_us, plant_
     hist_add(late_bins, late_stats, lateness_us)
     hist_add(comp_bins, comp_stats, compute_us)
     hist_add(ctrl_bins, ctrl_stats, compute_us - plant_us)
+
+
+# ---------------------------------------------------------------- packed entry points of the loop
+# The loop keeps its per-cycle 6-vectors as rows of one array ``vec`` and its geometry and scratch
+# matrices as row blocks of one array ``geo``, so that each kernel call passes a few arrays: numba's
+# dispatcher costs about 0.1 µs per array argument, which added up to several µs a cycle.
+
+#: Rows of ``vec`` (N_VEC, 6).
+V_MEAS, V_PRESS, V_POSE, V_GUESS, V_CUR, V_NULL, V_PARK, V_LEG_TARGET, V_POSE_TARGET, V_TMP, V_HOME = range(11)
+V_REF = 11          # three rows: reference pose, velocity (ċ, ω), acceleration
+N_VEC = 14
+#: Row blocks of ``geo`` (N_GEO, 6): A (3), B (3), units (3), R·a (3), J (6).
+G_A, G_B, G_UNITS, G_RA, G_J = 0, 3, 6, 9, 12
+N_GEO = 18
+#: Entries of ``prm``: the FK parameters (``fkp`` layout), then these.
+P_DT, P_SOFT_LO, P_SOFT_HI, P_SETTLED_TOL = 5, 6, 7, 8
+N_PRM = 9
+
+
+@njit(cache=True)
+def sense_packed(geo, vec, prm, t_s, lim, chk_state, counts, work):
+    """:func:`sense` on the loop's packed arrays (``counts`` rows: stuck, quiet)."""
+    return sense(geo[G_A:G_A + 3], geo[G_B:G_B + 3], vec[V_MEAS], t_s, lim, chk_state, counts[0], counts[1],
+                 vec[V_CUR], vec[V_NULL], prm[0:5], vec[V_POSE], vec[V_GUESS], work, vec[V_PARK],
+                 prm[P_SETTLED_TOL], vec[V_HOME])
+
+
+@njit(cache=True)
+def track_packed(geo, vec, prm, pl, ll, scr, work):
+    """:func:`track` on the loop's packed arrays."""
+    return track(geo[G_A:G_A + 3], geo[G_B:G_B + 3], pl, vec[V_POSE_TARGET], ll, vec[V_LEG_TARGET], prm[P_DT],
+                 vec[V_REF:V_REF + 3], vec[V_MEAS], prm[0:5], prm[P_SOFT_LO], prm[P_SOFT_HI], vec[V_GUESS],
+                 geo[G_UNITS:G_UNITS + 3], geo[G_RA:G_RA + 3], geo[G_J:G_J + 6], vec[V_TMP], scr, work)
+
+
+@njit(cache=True)
+def legs_packed(geo, vec, prm, ll, work):
+    """:func:`legs` on the loop's packed arrays."""
+    return legs(geo[G_A:G_A + 3], geo[G_B:G_B + 3], ll, vec[V_LEG_TARGET], prm[P_DT], vec[V_REF:V_REF + 3],
+                vec[V_MEAS], prm[0:5], vec[V_GUESS], geo[G_UNITS:G_UNITS + 3], geo[G_RA:G_RA + 3],
+                geo[G_J:G_J + 6], vec[V_TMP], work)
+
+
+@njit(cache=True)
+def reference_from_legs_packed(geo, vec, prm, ll, work):
+    """:func:`reference_from_legs` on the loop's packed arrays."""
+    reference_from_legs(geo[G_A:G_A + 3], geo[G_B:G_B + 3], ll, vec[V_REF:V_REF + 3], prm[0:5], vec[V_GUESS],
+                        geo[G_UNITS:G_UNITS + 3], geo[G_RA:G_RA + 3], geo[G_J:G_J + 6], vec[V_TMP], work)
+
+
+@njit(cache=True)
+def record_packed(data, head, t_s, cycle, state, fault, lateness_us, compute_us, plant_us, fresh, vec, ll, bins,
+                  stats):
+    """:func:`record` on the loop's packed arrays (``bins``/``stats`` rows: lateness, compute, control)."""
+    record(data, head, t_s, cycle, state, fault, lateness_us, compute_us, plant_us, fresh, vec[V_REF:V_REF + 3],
+           ll[X], vec[V_MEAS], vec[V_PRESS], vec[V_POSE], vec[V_CUR], bins[0], stats[0], bins[1], stats[1], bins[2],
+           stats[2])

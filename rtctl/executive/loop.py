@@ -115,26 +115,35 @@ class Executive:
         self.stop_requested = threading.Event()
         self._requests: deque[Request] = deque()
 
-        # geometry and kinematics (preallocated for the compiled kernels)
-        self.A = np.ascontiguousarray(platform.A)
-        self.B = np.ascontiguousarray(platform.B)
+        # Geometry, kinematics and the per-cycle vectors, preallocated for the compiled kernels: the
+        # attributes below are views of three packed arrays (kc.G_*, kc.V_*, kc.P_* layouts), so a
+        # kernel call passes a few arrays rather than twenty.
+        self._geo = np.zeros((kc.N_GEO, 6))
+        self._vec = np.zeros((kc.N_VEC, 6))
+        self._prm = np.zeros(kc.N_PRM)
+        geo, vec = self._geo, self._vec
+        self.A, self.B = geo[kc.G_A:kc.G_A + 3], geo[kc.G_B:kc.G_B + 3]
+        self.A[:], self.B[:] = platform.A, platform.B
+        self._units, self._ra, self._J = geo[kc.G_UNITS:kc.G_UNITS + 3], geo[kc.G_RA:kc.G_RA + 3], geo[kc.G_J:kc.G_J + 6]
         self._lmin, self._lmax = g.length_min_m, g.length_max_m
         self._fk_tol, self._fk_iter, self._fk_cond = config.fk.tolerance_m, config.fk.max_iterations, \
             config.fk.max_condition_number
-        self._fkp = np.array([self._lmin, self._lmax, self._fk_tol, self._fk_iter, self._fk_cond])
+        self._fkp = self._prm[0:5]
+        self._fkp[:] = (self._lmin, self._lmax, self._fk_tol, self._fk_iter, self._fk_cond)
         self._work = mk.new_work()
-        self._units = np.zeros((3, 6))
-        self._ra = np.zeros((3, 6))
-        self._J = np.zeros((6, 6))
-        self._tmp6 = np.zeros(6)
+        self._tmp6 = vec[kc.V_TMP]
         self._scr = np.zeros(kc.TRACK_SCRATCH)
         self._zero6 = np.zeros(6)
-        self.pose = np.zeros(6)             # FK of the measured lengths
-        self._pose_guess = np.zeros(6)
+        self.pose = vec[kc.V_POSE]              # FK of the measured lengths
+        self._pose_guess = vec[kc.V_GUESS]
+        self.meas_lengths, self.meas_pressures = vec[kc.V_MEAS], vec[kc.V_PRESS]
+        self.currents_ma = vec[kc.V_CUR]
         self.neutral_pose = np.array(ex.neutral_pose_m_rad, dtype=float)
         self.neutral_lengths = platform.inverse_kinematics(self.neutral_pose)
-        self.park_lengths = np.full(6, g.neutral_leg_length_m + ex.park_stroke_m)
-        self.park_pose = self._fk_or_raise(self.park_lengths, "executive.park_stroke_m")
+        self.park_lengths = vec[kc.V_PARK]
+        self.park_lengths[:] = g.neutral_leg_length_m + ex.park_stroke_m
+        self.park_pose = vec[kc.V_HOME]
+        self.park_pose[:] = self._fk_or_raise(self.park_lengths, "executive.park_stroke_m")
 
         # limits
         lim = config.control.limits
@@ -152,11 +161,14 @@ class Executive:
         self.leg_limiter = Limiter(np.full(6, self._lmin + margin), np.full(6, self._lmax - margin),
                                    np.full(6, sf.leg_velocity_max_mps), np.full(6, sf.leg_acceleration_max_mps2))
         self._soft_lo, self._soft_hi = self._lmin + margin, self._lmax - margin
+        self._prm[kc.P_DT], self._prm[kc.P_SOFT_LO], self._prm[kc.P_SOFT_HI] = self.period_s, self._soft_lo, self._soft_hi
+        self._prm[kc.P_SETTLED_TOL] = ex.settled_tolerance_m
         self.pose_braked_cycles = 0   # cycles the pose-space stroke look-ahead braked the commanded pose
         self._leg_mode = "track"
-        self.leg_target = self.park_lengths.copy()
-        self.pose_target = np.zeros(6)
-        self._ref = np.zeros((3, 6))   # pose, velocity, acceleration: one array for the kernels
+        self.leg_target = vec[kc.V_LEG_TARGET]
+        self.leg_target[:] = self.park_lengths
+        self.pose_target = vec[kc.V_POSE_TARGET]
+        self._ref = vec[kc.V_REF:kc.V_REF + 3]   # pose, velocity, acceleration
         self.reference = Reference(self._ref[0], self._ref[1], self._ref[2])
         self.follow_max_m = sf.following_error_max_m
         self.max_current_ma = sf.max_current_ma
@@ -169,10 +181,8 @@ class Executive:
             self.warnings.append(self.checks.warning)
         self.retract_ma = open_loop_settle_current_ma(config)
         null = getattr(controller, "valve_null_ma", None)
-        self.valve_null_ma = np.zeros(6) if null is None else np.asarray(null, dtype=float)
-        self.currents_ma = np.zeros(6)
-        self.meas_lengths = np.zeros(6)
-        self.meas_pressures = np.zeros(6)
+        self.valve_null_ma = vec[kc.V_NULL]
+        self.valve_null_ma[:] = 0.0 if null is None else np.asarray(null, dtype=float)
         self._settle_open_loop = False
         self._settle_done = False
         self._rest_cycles = 0
@@ -182,9 +192,10 @@ class Executive:
         self._source_active = False
 
         # timing and telemetry
-        self.lateness = Histogram()
-        self.compute = Histogram()
-        self.control_compute = Histogram()   # compute less the simulated plant's own step
+        self._hist_bins = np.zeros((3, 20001), dtype=np.int64)
+        self._hist_stats = np.zeros((3, 3))
+        self.lateness, self.compute, self.control_compute = (   # control: less the simulated plant's own step
+            Histogram(20000, self._hist_bins[k], self._hist_stats[k]) for k in range(3))
         self.overruns = 0
         self.skipped_periods = 0
         self.compute_overruns = 0   # overruns whose own control compute exceeded the period
@@ -237,22 +248,20 @@ class Executive:
         pl = Limiter(-np.ones(6), np.ones(6), np.ones(6), np.ones(6))
         ll = Limiter(np.zeros(6), np.full(6, 9.0), np.ones(6), np.ones(6))
         ll.reset(self.neutral_lengths)
-        r = np.zeros((3, 6))
-        kc.sense(self.A, self.B, self.neutral_lengths, 0.0, self.checks.lim, self.checks.state.copy(),
-                 self.checks.stuck_count.copy(), self.checks.quiet_count.copy(), z, z, self._fkp, np.zeros(6),
-                 np.zeros(6), self._work, self.park_lengths, self._settled_tol, self.park_pose)
-        kc.track(self.A, self.B, pl.buf, z, ll.buf, np.zeros(6), self.period_s, r, z, self._fkp, 0.0, 9.0,
-                 np.zeros(6), self._units, self._ra, self._J, self._tmp6, self._scr, self._work)
-        kc.legs(self.A, self.B, ll.buf, self.neutral_lengths, self.period_s, r, z, self._fkp, np.zeros(6),
-                self._units, self._ra, self._J, self._tmp6, self._work)
+        geo, vec, prm = self._geo.copy(), self._vec.copy(), self._prm.copy()  # the state is left alone
+        vec[kc.V_MEAS] = self.neutral_lengths
+        ch = self.checks
+        kc.sense_packed(geo, vec, prm, 0.0, ch.lim, ch.state.copy(), ch.counts.copy(), self._work)
+        kc.track_packed(geo, vec, prm, pl.buf, ll.buf, self._scr.copy(), self._work)
+        kc.legs_packed(geo, vec, prm, ll.buf, self._work)
+        kc.reference_from_legs_packed(geo, vec, prm, ll.buf, self._work)
         kc.clip_finite(self.currents_ma, 1.0, np.zeros(6))
         kc.max_abs_diff(z, z)
         pl.at_rest_on(z)
-        self.checks.check(self.neutral_lengths, 0.0, z, z)
-        self.checks.reset()
-        h = self.lateness
-        kc.record(np.zeros((1, self.ring.width)), 0, 0.0, 0, 0, 0, 0.0, 0.0, 0.0, True, r, z, z, z, z, z,
-                  h.bins.copy(), h.stats.copy(), h.bins.copy(), h.stats.copy(), h.bins.copy(), h.stats.copy())
+        ch.check(self.neutral_lengths, 0.0, z, z)
+        ch.reset()
+        kc.record_packed(np.zeros((1, self.ring.width)), 0, 0.0, 0, 0, 0, 0.0, 0.0, 0.0, True, vec, ll.buf,
+                         self._hist_bins.copy(), self._hist_stats.copy())
 
     def request(self, name: str, **args: Any) -> Request:
         """Queue a command for the loop (engage, park, reset, estop, fault, record); see ``Request``."""
@@ -447,8 +456,7 @@ class Executive:
     # ------------------------------------------------------------------ kinematics helpers
     def _reference_from_legs(self) -> None:
         """Reference pose = FK(commanded legs), velocity = J⁻¹·l̇ (the leg limiter has the last word)."""
-        kc.reference_from_legs(self.A, self.B, self.leg_limiter.buf, self._ref, self._fkp, self._pose_guess,
-                               self._units, self._ra, self._J, self._tmp6, self._work)
+        kc.reference_from_legs_packed(self._geo, self._vec, self._prm, self.leg_limiter.buf, self._work)
 
     # ------------------------------------------------------------------ one cycle
     _last_frame_fault = Fault.NONE
@@ -493,10 +501,8 @@ class Executive:
             self.stale_count = 0
             ch = self.checks
             frame_dt = m.time_s - ch.state[0]  # for the message only (sense updates the state)
-            r, self.settled = kc.sense(self.A, self.B, self.meas_lengths, m.time_s, ch.lim, ch.state,
-                                       ch.stuck_count, ch.quiet_count, self.currents_ma, self.valve_null_ma,
-                                       self._fkp, self.pose, self._pose_guess, self._work, self.park_lengths,
-                                       self._settled_tol, self.park_pose)
+            r, self.settled = kc.sense_packed(self._geo, self._vec, self._prm, m.time_s, ch.lim, ch.state,
+                                              ch.counts, self._work)
             if r:
                 frame_fault, cause = self._frame_fault(r, frame_dt)
         else:
@@ -565,19 +571,15 @@ class Executive:
                 ok = self.source.sample(t_s - self._source_t0, self.pose_target)
                 if not ok:
                     self.pose_target[:] = self.pose_limiter.x
-            _, braked, err = kc.track(self.A, self.B, self.pose_limiter.buf, self.pose_target, lim.buf,
-                                      self.leg_target, self.period_s, self._ref, self.meas_lengths, self._fkp,
-                                      self._soft_lo, self._soft_hi, self._pose_guess, self._units, self._ra,
-                                      self._J, self._tmp6, self._scr, self._work)
+            _, braked, err = kc.track_packed(self._geo, self._vec, self._prm, self.pose_limiter.buf, lim.buf,
+                                             self._scr, self._work)
             if braked:
                 self.pose_braked_cycles += 1
         else:
             if st is State.FAULT and self._leg_mode == "settle":
                 fast = kc.max_abs_diff(lim.v, self._zero6) > self._leg_v["settle"]
                 lim.a_max[:] = self._leg_a["track"] if fast else self._leg_a["settle"]
-            at_rest, err = kc.legs(self.A, self.B, lim.buf, self.leg_target, self.period_s, self._ref,
-                                   self.meas_lengths, self._fkp, self._pose_guess, self._units, self._ra, self._J,
-                                   self._tmp6, self._work)
+            at_rest, err = kc.legs_packed(self._geo, self._vec, self._prm, lim.buf, self._work)
             if at_rest:
                 self._rest_cycles += 1
                 # the descent is done once settled, or 1 s after the command arrived (a steady error
@@ -631,11 +633,10 @@ class Executive:
         plant_s = getattr(self.driver, "last_step_s", 0.0)
         compute_us = (self.clock() - t_start) * 1e6
         self._last_control_us = compute_us - plant_s * 1e6
-        ring, la, co, cc = self.ring, self.lateness, self.compute, self.control_compute
-        kc.record(ring.data, ring.head, t_s, self.cycle, int(self.state), int(self.fault), lateness_s * 1e6,
-                  compute_us, plant_s * 1e6, fresh, self._ref, self.leg_limiter.x, self.meas_lengths,
-                  self.meas_pressures, self.pose, self.currents_ma, la.bins, la.stats, co.bins, co.stats,
-                  cc.bins, cc.stats)
+        ring = self.ring
+        kc.record_packed(ring.data, ring.head, t_s, self.cycle, int(self.state), int(self.fault), lateness_s * 1e6,
+                         compute_us, plant_s * 1e6, fresh, self._vec, self.leg_limiter.buf, self._hist_bins,
+                         self._hist_stats)
         ring.head += 1
 
     def timing_summary(self) -> dict[str, Any]:

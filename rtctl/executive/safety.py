@@ -118,13 +118,12 @@ class SensorChecks:
         self.stuck_ma = sf.stuck_current_ma
         self.state = np.zeros(S_PREV + 6)
         self.prev = self.state[S_PREV:]
-        self.stuck_count = np.zeros(6, dtype=np.int64)
-        self.quiet_count = np.zeros(6, dtype=np.int64)
+        self.counts = np.zeros((2, 6), dtype=np.int64)  # frames frozen: under command, under any command
+        self.stuck_count, self.quiet_count = self.counts[0], self.counts[1]
 
     def reset(self) -> None:
         self.state[S_HAVE] = 0.0
-        self.stuck_count[:] = 0
-        self.quiet_count[:] = 0
+        self.counts[:] = 0
 
     def check(self, lengths: np.ndarray, t_s: float, cmd_ma: np.ndarray, null_ma: np.ndarray) -> tuple[Fault, str]:
         """(Fault.NONE, "") or the first failed check with a message naming the leg and the limit."""

@@ -42,9 +42,12 @@ class Histogram:
     :func:`hist_add` on ``bins`` and ``stats`` directly. Percentiles are bin upper edges: exact to 1 µs.
     """
 
-    def __init__(self, max_us: int = 20000) -> None:
-        self.bins = np.zeros(max_us + 1, dtype=np.int64)
-        self.stats = np.zeros(3)  # count, max, total
+    def __init__(self, max_us: int = 20000, bins: np.ndarray | None = None, stats: np.ndarray | None = None) -> None:
+        """``bins`` ((max_us + 1,) int64) and ``stats`` ((3,) float) may be views the caller owns."""
+        self.bins = np.zeros(max_us + 1, dtype=np.int64) if bins is None else bins
+        self.stats = np.zeros(3) if stats is None else stats  # count, max, total
+        if self.bins.shape != (max_us + 1,) or self.stats.shape != (3,):
+            raise ValueError(f"Histogram: bins must have {max_us + 1} entries and stats 3")
         self.max_us = max_us
 
     @property
