@@ -110,6 +110,9 @@ _SEARCH_STEPS = 12
 #: The look-ahead (pose limits, stroke) assumes the pose brakes at this fraction of its acceleration
 #: limit, gentle enough that braking every axis at once stays inside the legs' acceleration limit.
 STROKE_BRAKE_FRACTION = 0.3
+#: The braking path is checked at the axes' stop instants only when the stop pose has a leg this
+#: close to the soft stroke (farther in, a leg cannot dip that much on the way).
+_PATH_CHECK_ROOM_M = 0.03
 _BRAKE_GRID = 8
 
 
@@ -128,14 +131,37 @@ def _set_pose_step(pl, scr, s, dt):
 
 
 @njit(cache=True)
+def _braking_path_inside(A, B, pl, soft_lo, soft_hi, pose, legs_out, units, ra):
+    """Every leg inside [soft_lo, soft_hi] at the instants the axes stop while every axis brakes at
+    ``STROKE_BRAKE_FRACTION`` of its limit (axes stop one after another, so a leg can dip past the
+    stroke between the pose now and the stop pose)."""
+    for j in range(6):
+        vj = pl[V, j]
+        if vj == 0.0:
+            continue
+        t = abs(vj) / (STROKE_BRAKE_FRACTION * pl[AMAX, j])
+        for i in range(6):
+            v = pl[V, i]
+            b = STROKE_BRAKE_FRACTION * pl[AMAX, i]
+            ti = min(t, abs(v) / b)
+            pose[i] = pl[X, i] + v * ti - (0.5 * b * ti * ti if v > 0.0 else -0.5 * b * ti * ti)
+        mk.ik_into(A, B, pose, legs_out, units, ra)
+        for i in range(6):
+            if not (legs_out[i] >= soft_lo and legs_out[i] <= soft_hi):
+                return False
+    return True
+
+
+@njit(cache=True)
 def _pose_step_ok(A, B, pl, ll, leg_target, dt, soft_lo, soft_hi, scr, tmp6, units, ra):
     """Whether the pose limiter's current step is acceptable, and the leg guard's mask for it.
 
     Acceptable: braking at ``STROKE_BRAKE_FRACTION`` of its acceleration limit, every axis stops
-    inside its position limits, and the pose where they stop, and the pose now, have every leg
-    inside [soft_lo, soft_hi] (braking at that fraction keeps the stop pose exactly, harder braking
-    brings it closer, and the legs' accelerations stay well inside their limit); no axis is faster than its limit (or
-    than it was); and the legs IK(x) pass the leg limiter unchanged (leg stroke with its braking
+    inside its position limits, and the pose where they stop, the poses where each axis stops on
+    the way (near the stroke) and the pose now have every leg inside [soft_lo, soft_hi] (braking at
+    that fraction keeps the stop pose exactly, harder braking brings it closer, and the legs'
+    accelerations stay well inside their limit); no axis is faster than its limit (or than it
+    was); and the legs IK(x) pass the leg limiter unchanged (leg stroke with its braking
     look-ahead, leg v and a). Leaves the leg limiter stepped toward IK(x) when the pose part passes.
     """
     for i in range(6):
@@ -149,9 +175,13 @@ def _pose_step_ok(A, B, pl, ll, leg_target, dt, soft_lo, soft_hi, scr, tmp6, uni
         if not (tmp6[i] <= pl[XMAX, i] + 1e-9 and tmp6[i] >= pl[XMIN, i] - 1e-9):
             return False, 0
     mk.ik_into(A, B, tmp6, leg_target, units, ra)
+    room = 1e9
     for i in range(6):
         if not (leg_target[i] >= soft_lo and leg_target[i] <= soft_hi):
             return False, 0
+        room = min(room, leg_target[i] - soft_lo, soft_hi - leg_target[i])
+    if room < _PATH_CHECK_ROOM_M and not _braking_path_inside(A, B, pl, soft_lo, soft_hi, tmp6, leg_target, units, ra):
+        return False, 0
     for k in range(4):  # restore the leg limiter's rows X, V, A, PREV (0..3) to this cycle's start
         for i in range(6):
             ll[k, i] = scr[24 + 6 * k + i]
