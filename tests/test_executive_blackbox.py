@@ -10,6 +10,7 @@ import threading
 import time
 
 import numpy as np
+import pytest
 
 from rtctl.executive.states import Fault, State
 from sim_backend.driver import SimDriver
@@ -221,3 +222,22 @@ def test_live_sensors_at_rest_never_trip_the_quiet_check(tmp_path) -> None:
         assert rig.ex.checks.quiet_count.max() < rig.ex.checks.quiet_limit / 10
     finally:
         rig.close()
+
+
+def test_quiet_frames_matches_a_simulated_quantized_sensor() -> None:
+    """The per-frame probability behind ``quiet_frames`` against a simulated noisy A/D: a true value at
+    a code's centre (the worst case) keeps its code with the frequency the formula says."""
+    from rtctl import config
+    from rtctl.executive.safety import QUIET_FALSE_ALARM, SensorChecks, quiet_frames
+
+    rng = np.random.default_rng(7)
+    q, sigma = 11.9e-6, 3e-6
+    readings = np.floor((0.5 * q + sigma * rng.standard_normal(400_000)) / q)
+    p_sim = np.mean(readings == 0.0)
+    n = quiet_frames(sigma, q)
+    assert p_sim ** n == pytest.approx(QUIET_FALSE_ALARM, rel=0.5)   # ~0.952^571
+    assert quiet_frames(0.0, q) == float("inf")
+    # a noise model too quiet for the check: it is off, with a warning naming the keys
+    cfg = config.load_dict({"sensors": {"length_noise_m": 1e-7}})
+    checks = SensorChecks(cfg, cfg.executive.period_s)
+    assert checks.quiet_limit == 0 and "sensors.length_noise_m" in checks.warning
