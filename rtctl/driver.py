@@ -134,6 +134,10 @@ class Driver:
 
     ERROR_WEIGHT = 2   # bucket increment per error
     GOOD_WEIGHT = 1    # bucket decrement per good frame
+    #: True when the rig is simulated inside this process, so that it stands still while the
+    #: process is not scheduled: a late wake-up of the loop is then no time the rig ran
+    #: uncontrolled, and only the loop's own compute can make its overruns dangerous.
+    RIG_PAUSES_WITH_PROCESS = False
 
     def __init__(self, *, read_budget_s: float = 0.8e-3, error_limit: int = 10,
                  clock: Callable[[], float] = time.monotonic) -> None:

@@ -45,6 +45,9 @@ class SimDriver(Driver):
     the A/D channels, work a real rig's hardware does), so benchmarks can subtract it.
     """
 
+    # a real-time read advances the plant by at most max_step_s, however long the process slept
+    RIG_PAUSES_WITH_PROCESS = True
+
     def __init__(self, config: Any, plant: PlantLike | None = None, *, seed: int = 0,
                  period_s: float = 1e-3, realtime: bool = False, max_step_s: float = 0.02,
                  read_budget_s: float = 0.8e-3, error_limit: int = 10,

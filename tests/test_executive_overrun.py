@@ -85,3 +85,48 @@ def test_consecutive_overruns_fault_at_the_configured_count_only(tmp_path) -> No
         assert list(rig.bb_dir.glob("*-overrun.npz"))
     finally:
         rig.close()
+
+
+class _FreezingClock(_VirtualClock):
+    """Sleeps ``freeze_s`` longer than asked on sleeps number ``first`` .. ``first + count - 1``:
+    the whole process is not scheduled (a VM host freeze), the cycle's own compute is on time."""
+
+    def __init__(self, first: int, count: int, freeze_s: float) -> None:
+        super().__init__()
+        self.n, self.first, self.count, self.freeze_s = 0, first, count, freeze_s
+
+    def sleep(self, s: float) -> None:
+        self.n += 1
+        super().sleep(s + (self.freeze_s if self.first <= self.n < self.first + self.count else 0.0))
+
+
+def _frozen_run(tmp_path, pauses_with_process: bool):
+    rig = Rig(tmp_path, QUIET_RT)
+    vc = _FreezingClock(first=100, count=8, freeze_s=3e-3)   # eight late wake-ups in a row
+    drv = _StallingDriver(rig.cfg, rig.plant, vclock=vc, stalls={})
+    drv.RIG_PAUSES_WITH_PROCESS = pauses_with_process
+    rig.ex.driver = rig.driver = drv
+    drv.open(), drv.configure(), drv.activate()
+    rig.ex.clock, rig.ex.sleep = vc, vc.sleep
+    rig.ex._rig_pauses_with_process = pauses_with_process
+    return rig
+
+
+def test_late_wakeups_fault_a_rig_that_runs_on_without_the_process(tmp_path) -> None:
+    rig = _frozen_run(tmp_path, pauses_with_process=False)
+    try:
+        rig.ex.run(duration_s=0.3, until=lambda ex: ex.state is State.FAULT)
+        assert rig.ex.fault is Fault.OVERRUN and rig.ex.compute_overruns == 0
+    finally:
+        rig.close()
+
+
+def test_late_wakeups_are_counted_but_do_not_fault_the_in_process_simulated_rig(tmp_path) -> None:
+    rig = _frozen_run(tmp_path, pauses_with_process=True)
+    try:
+        rig.ex.run(duration_s=0.3, until=lambda ex: ex.state is State.FAULT)
+        ex = rig.ex
+        assert ex.state is not State.FAULT and ex.overruns >= 8 and ex.compute_overruns == 0
+        assert ex.max_consecutive_overruns == 0
+    finally:
+        rig.close()

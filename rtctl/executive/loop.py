@@ -203,6 +203,7 @@ class Executive:
         self.consecutive_overruns = 0
         self.max_consecutive_overruns = 0
         self.overrun_limit = ex.overrun_fault_count
+        self._rig_pauses_with_process = bool(getattr(driver, "RIG_PAUSES_WITH_PROCESS", False))
         tel = config.telemetry
         self.ring = Ring(int(math.ceil(tel.ring_s / self.period_s)))
         self._bb_rows = int(math.ceil(tel.blackbox_s / self.period_s))
@@ -704,14 +705,22 @@ class Executive:
     def _count_overrun(self, missed: int) -> None:
         """After a cycle: ``missed`` periods were skipped because it ended past the next deadline
         (0: on time). Consecutive overruns (cycles, however many periods each skipped) fault at
-        ``executive.overrun_fault_count``; an on-time cycle resets the count."""
+        ``executive.overrun_fault_count``; an on-time cycle resets the count. With a driver whose
+        rig pauses with the process (the in-process simulated rig) only overruns of the cycle's own
+        compute count towards the fault; late wake-ups are still counted and reported."""
         if not missed:
             self.consecutive_overruns = 0
             return
         self.overruns += 1
         self.skipped_periods += missed
-        if self._last_control_us > self.period_s * 1e6:
+        own = self._last_control_us > self.period_s * 1e6
+        if own:
             self.compute_overruns += 1
+        elif self._rig_pauses_with_process:
+            # the in-process simulated rig stood still while the process was not scheduled (a VM
+            # host freeze, say): counted, but no run of uncontrolled rig time
+            self.consecutive_overruns = 0
+            return
         self.consecutive_overruns += 1
         if self.consecutive_overruns > self.max_consecutive_overruns:
             self.max_consecutive_overruns = self.consecutive_overruns
