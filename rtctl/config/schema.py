@@ -456,6 +456,9 @@ class SafetyConfig:
     max_current_ma: float = num(0.0, 1000.0, lo_open=True, unit="mA")   # output clamp
     pose_limit_m_rad: tuple[float, ...] = num(0.0, 2.0, lo_open=True, length=6, unit="m, rad")  # ± per axis
     soft_stroke_margin_m: float = num(0.0, 1.0, unit="m")  # commanded legs kept this far inside the stroke
+    # a measured leg this far beyond the stroke is still no hard-limit fault: the end cushion's
+    # compression under the platform's weight (resting on the bottom stops), not a runaway
+    hard_limit_overtravel_m: float = num(0.0, 0.05, unit="m")
 
     def validate(self, prefix: str) -> None:
         if self.settle_velocity_mps > self.leg_velocity_max_mps:

@@ -218,6 +218,8 @@ safety:                        # the supervisor (rtctl/executive/safety.py)
   pose_limit_m_rad: [0.3, 0.3, 0.3, 0.35, 0.35, 0.5]   # commanded pose kept within +/- these
   soft_stroke_margin_m: 0.02   # commanded legs stay this far inside the stroke (braking look-ahead,
                                # limit3-like); covers the loop's overshoot when the guard stops a leg
+  hard_limit_overtravel_m: 0.002   # beyond the stroke by less: an end cushion compressed by the
+                               # resting platform (the plant's reads ~0.1 mm), not a hard-limit fault
 
 telemetry:                     # ring buffer, black box, event log (rtctl/executive/telemetry.py)
   ring_s: 12.0                 # every cycle kept this long, in memory

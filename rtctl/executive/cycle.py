@@ -36,12 +36,25 @@ from .limits import AMAX, PREV, V, VMAX, X, XMAX, XMIN, at_rest_on, limiter_step
 from .safety import check_frame
 from .timing import hist_add
 
-__all__ = ["FK_CODE", "TRACK_SCRATCH", "sense", "track", "legs", "record", "max_abs_diff", "clip_finite",
+__all__ = ["FK_CODE", "TRACK_SCRATCH", "sense", "track", "legs", "record", "max_abs_diff", "settled_on", "clip_finite",
            "reference_from_legs", "sense_packed", "track_packed", "legs_packed", "record_packed",
            "reference_from_legs_packed", "N_VEC", "N_GEO", "N_PRM"]
 
 #: ``sense`` result code of a forward-kinematics failure: ``FK_CODE * 256 + FK status``.
 FK_CODE = 16
+
+
+@njit(cache=True)
+def settled_on(lengths: np.ndarray, park_lengths: np.ndarray, tol_m: float) -> bool:
+    """Every leg at or below its park length + ``tol_m``: settled (NaN is not).
+
+    A parked platform whose valves are off sinks by leakage onto its bottom cushions; resting there,
+    below the park position, it is as settled as at the park position itself.
+    """
+    for i in range(lengths.shape[0]):
+        if not lengths[i] <= park_lengths[i] + tol_m:
+            return False
+    return True
 
 
 @njit(cache=True)
@@ -76,7 +89,7 @@ def sense(A, B, lengths, t_s, lim, chk_state, stuck_count, quiet_count, cmd_ma, 
     from ``home`` (as LinuxCNC's genhexkins falls back to its home pose); otherwise the
     ``check_frame`` code, or ``FK_CODE * 256 + status`` when FK failed (``pose`` untouched).
     """
-    settled = max_abs_diff(lengths, park_lengths) <= settled_tol
+    settled = settled_on(lengths, park_lengths, settled_tol)
     r = check_frame(lengths, t_s, lim, chk_state, stuck_count, quiet_count, cmd_ma, null_ma)
     if r != 0:
         return r, settled

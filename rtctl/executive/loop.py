@@ -129,7 +129,10 @@ class Executive:
         self._fk_tol, self._fk_iter, self._fk_cond = config.fk.tolerance_m, config.fk.max_iterations, \
             config.fk.max_condition_number
         self._fkp = self._prm[0:5]
-        self._fkp[:] = (self._lmin, self._lmax, self._fk_tol, self._fk_iter, self._fk_cond)
+        # FK accepts what the hard-limit check accepts: the stroke plus the end cushions' overtravel
+        over = config.safety.hard_limit_overtravel_m
+        self._fk_lmin, self._fk_lmax = self._lmin - over, self._lmax + over
+        self._fkp[:] = (self._fk_lmin, self._fk_lmax, self._fk_tol, self._fk_iter, self._fk_cond)
         self._work = mk.new_work()
         self._tmp6 = vec[kc.V_TMP]
         self._scr = np.zeros(kc.TRACK_SCRATCH)
@@ -219,7 +222,7 @@ class Executive:
     # ------------------------------------------------------------------ setup and shutdown
     def _fk_or_raise(self, lengths: np.ndarray, key: str) -> np.ndarray:
         out = np.zeros(6)
-        _, _, status = mk.fk_into(self.A, self.B, lengths, np.zeros(6), self._lmin, self._lmax, self._fk_tol,
+        _, _, status = mk.fk_into(self.A, self.B, lengths, np.zeros(6), self._fk_lmin, self._fk_lmax, self._fk_tol,
                                   self._fk_iter, self._fk_cond, out, self._work)
         if status != mk.FK_OK:
             from rtctl.config import ConfigError
@@ -258,6 +261,7 @@ class Executive:
         kc.reference_from_legs_packed(geo, vec, prm, ll.buf, self._work)
         kc.clip_finite(self.currents_ma, 1.0, np.zeros(6))
         kc.max_abs_diff(z, z)
+        kc.settled_on(z, z, 0.0)
         pl.at_rest_on(z)
         ch.check(self.neutral_lengths, 0.0, z, z)
         ch.reset()
@@ -507,7 +511,7 @@ class Executive:
             if r:
                 frame_fault, cause = self._frame_fault(r, frame_dt)
         else:
-            self.settled = kc.max_abs_diff(self.meas_lengths, self.park_lengths) <= self._settled_tol
+            self.settled = kc.settled_on(self.meas_lengths, self.park_lengths, self._settled_tol)
             if frame_fault is Fault.NONE:
                 self.stale_count += 1
                 if self.stale_count > self.stale_max:

@@ -110,10 +110,13 @@ class SensorChecks:
                 self.warning = (f"stuck-sensor check near the reference is off: with sensors.length_noise_m = "
                                 f"{s.length_noise_m:g} m over an A/D step of {lsb:.3g} m a live reading can hold "
                                 f"one code longer than safety.stuck_quiet_time_max_s = {sf.stuck_quiet_time_max_s:g} s")
-        self.lim = np.array([s.length_min_m, s.length_max_m, g.length_min_m, g.length_max_m, sf.length_rate_max_mps,
+        over = sf.hard_limit_overtravel_m
+        self.lim = np.array([s.length_min_m, s.length_max_m, g.length_min_m - over, g.length_max_m + over,
+                             sf.length_rate_max_mps,
                              sf.stuck_current_ma, self.stuck_limit, self.quiet_limit], dtype=float)
         self.sens_lo, self.sens_hi = s.length_min_m, s.length_max_m
         self.stroke_lo, self.stroke_hi = g.length_min_m, g.length_max_m
+        self.overtravel_m = over
         self.rate_max = sf.length_rate_max_mps
         self.stuck_ma = sf.stuck_current_ma
         self.state = np.zeros(S_PREV + 6)
@@ -152,7 +155,8 @@ class SensorChecks:
                    f"transducer noise (sensors.length_noise_m) makes impossible for a live sensor "
                    f"(P < {QUIET_FALSE_ALARM:g}; safety.stuck_quiet_time_max_s)")
         else:
-            msg = (f"leg {leg} measured {x:.4f} m, beyond the stroke [{self.stroke_lo:g}, {self.stroke_hi:g}] m")
+            msg = (f"leg {leg} measured {x:.4f} m, beyond the stroke [{self.stroke_lo:g}, {self.stroke_hi:g}] m "
+                   f"by more than safety.hard_limit_overtravel_m = {self.overtravel_m:g} m")
         return _CODE_TO_FAULT[code], msg
 
 
