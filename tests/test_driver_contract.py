@@ -64,6 +64,17 @@ def _up(drv) -> None:
     drv.activate()
 
 
+def _first_fresh(drv, within_s: float = 1.0) -> Measurement:
+    """The first fresh measurement within ``within_s``: one read may come back not fresh (no frame
+    inside its budget: the contract returns it with ``fresh=False``), e.g. when this VM's host
+    freezes the emulator for tens of ms; the contract is that frames keep arriving."""
+    deadline = time.monotonic() + within_s
+    m = drv.read()
+    while not m.fresh and time.monotonic() < deadline:
+        m = drv.read()
+    return m
+
+
 def test_lifecycle_and_states(rig) -> None:
     drv = rig.drv
     with pytest.raises(DriverOperationError, match="read needs the driver"):
@@ -71,7 +82,7 @@ def test_lifecycle_and_states(rig) -> None:
     drv.open()
     drv.configure()
     assert drv.state is DriverState.INACTIVE
-    m = drv.read()                       # reads work while inactive
+    m = _first_fresh(drv)                # reads work while inactive
     assert isinstance(m, Measurement) and m.fresh and m.lengths_m.shape == (6,)
     assert np.allclose(m.lengths_m, 1.8, atol=1e-4)
     with pytest.raises(DriverOperationError, match="write needs the driver active"):
@@ -79,7 +90,7 @@ def test_lifecycle_and_states(rig) -> None:
     drv.activate()
     drv.enable_valves(True)
     drv.write(np.zeros(6))
-    assert drv.read().fresh
+    assert _first_fresh(drv).fresh
     drv.deactivate()
     assert drv.state is DriverState.INACTIVE and not drv.valves_enabled
     drv.close()
