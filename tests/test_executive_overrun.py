@@ -108,7 +108,6 @@ def _frozen_run(tmp_path, pauses_with_process: bool):
     rig.ex.driver = rig.driver = drv
     drv.open(), drv.configure(), drv.activate()
     rig.ex.clock, rig.ex.sleep = vc, vc.sleep
-    rig.ex._rig_pauses_with_process = pauses_with_process
     return rig
 
 

@@ -206,7 +206,6 @@ class Executive:
         self.consecutive_overruns = 0
         self.max_consecutive_overruns = 0
         self.overrun_limit = ex.overrun_fault_count
-        self._rig_pauses_with_process = bool(getattr(driver, "RIG_PAUSES_WITH_PROCESS", False))
         tel = config.telemetry
         self.ring = Ring(int(math.ceil(tel.ring_s / self.period_s)))
         self._bb_rows = int(math.ceil(tel.blackbox_s / self.period_s))
@@ -531,7 +530,7 @@ class Executive:
             elif t_s > self.config.executive.powerup_timeout_s:
                 self.trip(Fault.POWER_UP, f"no {self.config.executive.powerup_frames} consecutive plausible "
                           f"frames within {self.config.executive.powerup_timeout_s:g} s (last: {frame_fault.name} {cause})")
-        elif frame_fault is not Fault.NONE and st is not State.FAULT and not (st is State.IDLE and frame_fault is Fault.HARD_LIMIT):
+        elif frame_fault is not Fault.NONE and st is not State.FAULT:
             self.trip(frame_fault, cause)
         st = self.state
         if st is State.ENGAGED or st is State.ENGAGING or st is State.PARKING or (
@@ -720,7 +719,7 @@ class Executive:
         own = self._last_control_us > self.period_s * 1e6
         if own:
             self.compute_overruns += 1
-        elif self._rig_pauses_with_process:
+        elif getattr(self.driver, "RIG_PAUSES_WITH_PROCESS", False):
             # the in-process simulated rig stood still while the process was not scheduled (a VM
             # host freeze, say): counted, but no run of uncontrolled rig time
             self.consecutive_overruns = 0
