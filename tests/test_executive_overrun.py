@@ -11,6 +11,7 @@ from sim_backend.driver import SimDriver
 from tests.executive_rig import Rig
 
 QUIET_RT = {"executive": {"rt_priority": 0, "lock_memory": False, "freeze_gc": False, "timer_slack_ns": 0,
+                          "cpu_latency_us": None,
                           "spin_margin_s": 0.0, "overrun_fault_count": 5}}
 
 

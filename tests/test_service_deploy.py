@@ -82,3 +82,19 @@ def test_example_rig_config_is_valid() -> None:
     r = subprocess.run([sys.executable, "-m", "rtctl.cli", "check-config", str(ROOT / "deploy/examples/rig.yaml")],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and r.stdout.startswith("OK"), r.stderr
+
+
+def test_udev_rule_opens_the_pm_qos_device_to_the_units_group() -> None:
+    """executive.cpu_latency_us needs write access to /dev/cpu_dma_latency (root-only by default)."""
+    one = {k: v[-1] for k, v in _directives(UNIT.read_text()).items()}
+    rules = [ln for ln in (ROOT / "deploy/99-rtctl.rules").read_text().splitlines()
+             if ln.strip() and not ln.lstrip().startswith("#")]
+    assert len(rules) == 1
+    fields = dict(tuple(x.strip().replace('"', "").split("==" if "==" in x else "=", 1)) for x in rules[0].split(","))
+    assert fields["KERNEL"] == "cpu_dma_latency"
+    assert fields["GROUP"] == one["Group"]
+    assert int(fields["MODE"], 8) & 0o020  # group write
+    # and the unit does not hide the device from the service
+    assert one.get("PrivateDevices", "no") in ("no", "false")
+    assert one.get("DevicePolicy", "auto") == "auto" or "/dev/cpu_dma_latency" in one.get("DeviceAllow", "")
+    assert config.load().executive.cpu_latency_us is not None

@@ -421,6 +421,7 @@ class ExecutiveConfig:
     freeze_gc: bool                                        # gc.freeze() + gc.disable() while the loop runs
     timer_slack_ns: int = num(0, 10**9, unit="ns")         # PR_SET_TIMERSLACK; 0: leave
     switch_interval_s: float = num(1e-6, 0.1, unit="s")    # GIL switch interval while the loop runs
+    cpu_latency_us: Optional[int] = num(0, 10**6, unit="µs")  # PM QoS /dev/cpu_dma_latency; null: leave
     powerup_frames: int = num(1, 10**6)                    # good frames before POWER_UP -> IDLE
     powerup_timeout_s: float = num(0.01, 3600.0, unit="s")
     engage_timeout_s: float = num(0.1, 3600.0, unit="s")

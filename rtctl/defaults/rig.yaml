@@ -191,6 +191,8 @@ executive:                     # the real-time loop (rtctl/executive/)
   freeze_gc: true              # gc.freeze() and gc.disable() while the loop runs
   timer_slack_ns: 1            # PR_SET_TIMERSLACK of the loop thread; 0: leave
   switch_interval_s: 1.0e-4    # GIL switch interval while the loop runs (default 5 ms)
+  cpu_latency_us: 0            # PM QoS request held while the loop runs (/dev/cpu_dma_latency, as
+                               # cyclictest does): no CPU idle state slower to leave; null: leave
   powerup_frames: 50           # consecutive good frames before POWER_UP -> IDLE
   powerup_timeout_s: 5.0
   engage_timeout_s: 30.0

@@ -682,7 +682,7 @@ class Executive:
         ex = self.config.executive
         self.start()
         self.rt = setup_realtime(ex.rt_priority, ex.cpu_affinity, ex.lock_memory, ex.freeze_gc,
-                                 ex.timer_slack_ns, ex.switch_interval_s)
+                                 ex.timer_slack_ns, ex.switch_interval_s, ex.cpu_latency_us)
         for w in self.rt.warnings:
             self.warnings.append(w)
             self._event("realtime_warning", level="warning", warning=w)
