@@ -34,6 +34,16 @@ from .timing import Histogram, PeriodTimer, RtSetup, restore_realtime, setup_rea
 
 __all__ = ["Executive", "Request"]
 
+# Enum members read through their class cost ~0.1 µs each (the enum metaclass's attribute lookup),
+# about 2 µs a cycle on the 1 kHz path: ``step`` and ``_command`` compare against these aliases.
+_F_NONE = Fault.NONE
+_S_ENGAGED = State.ENGAGED
+_S_ENGAGING = State.ENGAGING
+_S_FAULT = State.FAULT
+_S_IDLE = State.IDLE
+_S_PARKING = State.PARKING
+_S_POWER_UP = State.POWER_UP
+
 _BAD_STATUS = int(Status.BRIDGE_WATCHDOG | Status.BRIDGE_FAULT | Status.SUPPLY_LOW | Status.SENSOR_FAULT)
 
 
@@ -485,14 +495,14 @@ class Executive:
             self._blackbox(end, meta)
 
         # 2. read
-        frame_fault, cause = Fault.NONE, ""
+        frame_fault, cause = _F_NONE, ""
         m = None
         try:
             m = self.driver.read()
         except DriverError as exc:
             frame_fault, cause = Fault.DRIVER, str(exc)
         fresh = m is not None and m.fresh
-        input_fault, input_cause = Fault.NONE, ""
+        input_fault, input_cause = _F_NONE, ""
         if m is not None:
             self.meas_lengths[:] = m.lengths_m
             self.meas_pressures[:] = m.load_pressures_pa
@@ -501,7 +511,7 @@ class Executive:
             elif int(m.status) & _BAD_STATUS:
                 input_fault, input_cause = Fault.BRIDGE, f"bridge status {Status(int(m.status) & _BAD_STATUS)!r}"
         # 3. plausibility, staleness, hard limits, FK (one kernel)
-        if frame_fault is Fault.NONE and fresh:
+        if frame_fault is _F_NONE and fresh:
             self.stale_count = 0
             ch = self.checks
             frame_dt = m.time_s - ch.state[0]  # for the message only (sense updates the state)
@@ -511,30 +521,30 @@ class Executive:
                 frame_fault, cause = self._frame_fault(r, frame_dt)
         else:
             self.settled = kc.settled_on(self.meas_lengths, self.park_lengths, self._settled_tol)
-            if frame_fault is Fault.NONE:
+            if frame_fault is _F_NONE:
                 self.stale_count += 1
                 if self.stale_count > self.stale_max:
                     frame_fault = Fault.STALE_FRAMES
                     cause = f"{self.stale_count} consecutive reads without a fresh frame (safety.stale_frames_max)"
-        self.sensors_trusted = frame_fault is Fault.NONE and fresh
-        if frame_fault is Fault.NONE and input_fault is not Fault.NONE:  # e-stop, bridge: sensors still good
+        self.sensors_trusted = frame_fault is _F_NONE and fresh
+        if frame_fault is _F_NONE and input_fault is not _F_NONE:  # e-stop, bridge: sensors still good
             frame_fault, cause = input_fault, input_cause
         self._last_frame_fault, self._last_frame_cause = frame_fault, cause
 
         # 4. state logic and reference
         st = self.state
-        if st is State.POWER_UP:
+        if st is _S_POWER_UP:
             self.good_frames = self.good_frames + 1 if self.sensors_trusted else 0
             if self.good_frames >= self.config.executive.powerup_frames:
-                self._goto(State.IDLE, f"{self.good_frames} plausible frames")
+                self._goto(_S_IDLE, f"{self.good_frames} plausible frames")
             elif t_s > self.config.executive.powerup_timeout_s:
                 self.trip(Fault.POWER_UP, f"no {self.config.executive.powerup_frames} consecutive plausible "
                           f"frames within {self.config.executive.powerup_timeout_s:g} s (last: {frame_fault.name} {cause})")
-        elif frame_fault is not Fault.NONE and st is not State.FAULT:
+        elif frame_fault is not _F_NONE and st is not _S_FAULT:
             self.trip(frame_fault, cause)
         st = self.state
-        if st is State.ENGAGED or st is State.ENGAGING or st is State.PARKING or (
-                st is State.FAULT and not self._settle_done):
+        if st is _S_ENGAGED or st is _S_ENGAGING or st is _S_PARKING or (
+                st is _S_FAULT and not self._settle_done):
             self._command(t_s)
         else:
             self.currents_ma[:] = 0.0
@@ -562,7 +572,7 @@ class Executive:
         """Reference, controller and output clamp for the active states (and the fault settle)."""
         st = self.state
         lim = self.leg_limiter
-        if st is State.FAULT and self._settle_open_loop:
+        if st is _S_FAULT and self._settle_open_loop:
             if t_s >= self._settle_until_s:
                 self._finish_settle()
                 return
@@ -570,7 +580,7 @@ class Executive:
             ramp = min(1.0, (t_s - self._settle_t0_s) / 0.25)
             self.currents_ma[:] = self.valve_null_ma + ramp * self.retract_ma
             return
-        if st is State.ENGAGED:
+        if st is _S_ENGAGED:
             if self._source_active:
                 ok = self.source.sample(t_s - self._source_t0, self.pose_target)
                 if not ok:
@@ -580,7 +590,7 @@ class Executive:
             if braked:
                 self.pose_braked_cycles += 1
         else:
-            if st is State.FAULT and self._leg_mode == "settle":
+            if st is _S_FAULT and self._leg_mode == "settle":
                 fast = kc.max_abs_diff(lim.v, self._zero6) > self._leg_v["settle"]
                 lim.a_max[:] = self._leg_a["track"] if fast else self._leg_a["settle"]
             at_rest, err = kc.legs_packed(self._geo, self._vec, self._prm, lim.buf, self._work)
@@ -589,29 +599,29 @@ class Executive:
                 # the descent is done once settled, or 1 s after the command arrived (a steady error
                 # of the loop under load must not keep the valves powered for ever)
                 down = self.settled or self._rest_cycles * self.period_s >= 1.0
-                if st is State.ENGAGING:
+                if st is _S_ENGAGING:
                     self.pose_limiter.reset(self.reference.pose)
                     self.pose_target[:] = self.reference.pose
                     self._set_leg_mode("track")
                     self._source_t0 = t_s
                     self._source_active = self.source is not None
-                    self._goto(State.ENGAGED, "neutral reached")
-                elif st is State.PARKING and down:
+                    self._goto(_S_ENGAGED, "neutral reached")
+                elif st is _S_PARKING and down:
                     self._finish_settle()
-                    self._goto(State.IDLE, "settled position reached")
+                    self._goto(_S_IDLE, "settled position reached")
                     return
-                elif st is State.FAULT and down:
+                elif st is _S_FAULT and down:
                     self._finish_settle()
                     return
             else:
                 self._rest_cycles = 0
-        if st is not State.FAULT:
+        if st is not _S_FAULT:
             if err > self.follow_max_m:
                 self.trip(Fault.FOLLOWING_ERROR, f"following error {err * 1e3:.2f} mm above "
                           f"safety.following_error_max_m = {self.follow_max_m * 1e3:g} mm")
                 return
-            if st is not State.ENGAGED:
-                limit_s = self.config.executive.engage_timeout_s if st is State.ENGAGING else \
+            if st is not _S_ENGAGED:
+                limit_s = self.config.executive.engage_timeout_s if st is _S_ENGAGING else \
                     self.config.executive.park_timeout_s
                 if t_s - self.t_state_s > limit_s:
                     self.trip(Fault.TIMEOUT, f"{st.name} took longer than {limit_s:g} s")
@@ -627,7 +637,7 @@ class Executive:
 
     def source_done(self) -> bool:
         """True once the setpoint source has run to its end (or there is none)."""
-        if self.source is None or self.state is not State.ENGAGED:
+        if self.source is None or self.state is not _S_ENGAGED:
             return self.source is None
         return bool(self.source.done(self.t_s - self._source_t0))
 

@@ -20,6 +20,8 @@ from rtctl.trajectory import SCurveMove, SineComponent, SumOfSines, Trajectory, 
 
 from .states import State
 
+_S_FAULT, _S_IDLE, _S_ENGAGED = State.FAULT, State.IDLE, State.ENGAGED  # ~0.1 µs per class lookup, per cycle
+
 __all__ = ["SampledSource", "csv_source", "sequence_source", "paper_sequence", "Script"]
 
 
@@ -116,23 +118,23 @@ class Script:
         phase = self.phase
         if phase == "done":
             return
-        if st is State.FAULT:
+        if st is _S_FAULT:
             self.phase, self.finished, self.outcome = "done", True, f"fault: {ex.fault.name}: {ex.fault_cause}"
             return
         if phase == "engage":
-            if st is State.IDLE and ex.settled:
+            if st is _S_IDLE and ex.settled:
                 self._engage = ex.request("engage")
                 self.phase = "run"
             return
-        if st is State.IDLE and not self._left_idle:
+        if st is _S_IDLE and not self._left_idle:
             r = self._engage
             if r is not None and r.result is not None and not r.result[0]:
                 self.phase = "engage"  # refused (e.g. settled flickered): ask again once settled
             return
-        if phase == "run" and st is State.ENGAGED and ex.source_done():
+        if phase == "run" and st is _S_ENGAGED and ex.source_done():
             ex.request("park")
             self.phase = "park"
-        if st is not State.IDLE:
+        if st is not _S_IDLE:
             self._left_idle = True
         else:  # back in IDLE: parked (by the script, an operator or a duration limit)
             self.phase, self.finished, self.outcome = "done", True, "parked"
