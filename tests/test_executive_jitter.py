@@ -65,7 +65,8 @@ def test_executive_lateness_against_cyclictest() -> None:
     res = json.loads(ex.stdout)
     late = res["lateness_us"]
     print(f"\njitter check over {DURATION_S} s: executive lateness {late}, compute {res['compute_us']}, "
-          f"control compute {res['control_compute_us']}, overruns {res['overruns']}; cyclictest {ref}")
+          f"control compute {res['control_compute_us']} (hot {res['control_compute_hot_us']}), overruns "
+          f"{res['overruns']}; cyclictest {ref}; reference workload {res['reference_workload_us']}")
     assert not res["overrun_fault"], f"consecutive-overrun fault: {res['faults']}"
     assert late["p99"] <= 2 * ref["p99"] + 50, (f"executive p99 lateness {late['p99']} µs > 2 x cyclictest "
                                                 f"p99 {ref['p99']} µs + 50 µs")

@@ -4,6 +4,12 @@ Reports wake lateness and compute time (p50, p99, p99.9, max in µs), control co
 cycle less the simulated plant's own step), overrun counts and whether the consecutive-overrun
 fault tripped. The rig engages and runs the paper-like sequence, so the controller works as it does
 in service.
+
+Then two baselines that tell the code's share of the compute from the machine's:
+``control_compute_hot_us``, the same cycles stepped back to back in virtual time (no sleep: warm
+caches, full clock), and ``reference_workload_us``, a fixed compiled workload of about the same hot
+cost timed back to back and once per period on the loop's schedule and real-time setup
+(:mod:`rtctl.executive.reference_load`). ``machine_factor`` = scheduled / hot of that workload.
 """
 
 from __future__ import annotations
@@ -23,11 +29,58 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("loop", help="the executive's timing on the simulated rig in real time")
     p.add_argument("--duration", type=float, default=10.0, help="seconds to run (default 10)")
     p.add_argument("--config", help="rig config YAML (default: built-in)")
+    p.add_argument("--reference-duration", type=float, default=5.0,
+                   help="seconds of the fixed reference workload on the loop's schedule (default 5; 0: skip)")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=run)
 
 
-def bench_loop(cfg: Any, duration_s: float) -> dict[str, Any]:
+def hot_control_compute(cfg: Any, cycles: int = 5000) -> dict[str, Any]:
+    """Control compute (µs) of ``cycles`` cycles stepped back to back in virtual time once ENGAGED
+    (the paper sequence running), under the loop's real-time setup: the code's cost on a warm CPU."""
+    from rtctl.commands.run import build_executive
+    from rtctl.executive.states import State
+    from rtctl.executive.timing import restore_realtime, setup_realtime
+
+    e = cfg.executive
+    with tempfile.TemporaryDirectory(prefix="rtctl-bench-") as tmp:
+        ex, _, _ = build_executive(cfg, realtime=False, blackbox_dir=tmp, log_stream=io.StringIO())
+        rt = None
+        try:
+            ex.start()
+            rt = setup_realtime(e.rt_priority, e.cpu_affinity, e.lock_memory, e.freeze_gc, e.timer_slack_ns,
+                                e.switch_interval_s, e.cpu_latency_us)
+            k = 0
+            while ex.state is not State.ENGAGED and k < 60000:
+                ex.step(k * e.period_s)
+                k += 1
+            if ex.state is not State.ENGAGED:
+                raise RuntimeError(f"the virtual-time rig did not engage ({ex.state.name}: {ex.fault_cause})")
+            ex.control_compute.reset()
+            for _ in range(cycles):
+                ex.step(k * e.period_s)
+                k += 1
+        finally:
+            if rt is not None:
+                restore_realtime(rt)
+            ex.shutdown()
+    return ex.control_compute.summary()
+
+
+def reference_workload(cfg: Any, duration_s: float) -> dict[str, Any]:
+    """The fixed workload back to back and on the loop's schedule (µs per call), and their ratio."""
+    from rtctl.executive.reference_load import ReferenceLoad
+    from rtctl.model import Platform
+
+    load = ReferenceLoad(cfg, Platform(cfg))
+    hot = load.hot(5000).summary()
+    sched, warnings = load.scheduled(cfg.executive, duration_s)
+    s = sched.summary()
+    return {"repeats": load.repeats, "hot": hot, "scheduled": s, "warnings": warnings,
+            "machine_factor": {"p50": round(s["p50"] / hot["p50"], 2), "p99": round(s["p99"] / hot["p50"], 2)}}
+
+
+def bench_loop(cfg: Any, duration_s: float, reference_s: float = 0.0) -> dict[str, Any]:
     from rtctl.commands.run import build_executive
 
     with tempfile.TemporaryDirectory(prefix="rtctl-bench-") as tmp:
@@ -37,20 +90,26 @@ def bench_loop(cfg: Any, duration_s: float) -> dict[str, Any]:
         finally:
             ex.shutdown()
     t = ex.timing_summary()
+    extra: dict[str, Any] = {}
+    if reference_s > 0:
+        extra["control_compute_hot_us"] = hot_control_compute(cfg)
+        extra["reference_workload_us"] = reference_workload(cfg, reference_s)
     return {"duration_s": duration_s, "lateness_us": t["lateness_us"], "compute_us": t["compute_us"],
             "control_compute_us": t["control_compute_us"], "overruns": t["overruns"],
             "skipped_periods": t["skipped_periods"], "max_consecutive_overruns": t["max_consecutive_overruns"],
             "compute_overruns": t["compute_overruns"],
             "overrun_fault": t["overrun_fault"], "cycles": t["cycles"], "period_us": t["period_us"],
             "final_state": ex.state.name, "faults": [f"{tt:.3f} s {f}: {c}" for tt, f, c in ex.fault_log],
-            "realtime_applied": ex.rt.applied if ex.rt else [], "warnings": list(ex.warnings)}
+            "realtime_applied": ex.rt.applied if ex.rt else [], "warnings": list(ex.warnings), **extra}
 
 
 def run(args: argparse.Namespace) -> int:
     if not args.duration > 0:
         raise UsageError(f"--duration must be positive seconds, got {args.duration!r}")
+    if not args.reference_duration >= 0:
+        raise UsageError(f"--reference-duration must be 0 or positive seconds, got {args.reference_duration!r}")
     cfg = rconfig.load(args.config)
-    res = bench_loop(cfg, args.duration)
+    res = bench_loop(cfg, args.duration, args.reference_duration)
     if args.json:
         print(json.dumps(res, indent=2))
         return 0
@@ -60,6 +119,15 @@ def run(args: argparse.Namespace) -> int:
     print(f"overruns {res['overruns']} ({res['compute_overruns']} by the control compute itself; skipped periods "
           f"{res['skipped_periods']}, longest run {res['max_consecutive_overruns']}, fault {res['overrun_fault']}); "
           f"state {res['final_state']}")
+    if "control_compute_hot_us" in res:
+        h, ref = res["control_compute_hot_us"], res["reference_workload_us"]
+        print(f"{'control_compute_hot':19s} p50 {h['p50']:8.1f}  p99 {h['p99']:8.1f}  (back to back, virtual time)")
+        for k in ("hot", "scheduled"):
+            r = ref[k]
+            print(f"{'reference_' + k:19s} p50 {r['p50']:8.1f}  p99 {r['p99']:8.1f}  p99.9 {r['p99.9']:8.1f}  "
+                  f"max {r['max']:9.1f}")
+        m = ref["machine_factor"]
+        print(f"machine factor (fixed workload, scheduled / hot p50): p50 {m['p50']:.2f}, p99 {m['p99']:.2f}")
     for w in res["warnings"]:
         print(f"warning: {w}", file=sys.stderr)
     return 0
