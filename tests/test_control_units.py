@@ -174,3 +174,38 @@ def test_pdgc_uses_the_calibrated_per_leg_leakage() -> None:
     np.testing.assert_allclose(_valve_flow(c.terms.gravity_ma, 0.0, p_model), leak * p_model, rtol=1e-9)
     with pytest.raises(ConfigError, match=r"leakage_m3_per_s_pa\[1\]"):
         PDGC(CFG, leakage_m3_per_s_pa=[0, -1e-12, 0, 0, 0, 0])
+
+
+def test_pdgc_given_the_fk_pose_gives_the_currents_it_would_solve_for() -> None:
+    """The executive hands PDGC this cycle's FK pose (``pose_m_rad``) so it is not solved twice: along
+    a moving trajectory the currents match PDGC solving the FK itself, and the given pose is used."""
+    solving, given = PDGC(CFG, valve_null_ma=NULL), PDGC(CFG, valve_null_ma=NULL)
+    for c in (solving, given):
+        c.reset(pose_guess=np.array(CFG.executive.neutral_pose_m_rad))
+    t = np.arange(200) * 1e-3
+    for k, tk in enumerate(t):
+        pose = np.array([0.05 * math.sin(6 * tk), 0.0, 0.03 * math.sin(9 * tk), 0.02 * math.sin(5 * tk), 0.0, 0.0])
+        lengths = solving.platform.inverse_kinematics(pose)
+        meas = lengths + 2e-4 * math.sin(40 * tk)  # not exactly on the reference
+        fk = solving.platform.forward_kinematics(meas, guess=pose)
+        assert fk.converged
+        ref = Reference(pose=pose, velocity=np.zeros(6), acceleration=np.zeros(6))
+        p = np.full(6, 3.5e6)
+        a = solving.update(tk, meas, ref, p).copy()
+        b = given.update(tk, meas, ref, p, pose_m_rad=fk.pose).copy()
+        np.testing.assert_allclose(b, a, rtol=0, atol=1e-7, err_msg=f"cycle {k}")
+        assert given.terms.fk_status == 0
+    # a different pose changes the gravity term: the given pose is really what PDGC uses
+    tilted = fk.pose + np.array([0, 0, 0, 0.1, 0, 0])
+    given.update(t[-1] + 1e-3, meas, ref, p, pose_m_rad=tilted)
+    g_tilted = given.terms.gravity_ma.copy()
+    given.update(t[-1] + 2e-3, meas, ref, p, pose_m_rad=fk.pose)
+    assert np.max(np.abs(g_tilted - given.terms.gravity_ma)) > 1e-3
+
+
+def test_pid_ignores_a_given_pose() -> None:
+    c1, c2 = ClassicalPID(CFG, valve_null_ma=NULL), ClassicalPID(CFG, valve_null_ma=NULL)
+    pose = np.array([0.01, 0.0, 0.02, 0.0, 0.01, 0.0])
+    lengths = c1.platform.inverse_kinematics(pose) + 1e-3
+    ref = Reference(pose=pose)
+    np.testing.assert_array_equal(c1.update(0.0, lengths, ref), c2.update(0.0, lengths, ref, pose_m_rad=pose + 0.1))

@@ -115,7 +115,8 @@ def check_loop_gain(config: RigConfig, platform: Platform, gain_per_s: float, ke
 
 
 class Controller(ABC):
-    """One cycle: ``update(t_s, measured_lengths_m, reference, load_pressures_pa=None) -> mA (6,)``."""
+    """One cycle: ``update(t_s, measured_lengths_m, reference, load_pressures_pa=None, pose_m_rad=None)
+    -> mA (6,)``."""
 
     name: str = ""
     gain_key: str = ""          # config key of the position-loop gain, for errors
@@ -146,5 +147,10 @@ class Controller(ABC):
 
     @abstractmethod
     def update(self, t_s: float, measured_lengths_m: np.ndarray, reference: Reference,
-               load_pressures_pa: np.ndarray | None = None) -> np.ndarray:
-        """Valve currents (6,) in mA for this cycle."""
+               load_pressures_pa: np.ndarray | None = None, pose_m_rad: np.ndarray | None = None) -> np.ndarray:
+        """Valve currents (6,) in mA for this cycle.
+
+        ``pose_m_rad``: the forward kinematics of ``measured_lengths_m`` when the caller already has
+        it (the executive solves it every cycle for its safety checks), used as Θ instead of solving
+        it a second time; None: the controller solves it (a controller that needs no pose ignores it).
+        """

@@ -140,8 +140,11 @@ def _leg_velocity(state, lengths, dt, lpf_hz, terms):
 
 @njit(cache=True)
 def pdgc_step(P, A, B, params, params_legs, params_unit, state, null_ma, leak, t_s, lengths, p_meas, have_p,
-              ref_pose, ref_vel, ref_acc, terms, work, fk_work):
+              ref_pose, ref_vel, ref_acc, terms, work, fk_work, pose_given):
     """One PDGC cycle (eq. 20–22). Returns the FK status (model kernels' FK_* codes).
+
+    ``pose_given``: the caller has already put FK(``lengths``) in ``state[S_POSE:]`` (the executive
+    solves it every cycle); else it is solved here, warm-started from the last solution.
 
     ``leak`` (6,): per-leg C_te + K_c in m³/(s·Pa) (the calibrated values, or the nominal one).
 
@@ -161,7 +164,10 @@ def pdgc_step(P, A, B, params, params_legs, params_unit, state, null_ma, leak, t
     _leg_velocity(state, lengths, dt, P[14], terms)
     # Θ from FK of the measured lengths, warm-started from the last solution (eq. 21's G*(Θ)).
     pose = state[S_POSE:S_POSE + 6]
-    it, res, status = mk.fk_into(A, B, lengths, pose, P[17], P[18], P[19], int(P[20]), P[21], pose, fk_work)
+    if pose_given:
+        status = mk.FK_OK
+    else:
+        it, res, status = mk.fk_into(A, B, lengths, pose, P[17], P[18], P[19], int(P[20]), P[21], pose, fk_work)
     # payload factor from the load pressures while slow (beyond the paper)
     if P[12] > 0.5 and have_p and status == mk.FK_OK:
         speed = 0.0

@@ -85,13 +85,16 @@ class PDGC(Controller):
         self._params[:] = self._nominal
 
     def update(self, t_s: float, measured_lengths_m: np.ndarray, reference: Reference,
-               load_pressures_pa: np.ndarray | None = None) -> np.ndarray:
+               load_pressures_pa: np.ndarray | None = None, pose_m_rad: np.ndarray | None = None) -> np.ndarray:
         have_p = load_pressures_pa is not None
+        given = pose_m_rad is not None
+        if given:
+            self._state[ck.S_POSE:ck.S_POSE + 6] = pose_m_rad
         status = ck.pdgc_step(self._p, self.A, self.B, self._params, self._params_legs, self._params_unit,
                               self._state, self.valve_null_ma, self.leakage_m3_per_s_pa, t_s, measured_lengths_m,
                               load_pressures_pa if have_p else self._no_pressure, have_p,
                               reference.pose, reference.velocity, reference.acceleration,
-                              self.terms.array, self._work, self._fk_work)
+                              self.terms.array, self._work, self._fk_work, given)
         self.terms.fk_status = status
         return self.terms.output_ma
 

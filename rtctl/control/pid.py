@@ -46,7 +46,7 @@ class ClassicalPID(Controller):
         super().__init__(config, platform, valve_null_ma)
 
     def update(self, t_s: float, measured_lengths_m: np.ndarray, reference: Reference,
-               load_pressures_pa: np.ndarray | None = None) -> np.ndarray:
+               load_pressures_pa: np.ndarray | None = None, pose_m_rad: np.ndarray | None = None) -> np.ndarray:
         have_p = load_pressures_pa is not None
         ck.pid_step(self._p, self.A, self.B, self._state, self.valve_null_ma, t_s, measured_lengths_m,
                     load_pressures_pa if have_p else self._no_pressure, have_p,

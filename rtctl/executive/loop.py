@@ -87,8 +87,9 @@ class _TimingView(Mapping):
 class Executive:
     """The control executive over a driver, a controller and a platform model.
 
-    ``controller``: ``update(t_s, lengths_m, reference, load_pressures_pa) -> currents_ma`` (its
-    ``valve_null_ma`` and ``terms`` are used when present). ``source``: a setpoint source with
+    ``controller``: ``update(t_s, lengths_m, reference, load_pressures_pa, pose_m_rad) -> currents_ma``
+    (``pose_m_rad``: this cycle's FK of the lengths, or None; its ``valve_null_ma`` and ``terms`` are
+    used when present). ``source``: a setpoint source with
     ``sample(t_s, out_pose) -> bool`` and ``done(t_s) -> bool`` (time from the start of ENGAGED).
     ``bridge``: the service bridge (``poll_commands``, ``beat``, ``publish_status``) or None.
     ``clock``: monotonic seconds, and ``sleep``, used by ``run`` only (tests inject virtual ones);
@@ -627,7 +628,9 @@ class Executive:
                     self.trip(Fault.TIMEOUT, f"{st.name} took longer than {limit_s:g} s")
                     return
         try:
-            out = self.controller.update(t_s, self.meas_lengths, self.reference, self.meas_pressures)
+            # this cycle's FK (sense) when the frame was fresh and plausible: the controller need not solve it again
+            out = self.controller.update(t_s, self.meas_lengths, self.reference, self.meas_pressures,
+                                         self.pose if self.sensors_trusted else None)
         except Exception as exc:  # noqa: BLE001 - a controller bug is a fault, not a crash of the loop
             self.trip(Fault.CONTROLLER, f"controller raised {type(exc).__name__}: {exc}")
             return
