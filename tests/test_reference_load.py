@@ -73,6 +73,6 @@ def test_bench_loop_json_reports_both_baselines() -> None:
         assert main(["bench", "loop", "--duration", "0.6", "--reference-duration", "0.3", "--json"]) == 0
     res = json.loads(out.getvalue())
     hot, ref = res["control_compute_hot_us"], res["reference_workload_us"]
-    assert hot["count"] == 5000 and 0 < hot["p50"] <= hot["p99"]
+    assert hot["count"] == res["cycles"] and 0 < hot["p50"] <= hot["p99"]
     assert ref["scheduled"]["count"] > 200 and ref["hot"]["count"] == 5000
     assert ref["machine_factor"]["p50"] == round(ref["scheduled"]["p50"] / ref["hot"]["p50"], 2)

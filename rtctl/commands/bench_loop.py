@@ -7,7 +7,8 @@ in service.
 
 Then two baselines that tell the code's share of the compute from the machine's:
 ``control_compute_hot_us``, the same cycles stepped back to back in virtual time (no sleep: warm
-caches, full clock), and ``reference_workload_us``, a fixed compiled workload of about the same hot
+caches, full clock; as many cycles from the start, so the same mix of states), and
+``reference_workload_us``, a fixed compiled workload of about the same hot
 cost timed back to back and once per period on the loop's schedule and real-time setup
 (:mod:`rtctl.executive.reference_load`). ``machine_factor`` = scheduled / hot of that workload.
 """
@@ -35,11 +36,11 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def hot_control_compute(cfg: Any, cycles: int = 5000) -> dict[str, Any]:
-    """Control compute (µs) of ``cycles`` cycles stepped back to back in virtual time once ENGAGED
-    (the paper sequence running), under the loop's real-time setup: the code's cost on a warm CPU."""
+def hot_control_compute(cfg: Any, cycles: int) -> dict[str, Any]:
+    """Control compute (µs) of the first ``cycles`` cycles of the same run (power-up, engage, the paper
+    sequence) stepped back to back in virtual time under the loop's real-time setup: the same mix of
+    states as the real-time run of as many cycles, on a warm CPU."""
     from rtctl.commands.run import build_executive
-    from rtctl.executive.states import State
     from rtctl.executive.timing import restore_realtime, setup_realtime
 
     e = cfg.executive
@@ -50,21 +51,15 @@ def hot_control_compute(cfg: Any, cycles: int = 5000) -> dict[str, Any]:
             ex.start()
             rt = setup_realtime(e.rt_priority, e.cpu_affinity, e.lock_memory, e.freeze_gc, e.timer_slack_ns,
                                 e.switch_interval_s, e.cpu_latency_us)
-            k = 0
-            while ex.state is not State.ENGAGED and k < 60000:
+            for k in range(cycles):
                 ex.step(k * e.period_s)
-                k += 1
-            if ex.state is not State.ENGAGED:
-                raise RuntimeError(f"the virtual-time rig did not engage ({ex.state.name}: {ex.fault_cause})")
-            ex.control_compute.reset()
-            for _ in range(cycles):
-                ex.step(k * e.period_s)
-                k += 1
         finally:
             if rt is not None:
                 restore_realtime(rt)
             ex.shutdown()
-    return ex.control_compute.summary()
+    out = ex.control_compute.summary()
+    out["final_state"] = ex.state.name
+    return out
 
 
 def reference_workload(cfg: Any, duration_s: float) -> dict[str, Any]:
@@ -92,7 +87,7 @@ def bench_loop(cfg: Any, duration_s: float, reference_s: float = 0.0) -> dict[st
     t = ex.timing_summary()
     extra: dict[str, Any] = {}
     if reference_s > 0:
-        extra["control_compute_hot_us"] = hot_control_compute(cfg)
+        extra["control_compute_hot_us"] = hot_control_compute(cfg, t["cycles"])
         extra["reference_workload_us"] = reference_workload(cfg, reference_s)
     return {"duration_s": duration_s, "lateness_us": t["lateness_us"], "compute_us": t["compute_us"],
             "control_compute_us": t["control_compute_us"], "overruns": t["overruns"],
