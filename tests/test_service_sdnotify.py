@@ -38,6 +38,21 @@ def _messages(sock: socket.socket, timeout_s: float) -> list[dict[str, str]]:
     return out
 
 
+def _drain(sock: socket.socket) -> int:
+    """Read what is already queued on ``sock`` without waiting; returns how many datagrams."""
+    n = 0
+    sock.setblocking(False)
+    try:
+        while True:
+            try:
+                sock.recv(4096)
+            except BlockingIOError:
+                return n
+            n += 1
+    finally:
+        sock.setblocking(True)
+
+
 @pytest.mark.parametrize("kind", ["path", "abstract"])
 def test_ready_status_stopping_reach_the_listener(kind, tmp_path) -> None:
     sock, name = _listener(kind, tmp_path)
@@ -82,11 +97,14 @@ def test_pings_are_periodic_and_stop_when_the_loop_stalls(kind, tmp_path) -> Non
     assert interval == pytest.approx(0.02)
     beats = [0]
     stall = threading.Event()
+    stalled_seen = threading.Event()  # the loop has seen the stall: no beat after this
     done = threading.Event()
 
     def loop() -> None:  # a stand-in control loop: bumps the heartbeat every ms until stalled
         while not done.is_set():
-            if not stall.is_set():
+            if stall.is_set():
+                stalled_seen.set()
+            else:
                 beats[0] += 1
             time.sleep(0.001)
 
@@ -97,8 +115,16 @@ def test_pings_are_periodic_and_stop_when_the_loop_stalls(kind, tmp_path) -> Non
     try:
         healthy = _messages(sock, 0.3)
         stall.set()
-        time.sleep(0.05)  # let a tick that was already under way arrive
-        _messages(sock, 0.0)
+        assert stalled_seen.wait(2.0)
+        # the first tick after the last beat may still ping; once one tick has seen no new beat,
+        # none can (the heartbeat no longer moves). Waiting for that, not for a fixed time, keeps
+        # this exact on a VM that freezes for 100 ms now and then.
+        skipped_before = pinger.skipped
+        deadline = time.monotonic() + 2.0
+        while pinger.skipped == skipped_before and time.monotonic() < deadline:
+            time.sleep(0.002)
+        assert pinger.skipped > skipped_before, "the pinger never ticked during the stall"
+        _drain(sock)  # the pings sent before that tick (a datagram socket: already queued)
         stalled = _messages(sock, 0.3)
         stall.clear()
         resumed = _messages(sock, 0.3)
@@ -108,8 +134,7 @@ def test_pings_are_periodic_and_stop_when_the_loop_stalls(kind, tmp_path) -> Non
         t.join()
     pings = [m for m in healthy if m.get("WATCHDOG") == "1"]
     assert 6 <= len(pings) <= 16, len(pings)  # 0.3 s / 20 ms = 15, allow a loaded machine
-    # at most the one tick that still saw the beats from just before the stall (late on a loaded machine)
-    assert len([m for m in stalled if "WATCHDOG" in m]) <= 1
+    assert [m for m in stalled if "WATCHDOG" in m] == []
     assert len([m for m in resumed if m.get("WATCHDOG") == "1"]) >= 5
     assert pinger.skipped >= 10
 
