@@ -152,6 +152,11 @@ class Limiter:
         self._target_prev[:] = x
         self.limited_mask = 0
 
+    def hold_target(self, target: np.ndarray) -> None:
+        """Make ``target`` the previous target too, so that the next steps take it as standing still
+        (a jump to a new target is otherwise read as the target's own speed and chased as such)."""
+        self._target_prev[:] = target
+
     def step(self, target: np.ndarray, dt: float) -> np.ndarray:
         """One cycle toward ``target``; returns the limited position (``self.x``)."""
         self.limited_mask = limiter_step(self.buf, target, dt)

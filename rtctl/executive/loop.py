@@ -26,7 +26,7 @@ from rtctl.model import kernels as mk
 from rtctl.trajectory import Reference
 
 from . import cycle as kc
-from .limits import Limiter
+from .limits import Limiter, stop_distance
 from .safety import SensorChecks, open_loop_settle_current_ma
 from .states import SENSOR_FAULTS, TRANSITIONS, Fault, State
 from .telemetry import EventLog, Ring, TelemetryWriter
@@ -199,6 +199,7 @@ class Executive:
         self.valve_null_ma[:] = 0.0 if null is None else np.asarray(null, dtype=float)
         self._settle_open_loop = False
         self._settle_done = False
+        self._park_stopping = False   # PARKING from ENGAGED: the commanded pose is first brought to rest
         self._rest_cycles = 0
         self._settle_t0_s = 0.0
         self._settle_until_s = 0.0
@@ -385,6 +386,23 @@ class Executive:
         self.leg_limiter.v_max[:] = self._leg_v[mode]
         self.leg_limiter.a_max[:] = self._leg_a[mode]
 
+    def _synchronise_legs(self) -> bool:
+        """Scale each leg's velocity and acceleration limits by its share of the longest move to
+        ``leg_target``, so that every leg starts and arrives together and the platform moves along a
+        straight line in leg space (no tilt on the way that neither end has). Done only from rest:
+        a moving leg keeps the full limits it may need to brake. True when scaled."""
+        lim = self.leg_limiter
+        if kc.max_abs_diff(lim.v, self._zero6) > 1e-6:
+            return False
+        d = np.abs(self.leg_target - lim.x)
+        longest = float(d.max())
+        if longest <= 1e-9:
+            return False
+        share = np.maximum(d / longest, 1e-6)  # the limiter needs positive limits
+        lim.v_max[:] = self._leg_v[self._leg_mode] * share
+        lim.a_max[:] = self._leg_a[self._leg_mode] * share
+        return True
+
     # ------------------------------------------------------------------ commands
     def refusal(self, name: str) -> str | None:
         """None when the current state allows command ``name``, else the reason."""
@@ -445,6 +463,7 @@ class Executive:
         self.leg_limiter.reset(self.meas_lengths)
         self._set_leg_mode("engage")
         self.leg_target[:] = self.neutral_lengths
+        self._synchronise_legs()
         self.driver.enable_valves(True)
         self._goto(State.ENGAGING, "engage command")
 
@@ -455,9 +474,23 @@ class Executive:
             self.leg_limiter.reset(self.meas_lengths)
             self.driver.enable_valves(True)
         self._source_active = False
+        if self.state is State.ENGAGED:
+            # first bring the commanded pose to rest in pose space, at the tracking limits (a stop,
+            # no kick), at the point its braking distance reaches; then the leg-space descent
+            self._park_stopping = True
+            pl = self.pose_limiter
+            self.pose_target[:] = pl.x + np.sign(pl.v) * np.array(
+                [stop_distance(float(v), float(a), self.period_s) for v, a in zip(pl.v, pl.a_max)])
+            pl.hold_target(self.pose_target)
+        else:
+            self._park_stopping = False
+            self._begin_park_descent()
+        self._goto(State.PARKING, cause)
+
+    def _begin_park_descent(self) -> None:
         self._set_leg_mode("engage")
         self.leg_target[:] = self.park_lengths
-        self._goto(State.PARKING, cause)
+        self._synchronise_legs()
 
     def _reset(self) -> None:
         if self.driver.state.value == "faulted":
@@ -581,7 +614,7 @@ class Executive:
             ramp = min(1.0, (t_s - self._settle_t0_s) / 0.25)
             self.currents_ma[:] = self.valve_null_ma + ramp * self.retract_ma
             return
-        if st is _S_ENGAGED:
+        if st is _S_ENGAGED or (st is _S_PARKING and self._park_stopping):
             if self._source_active:
                 ok = self.source.sample(t_s - self._source_t0, self.pose_target)
                 if not ok:
@@ -590,6 +623,10 @@ class Executive:
                                              self._scr, self._work)
             if braked:
                 self.pose_braked_cycles += 1
+            if st is _S_PARKING and self.pose_limiter.at_rest_on(self.pose_target, 1e-9) and \
+                    kc.max_abs_diff(lim.v, self._zero6) <= 1e-6:
+                self._park_stopping = False
+                self._begin_park_descent()
         else:
             if st is _S_FAULT and self._leg_mode == "settle":
                 fast = kc.max_abs_diff(lim.v, self._zero6) > self._leg_v["settle"]
