@@ -176,6 +176,15 @@ def summarize(ex: Any, recording: Path, calibration_note: str) -> dict[str, Any]
             "recording": str(recording)}
 
 
+def reference_for_plot(d: dict[str, np.ndarray]) -> np.ndarray:
+    """The recorded reference pose, NaN (a gap in a plot) in POWER_UP and IDLE, which have none
+    (the ring holds zeros there, which would plot as a jump from pose 0 to the settled pose)."""
+    from rtctl.executive.states import State
+
+    commanded = np.isin(d["state"], [int(State.ENGAGING), int(State.ENGAGED), int(State.PARKING), int(State.FAULT)])
+    return np.where(commanded[:, None], d["ref_pose"], np.nan)
+
+
 def write_plots(recording: Path, out: Path) -> list[str]:
     import matplotlib
 
@@ -186,11 +195,12 @@ def write_plots(recording: Path, out: Path) -> list[str]:
 
     d = load_recording(recording)
     t = d["t_s"]
+    ref = reference_for_plot(d)
     names = ("surge [mm]", "sway [mm]", "heave [mm]", "roll [deg]", "pitch [deg]", "yaw [deg]")
     scale = np.array([1e3] * 3 + [np.degrees(1.0)] * 3)
     fig, axs = plt.subplots(6, 1, figsize=(10, 12), sharex=True)
     for i, ax in enumerate(axs):
-        ax.plot(t, d["ref_pose"][:, i] * scale[i], label="reference")
+        ax.plot(t, ref[:, i] * scale[i], label="reference")
         ax.plot(t, d["pose"][:, i] * scale[i], "--", label="measured (FK)")
         ax.set_ylabel(names[i])
     axs[0].legend(loc="upper right")
