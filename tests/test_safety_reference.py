@@ -76,3 +76,31 @@ def test_far_reference_step_is_limited(tmp_path, far) -> None:
         assert tl.min() >= g.length_min_m and tl.max() <= g.length_max_m
     finally:
         rig.close()
+
+
+def test_tight_leg_acceleration_limit_brakes_the_pose_instead_of_letting_it_coast(tmp_path) -> None:
+    """Leg limits tighter than the pose limits imply (0.45 m/s, 6 m/s² against 10 m/s² per pose
+    axis): approaching its target the pose limiter brakes harder than the legs accept and the cut
+    must keep as much of that braking as they do accept. Before the fix it fell back to the least
+    braking that passed, and the commanded pose coasted 240 mm past a 24 mm target."""
+    target = 0.3 * np.array([0.08, -0.05, 0.10, np.radians(6), np.radians(-4), np.radians(3)])
+    rig = Rig(tmp_path, {"safety": {"leg_velocity_max_mps": 0.45, "leg_acceleration_max_mps2": 6.0,
+                                    "following_error_max_m": 0.05}}, source=_JumpSource(target))
+    try:
+        rig.engage()
+        k0 = rig.k
+        rig.run(3.0)
+        assert rig.ex.state is State.ENGAGED, rig.ex.fault_log
+        rows = rig.ex.ring.last(rig.k - k0)
+        sl = rig.ex.ring.slices
+        pose, legs = rows[:, sl["ref_pose"]], rows[:, sl["cmd_lengths_m"]]
+        lo, hi = np.minimum(0.0, target), np.maximum(0.0, target)
+        over = np.maximum(pose.max(axis=0) - hi, lo - pose.min(axis=0))
+        assert np.all(over[:3] < 0.03) and np.all(over[3:] < np.radians(1.0)), over  # measured 16 mm, 0.6°
+        np.testing.assert_allclose(pose[-1], target, atol=1e-9)  # and it settles on the target
+        dt = rig.cfg.executive.period_s
+        leg_v = np.diff(legs, axis=0) / dt
+        assert np.abs(leg_v).max() <= 0.45 * (1 + 1e-6)
+        assert np.abs(np.diff(leg_v, axis=0) / dt).max() <= 6.0 * (1 + 1e-6) + 1e-6
+    finally:
+        rig.close()

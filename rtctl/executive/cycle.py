@@ -223,6 +223,22 @@ def _best_step(A, B, pl, ll, leg_target, dt, soft_lo, soft_hi, scr, tmp6, units,
 
 
 @njit(cache=True)
+def _first_on_grid(A, B, pl, ll, leg_target, dt, soft_lo, soft_hi, scr, tmp6, units, ra, first, last):
+    """The first acceptable step ``s = j / _BRAKE_GRID`` for j from ``first`` to ``last`` (either
+    direction), refined by bisection up to the next grid point above it; leaves it applied.
+    Returns (ok, leg guard mask); (False, 0) when no grid point is acceptable."""
+    step = 1 if last >= first else -1
+    for j in range(first, last + step, step):
+        s = j / _BRAKE_GRID
+        _set_pose_step(pl, scr, s, dt)
+        ok, _m = _pose_step_ok(A, B, pl, ll, leg_target, dt, soft_lo, soft_hi, scr, tmp6, units, ra)
+        if ok:
+            return _best_step(A, B, pl, ll, leg_target, dt, soft_lo, soft_hi, scr, tmp6, units, ra,
+                              s, s + 1.0 / _BRAKE_GRID)
+    return False, 0
+
+
+@njit(cache=True)
 def track(A, B, pl, pose_target, ll, leg_target, dt, ref, meas, fkp, soft_lo, soft_hi, guess, units, ra, J,
           tmp6, scr, work):
     """ENGAGED: one cycle of the commanded pose and legs. Returns (leg guard mask, pose step cut, error).
@@ -259,15 +275,16 @@ def track(A, B, pl, pose_target, ll, leg_target, dt, ref, meas, fkp, soft_lo, so
         ok, mask = _pose_step_ok(A, B, pl, ll, leg_target, dt, soft_lo, soft_hi, scr, tmp6, units, ra)
         if ok:
             ok, mask = _best_step(A, B, pl, ll, leg_target, dt, soft_lo, soft_hi, scr, tmp6, units, ra, 0.0, 1.0)
-        else:  # brake: the least braking that passes (too hard a brake can break the legs' a limit)
-            for j in range(1, _BRAKE_GRID + 1):
-                s = -j / _BRAKE_GRID
-                _set_pose_step(pl, scr, s, dt)
-                ok, mask = _pose_step_ok(A, B, pl, ll, leg_target, dt, soft_lo, soft_hi, scr, tmp6, units, ra)
-                if ok:
-                    ok, mask = _best_step(A, B, pl, ll, leg_target, dt, soft_lo, soft_hi, scr, tmp6, units, ra,
-                                          s, s + 1.0 / _BRAKE_GRID)
-                    break
+        else:
+            # coasting fails too: first the part of the limiter's own step the legs accept (the
+            # largest on a grid, then bisection). When the limiter is braking toward its target this
+            # is braking, gentler than it wants; skipping it for the "least braking" below would let
+            # the pose coast far past the target.
+            ok, mask = _first_on_grid(A, B, pl, ll, leg_target, dt, soft_lo, soft_hi, scr, tmp6, units, ra,
+                                      _BRAKE_GRID - 1, 1)
+        if not ok:  # brake: the least braking that passes (too hard a brake can break the legs' a limit)
+            ok, mask = _first_on_grid(A, B, pl, ll, leg_target, dt, soft_lo, soft_hi, scr, tmp6, units, ra,
+                                      -1, -_BRAKE_GRID)
         if not ok:  # nothing acceptable: the leg guard acts on IK(full braking pose)
             _set_pose_step(pl, scr, -1.0, dt)
             for k in range(4):
