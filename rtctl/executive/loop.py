@@ -44,6 +44,10 @@ _S_IDLE = State.IDLE
 _S_PARKING = State.PARKING
 _S_POWER_UP = State.POWER_UP
 
+# The internal script (engage once settled, park once the source is done) decides nothing that is
+# time-critical: polled every 10th cycle it costs ~0.2 µs a cycle instead of ~2 µs.
+_SCRIPT_POLL_CYCLES = 10
+
 _BAD_STATUS = int(Status.BRIDGE_WATCHDOG | Status.BRIDGE_FAULT | Status.SUPPLY_LOW | Status.SENSOR_FAULT)
 
 
@@ -521,7 +525,7 @@ class Executive:
         if self.bridge is not None:
             for cmd in self.bridge.poll_commands():
                 self._apply(cmd)
-        if self.script is not None:
+        if self.script is not None and self.cycle % _SCRIPT_POLL_CYCLES == 0:
             self.script.poll(self)
         if self._bb_pending is not None and self.ring.can_freeze():
             end, meta = self._bb_pending

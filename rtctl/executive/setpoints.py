@@ -104,7 +104,7 @@ def paper_sequence(config: Any, scale: float = 1.0) -> list[Trajectory]:
 
 class Script:
     """The internal script: ENGAGE once settled in IDLE, run the source once ENGAGED, PARK when the
-    source is done, finish back in IDLE. ``poll`` runs on the loop thread once per cycle (cheap)."""
+    source is done, finish back in IDLE. ``poll`` runs on the loop thread every 10th cycle (cheap)."""
 
     def __init__(self) -> None:
         self.phase = "engage"
