@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from rtctl import config
@@ -154,6 +154,9 @@ def test_track_on_a_feasible_reference_matches_the_plain_chain() -> None:
 
 @given(st.lists(st.floats(-3.0, 3.0), min_size=6, max_size=6), st.integers(0, 1))
 @settings(max_examples=40)
+# found by CI: the last-resort guard clamped a leg onto the soft stroke without flagging it, and the
+# commanded pose was left 42 µm past what the legs allow (legs != IK(pose))
+@example([0.0625, -1.0, -1.0, -1.0, -1.0, 0.125], 0)
 def test_track_toward_any_far_pose_keeps_pose_and_leg_limits(far: list[float], start_moving: int) -> None:
     """The all-axes far step the README describes, from random far targets, on the kernel alone."""
     pl, ll = _limiters()
