@@ -30,12 +30,15 @@ class _RampTo:
 
 
 class _Sine:
-    """Surge 0.1 m and roll 5° at 0.5 Hz: fast enough that PARK arrives with the pose moving."""
+    """Surge and roll at 0.5 Hz (0.1 m and 5° unless ``scale``): PARK arrives with the pose moving."""
+
+    def __init__(self, scale: float = 1.0) -> None:
+        self.scale = scale
 
     def sample(self, t_s: float, out: np.ndarray) -> bool:
         out[:] = 0.0
-        out[0] = 0.1 * math.sin(math.pi * t_s)
-        out[3] = math.radians(5) * math.sin(math.pi * t_s)
+        out[0] = self.scale * 0.1 * math.sin(math.pi * t_s)
+        out[3] = self.scale * math.radians(5) * math.sin(math.pi * t_s)
         return True
 
     def done(self, t_s: float) -> bool:
@@ -132,5 +135,41 @@ def test_engage_from_an_uneven_rest_brings_every_leg_up_together(tmp_path) -> No
         frac = (x - uneven) / (rig.ex.neutral_lengths - uneven)
         assert np.ptp(frac) < 1e-9 and 0 < frac[0] < 1, frac
         assert rig.k - k0 == 200
+    finally:
+        rig.close()
+
+
+def test_a_fault_while_park_is_still_stopping_the_pose_settles_as_any_fault(tmp_path) -> None:
+    """An e-stop in PARKING's first phase (the pose still braking): latched, black box, the settle
+    runs to the park position inside the stroke with the commanded legs at the settle speed, and a
+    reset brings the rig back to IDLE. The true legs' speed is checked against 1.5 × the settle
+    limit, not 1.05 ×: after motion the 4.7 Hz mode keeps ringing the true legs (1.07× here,
+    up to 2.6× from full speed, ENGAGED alike: README, Safety), which the settle cannot remove."""
+    from rtctl.executive.states import Fault
+
+    rig = Rig(tmp_path, source=_Sine(scale=0.15))
+    try:
+        rig.engage()
+        rig.run(1.0)
+        rig.ex.request("park")
+        rig.run(0.002)
+        assert rig.ex.state is State.PARKING and rig.ex._park_stopping  # still braking in pose space
+        k0 = rig.k
+        rig.ex.request("estop")
+        rig.run(12.0, until=lambda ex: not ex.driver.valves_enabled)
+        assert rig.ex.state is State.FAULT and rig.ex.fault is Fault.ESTOP
+        assert not rig.driver.valves_enabled and rig.ex.settled
+        _assert_true_legs_in_stroke(rig)
+        settle = rig.cfg.safety.settle_velocity_mps
+        rows = rig.ex.ring.last(rig.k - k0)
+        cmd_v = np.abs(np.diff(rows[:, rig.ex.ring.slices["cmd_lengths_m"]], axis=0)) / rig.cfg.executive.period_s
+        assert cmd_v[50:].max() <= settle * (1 + 1e-6)
+        true_v = np.abs(np.array(rig.truth_velocities)[k0 + 50:])
+        assert true_v.max() <= 1.5 * settle, true_v.max()
+        rig.ex.writer.flush()
+        assert len(list(rig.bb_dir.glob("*-estop.npz"))) == 1
+        rig.ex.request("reset")
+        rig.run(0.002)
+        assert rig.ex.state is State.IDLE, rig.ex.status()
     finally:
         rig.close()
