@@ -54,7 +54,7 @@ def test_rtctl_run_without_a_bridge_exits_2_with_one_line(transport: str, tmp_pa
 
         need_multicast()
         hil["driver"]["can"]["udp_port"] = 20000 + (os.getpid() + 7) % 40000    # a bus nobody serves
-        want = "driver.can: CAN bridge did not confirm the config (watchdog 100 ms, version 1) within"
+        want = "driver.can: CAN bridge did not confirm the config (watchdog 250 ms, version 1) within"
     else:
         hil["driver"]["serial"]["port"] = str(tmp_path / "nobody.pty")
         want = f"driver.serial: cannot open serial port '{tmp_path / 'nobody.pty'}'"

@@ -6,7 +6,7 @@
 # On the rig: interface socketcan, channel can0, and the default 5 ms watchdog.
 driver:
   backend: can
-  hardware_watchdog_ms: 100.0  # daemon and emulator share a virtual machine that the host freezes for
+  hardware_watchdog_ms: 250.0  # daemon and emulator share a virtual machine that the host freezes for
   error_limit: 400             # 10-200 ms now and then (on the rig: 5 ms and 10; see README, bridge)
   read_budget_ms: 0.5          # leave the executive half the period when an answer is late
   can:

@@ -5,7 +5,7 @@
 # path with pyserial as it would open /dev/ttyUSB0 on the rig.
 driver:
   backend: serial
-  hardware_watchdog_ms: 100.0  # daemon and emulator share a virtual machine that the host freezes for
+  hardware_watchdog_ms: 250.0  # daemon and emulator share a virtual machine that the host freezes for
   error_limit: 400             # 10-200 ms now and then (on the rig: 5 ms and 10; see README, bridge)
   read_budget_ms: 0.5          # leave the executive half the period when an answer is late
   serial:
