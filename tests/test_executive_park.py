@@ -173,3 +173,32 @@ def test_a_fault_while_park_is_still_stopping_the_pose_settles_as_any_fault(tmp_
         assert rig.ex.state is State.IDLE, rig.ex.status()
     finally:
         rig.close()
+
+
+def test_a_fault_from_full_speed_motion_keeps_the_stroke_and_the_ringing_decays(tmp_path) -> None:
+    """An e-stop while ENGAGED at full speed of the sine: the stroke is kept, the commanded legs
+    descend at the settle speed, and the true legs, which ring above it (the 4.7 Hz lateral mode:
+    2.6 × the settle limit measured, a known limitation, README, Safety), stay under 3 × and are back
+    under the limit (+5 %) within a second."""
+    from rtctl.executive.states import Fault
+
+    rig = Rig(tmp_path, source=_Sine())
+    try:
+        rig.engage()
+        rig.run(1.0)
+        assert np.abs(rig.ex.leg_limiter.v).max() > 0.2
+        k0 = rig.k
+        rig.ex.request("estop")
+        rig.run(12.0, until=lambda ex: not ex.driver.valves_enabled)
+        assert rig.ex.fault is Fault.ESTOP and not rig.driver.valves_enabled and rig.ex.settled
+        _assert_true_legs_in_stroke(rig)
+        settle = rig.cfg.safety.settle_velocity_mps
+        dt = rig.cfg.executive.period_s
+        rows = rig.ex.ring.last(rig.k - k0)
+        cmd_v = np.abs(np.diff(rows[:, rig.ex.ring.slices["cmd_lengths_m"]], axis=0)) / dt
+        assert cmd_v[50:].max() <= settle * (1 + 1e-6)
+        true_v = np.abs(np.array(rig.truth_velocities)[k0:])
+        assert true_v[50:].max() <= 3.0 * settle, true_v[50:].max() / settle
+        assert true_v[1000:].max() <= 1.05 * settle, true_v[1000:].max() / settle
+    finally:
+        rig.close()
