@@ -292,9 +292,6 @@ def track(A, B, pl, pose_target, ll, leg_target, dt, ref, meas, fkp, soft_lo, so
                     ll[k, i] = scr[24 + 6 * k + i]
             mk.ik_into(A, B, pl[X], leg_target, units, ra)
             mask = limiter_step(ll, leg_target, dt)
-            for i in range(6):  # a leg target clamped to the stroke lands without a chase: flag it too
-                if ll[X, i] != leg_target[i]:
-                    mask |= 1 << i
     # reference: pose, (ċ, ω) and its derivative (ω̇ ≈ T·q̈, the Ṫ·q̇ term neglected)
     for i in range(6):
         ref[0, i] = pl[X, i]

@@ -57,12 +57,15 @@ def max_speed_within(room: float, a: float, dt: float) -> float:
 def _limit_step(x: np.ndarray, v: np.ndarray, target: np.ndarray, target_prev: np.ndarray,
                 x_min: np.ndarray, x_max: np.ndarray, v_max: np.ndarray, a_max: np.ndarray,
                 dt: float, out_a: np.ndarray) -> int:
-    """Advance every channel one cycle in place; returns a bit mask of channels that were limited."""
+    """Advance every channel one cycle in place; returns a bit mask of channels that were limited
+    (chased rather than landed on, or whose target lay outside [x_min, x_max] and was clamped)."""
     limited = 0
     for i in range(x.shape[0]):
         lo_x = x_min[i]
         hi_x = x_max[i]
         t_new = min(max(target[i], lo_x), hi_x)
+        if t_new != target[i]:  # a clamped target is landed on without a chase: limited all the same
+            limited |= 1 << i
         t_old = min(max(target_prev[i], lo_x), hi_x)
         vt = (t_new - t_old) / dt
         dv = a_max[i] * dt
