@@ -152,7 +152,9 @@ class Driver:
         self.valves_enabled = False
         self.fault_reason = ""
         self._meas = Measurement()
-        self._excluded_s = 0.0  # time inside the last _do_read that is not the wire's (a simulator's own work)
+        # wall time inside the last _do_read spent on a simulated rig's own work (its step and sampling),
+        # which is neither a late frame nor the executive's control compute; 0 for hardware backends
+        self.last_step_s = 0.0
         self._currents = np.zeros(N_LEGS)
 
     # ---- lifecycle --------------------------------------------------------------------------
@@ -218,7 +220,7 @@ class Driver:
             meas.fresh = False
             self._check_bucket(f"read failed: {exc}")
             return meas
-        if fresh and self.clock() - t0 - self._excluded_s > self.read_budget_s:
+        if fresh and self.clock() - t0 - self.last_step_s > self.read_budget_s:
             self._count_error(ErrorKind.LATE)
         elif fresh:  # _count_good, inline: this is the 1 kHz path
             h.good_frames += 1

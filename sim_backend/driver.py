@@ -41,8 +41,9 @@ class SimDriver(Driver):
     ``plant``: a plant object, or None to build ``HydraulicPlant(config, seed)``.
     ``period_s``: the step of a non-real-time read; ``max_step_s`` caps a real-time step (after a
     pause of the caller, the plant is not asked to integrate seconds in one call).
-    ``last_step_s``: wall time the plant itself took in the last read (its step and its sampling of
-    the A/D channels, work a real rig's hardware does), so benchmarks can subtract it.
+    ``last_step_s`` (the base class's): wall time the plant itself took in the last read (its step
+    and its sampling of the A/D channels, work a real rig's hardware does), so that it counts
+    neither as a late frame nor as control compute.
     """
 
     # a real-time read advances the plant by at most max_step_s, however long the process slept
@@ -61,7 +62,6 @@ class SimDriver(Driver):
         self.max_step_s = float(max_step_s)
         self.estop = False
         self.status = Status.NONE
-        self.last_step_s = 0.0
         self.steps = 0
         self._stale = 0
         self._seq = 0
@@ -114,10 +114,10 @@ class SimDriver(Driver):
             self.steps += 1
         if self._stale > 0:
             self._stale -= 1
-            self.last_step_s = self._excluded_s = time.perf_counter() - t0
+            self.last_step_s = time.perf_counter() - t0
             return False
         m = plant.measure()
-        self.last_step_s = self._excluded_s = time.perf_counter() - t0  # the plant's work is not a late frame
+        self.last_step_s = time.perf_counter() - t0  # the plant's work is not a late frame
         out.lengths_m[:] = m.lengths_m
         out.load_pressures_pa[:] = m.load_pressures_pa
         out.time_s = float(m.time_s)

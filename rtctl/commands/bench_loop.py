@@ -41,7 +41,7 @@ def hot_control_compute(cfg: Any, cycles: int) -> dict[str, Any]:
     sequence) stepped back to back in virtual time under the loop's real-time setup: the same mix of
     states as the real-time run of as many cycles, on a warm CPU."""
     from rtctl.commands.run import build_executive
-    from rtctl.executive.timing import restore_realtime, setup_realtime
+    from rtctl.executive.timing import restore_realtime, setup_realtime_for
 
     e = cfg.executive
     with tempfile.TemporaryDirectory(prefix="rtctl-bench-") as tmp:
@@ -49,8 +49,7 @@ def hot_control_compute(cfg: Any, cycles: int) -> dict[str, Any]:
         rt = None
         try:
             ex.start()
-            rt = setup_realtime(e.rt_priority, e.cpu_affinity, e.lock_memory, e.freeze_gc, e.timer_slack_ns,
-                                e.switch_interval_s, e.cpu_latency_us)
+            rt = setup_realtime_for(e)
             for k in range(cycles):
                 ex.step(k * e.period_s)
         finally:

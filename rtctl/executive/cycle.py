@@ -38,7 +38,7 @@ from .timing import hist_add
 
 __all__ = ["FK_CODE", "TRACK_SCRATCH", "sense", "track", "legs", "record", "max_abs_diff", "settled_on", "clip_finite",
            "reference_from_legs", "sense_packed", "track_packed", "legs_packed", "record_packed",
-           "reference_from_legs_packed", "N_VEC", "N_GEO", "N_PRM"]
+           "N_VEC", "N_GEO", "N_PRM"]
 
 #: ``sense`` result code of a forward-kinematics failure: ``FK_CODE * 256 + FK status``.
 FK_CODE = 16
@@ -385,13 +385,6 @@ def legs_packed(geo, vec, prm, ll, work):
     return legs(geo[G_A:G_A + 3], geo[G_B:G_B + 3], ll, vec[V_LEG_TARGET], prm[P_DT], vec[V_REF:V_REF + 3],
                 vec[V_MEAS], prm[0:5], vec[V_GUESS], geo[G_UNITS:G_UNITS + 3], geo[G_RA:G_RA + 3],
                 geo[G_J:G_J + 6], vec[V_TMP], work)
-
-
-@njit(cache=True)
-def reference_from_legs_packed(geo, vec, prm, ll, work):
-    """:func:`reference_from_legs` on the loop's packed arrays."""
-    reference_from_legs(geo[G_A:G_A + 3], geo[G_B:G_B + 3], ll, vec[V_REF:V_REF + 3], prm[0:5], vec[V_GUESS],
-                        geo[G_UNITS:G_UNITS + 3], geo[G_RA:G_RA + 3], geo[G_J:G_J + 6], vec[V_TMP], work)
 
 
 @njit(cache=True)

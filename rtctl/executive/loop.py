@@ -30,7 +30,7 @@ from .limits import Limiter, stop_distance
 from .safety import SensorChecks, open_loop_settle_current_ma
 from .states import SENSOR_FAULTS, TRANSITIONS, Fault, State
 from .telemetry import EventLog, Ring, TelemetryWriter
-from .timing import Histogram, PeriodTimer, RtSetup, restore_realtime, setup_realtime
+from .timing import Histogram, PeriodTimer, RtSetup, restore_realtime, setup_realtime_for
 
 __all__ = ["Executive", "Request"]
 
@@ -139,21 +139,17 @@ class Executive:
         geo, vec = self._geo, self._vec
         self.A, self.B = geo[kc.G_A:kc.G_A + 3], geo[kc.G_B:kc.G_B + 3]
         self.A[:], self.B[:] = platform.A, platform.B
-        self._units, self._ra, self._J = geo[kc.G_UNITS:kc.G_UNITS + 3], geo[kc.G_RA:kc.G_RA + 3], geo[kc.G_J:kc.G_J + 6]
         self._lmin, self._lmax = g.length_min_m, g.length_max_m
         self._fk_tol, self._fk_iter, self._fk_cond = config.fk.tolerance_m, config.fk.max_iterations, \
             config.fk.max_condition_number
-        self._fkp = self._prm[0:5]
         # FK accepts what the hard-limit check accepts: the stroke plus the end cushions' overtravel
         over = config.safety.hard_limit_overtravel_m
         self._fk_lmin, self._fk_lmax = self._lmin - over, self._lmax + over
-        self._fkp[:] = (self._fk_lmin, self._fk_lmax, self._fk_tol, self._fk_iter, self._fk_cond)
+        self._prm[0:5] = (self._fk_lmin, self._fk_lmax, self._fk_tol, self._fk_iter, self._fk_cond)  # kc ``fkp``
         self._work = mk.new_work()
-        self._tmp6 = vec[kc.V_TMP]
         self._scr = np.zeros(kc.TRACK_SCRATCH)
         self._zero6 = np.zeros(6)
         self.pose = vec[kc.V_POSE]              # FK of the measured lengths
-        self._pose_guess = vec[kc.V_GUESS]
         self.meas_lengths, self.meas_pressures = vec[kc.V_MEAS], vec[kc.V_PRESS]
         self.currents_ma = vec[kc.V_CUR]
         self.neutral_pose = np.array(ex.neutral_pose_m_rad, dtype=float)
@@ -167,9 +163,9 @@ class Executive:
         lim = config.control.limits
         margin = max(lim.stroke_margin_m, sf.soft_stroke_margin_m)
         pose_lim = np.array(sf.pose_limit_m_rad, dtype=float)
-        self._pose_v = np.array([lim.linear_velocity_mps] * 3 + [lim.angular_velocity_radps] * 3)
-        self._pose_a = np.array([lim.linear_acceleration_mps2] * 3 + [lim.angular_acceleration_radps2] * 3)
-        self.pose_limiter = Limiter(-pose_lim, pose_lim, self._pose_v, self._pose_a)
+        self.pose_limiter = Limiter(-pose_lim, pose_lim,
+                                    np.array([lim.linear_velocity_mps] * 3 + [lim.angular_velocity_radps] * 3),
+                                    np.array([lim.linear_acceleration_mps2] * 3 + [lim.angular_acceleration_radps2] * 3))
         # The settle command runs at 80 % of the settle limit: the limit caps the *true* leg speed,
         # and the closed loop overshoots a velocity corner by up to ~20 % (the oil-column mode).
         self._leg_v = {"track": sf.leg_velocity_max_mps, "engage": sf.engage_velocity_mps,
@@ -178,10 +174,9 @@ class Executive:
                        "settle": sf.settle_acceleration_mps2}
         self.leg_limiter = Limiter(np.full(6, self._lmin + margin), np.full(6, self._lmax - margin),
                                    np.full(6, sf.leg_velocity_max_mps), np.full(6, sf.leg_acceleration_max_mps2))
-        self._soft_lo, self._soft_hi = self._lmin + margin, self._lmax - margin
-        self._prm[kc.P_DT], self._prm[kc.P_SOFT_LO], self._prm[kc.P_SOFT_HI] = self.period_s, self._soft_lo, self._soft_hi
+        self._prm[kc.P_DT], self._prm[kc.P_SOFT_LO], self._prm[kc.P_SOFT_HI] = \
+            self.period_s, self._lmin + margin, self._lmax - margin
         self._prm[kc.P_SETTLED_TOL] = ex.settled_tolerance_m
-        self.pose_braked_cycles = 0   # cycles the pose-space stroke look-ahead braked the commanded pose
         self._leg_mode = "track"
         self.leg_target = vec[kc.V_LEG_TARGET]
         self.leg_target[:] = self.park_lengths
@@ -273,7 +268,6 @@ class Executive:
         kc.sense_packed(geo, vec, prm, 0.0, ch.lim, ch.state.copy(), ch.counts.copy(), self._work)
         kc.track_packed(geo, vec, prm, pl.buf, ll.buf, self._scr.copy(), self._work)
         kc.legs_packed(geo, vec, prm, ll.buf, self._work)
-        kc.reference_from_legs_packed(geo, vec, prm, ll.buf, self._work)
         kc.clip_finite(self.currents_ma, 1.0, np.zeros(6))
         kc.max_abs_diff(z, z)
         kc.settled_on(z, z, 0.0)
@@ -505,11 +499,6 @@ class Executive:
         self.checks.reset()
         self._goto(State.IDLE, "reset command")
 
-    # ------------------------------------------------------------------ kinematics helpers
-    def _reference_from_legs(self) -> None:
-        """Reference pose = FK(commanded legs), velocity = J⁻¹·l̇ (the leg limiter has the last word)."""
-        kc.reference_from_legs_packed(self._geo, self._vec, self._prm, self.leg_limiter.buf, self._work)
-
     # ------------------------------------------------------------------ one cycle
     _last_frame_fault = Fault.NONE
     _last_frame_cause = ""
@@ -623,10 +612,8 @@ class Executive:
                 ok = self.source.sample(t_s - self._source_t0, self.pose_target)
                 if not ok:
                     self.pose_target[:] = self.pose_limiter.x
-            _, braked, err = kc.track_packed(self._geo, self._vec, self._prm, self.pose_limiter.buf, lim.buf,
-                                             self._scr, self._work)
-            if braked:
-                self.pose_braked_cycles += 1
+            _, _, err = kc.track_packed(self._geo, self._vec, self._prm, self.pose_limiter.buf, lim.buf,
+                                        self._scr, self._work)
             if st is _S_PARKING and self.pose_limiter.at_rest_on(self.pose_target, 1e-9) and \
                     kc.max_abs_diff(lim.v, self._zero6) <= 1e-6:
                 self._park_stopping = False
@@ -688,7 +675,7 @@ class Executive:
     # ------------------------------------------------------------------ telemetry
     def _record(self, t_s: float, lateness_s: float, fresh: bool, t_start: float) -> None:
         """One ring row and the timing histograms (compute: from the start of ``step`` to here)."""
-        plant_s = getattr(self.driver, "last_step_s", 0.0)
+        plant_s = self.driver.last_step_s
         compute_us = (self.clock() - t_start) * 1e6
         self._last_control_us = compute_us - plant_s * 1e6
         ring = self.ring
@@ -735,8 +722,7 @@ class Executive:
         """
         ex = self.config.executive
         self.start()
-        self.rt = setup_realtime(ex.rt_priority, ex.cpu_affinity, ex.lock_memory, ex.freeze_gc,
-                                 ex.timer_slack_ns, ex.switch_interval_s, ex.cpu_latency_us)
+        self.rt = setup_realtime_for(ex)
         for w in self.rt.warnings:
             self.warnings.append(w)
             self._event("realtime_warning", level="warning", warning=w)

@@ -19,7 +19,7 @@ from numba import njit
 
 from rtctl.model import kernels as mk
 
-from .timing import Histogram, PeriodTimer, restore_realtime, setup_realtime
+from .timing import Histogram, PeriodTimer, restore_realtime, setup_realtime_for
 
 __all__ = ["reference_workload", "ReferenceLoad"]
 
@@ -79,8 +79,7 @@ class ReferenceLoad:
         """One call per period for ``duration_s``, on the executive's timer and real-time setup
         (``executive_config``: ``config.executive``). Returns (µs per call, the setup's warnings)."""
         ex = executive_config
-        rt = setup_realtime(ex.rt_priority, ex.cpu_affinity, ex.lock_memory, ex.freeze_gc, ex.timer_slack_ns,
-                            ex.switch_interval_s, ex.cpu_latency_us)
+        rt = setup_realtime_for(ex)
         h = Histogram(20000)
         run = self.run_once
         try:

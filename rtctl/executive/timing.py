@@ -14,11 +14,13 @@ import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numba import njit
 
-__all__ = ["Histogram", "hist_add", "PeriodTimer", "RtSetup", "setup_realtime", "restore_realtime"]
+__all__ = ["Histogram", "hist_add", "PeriodTimer", "RtSetup", "setup_realtime", "setup_realtime_for",
+           "restore_realtime"]
 
 
 @njit(cache=True)
@@ -233,6 +235,13 @@ def setup_realtime(priority: int, cpus: tuple[int, ...] | None, lock_memory: boo
         res.applied.append("gc frozen and disabled")
     sys.setswitchinterval(switch_interval_s)
     return res
+
+
+def setup_realtime_for(executive_config: Any) -> RtSetup:
+    """:func:`setup_realtime` with the settings of ``config.executive``."""
+    ex = executive_config
+    return setup_realtime(ex.rt_priority, ex.cpu_affinity, ex.lock_memory, ex.freeze_gc, ex.timer_slack_ns,
+                          ex.switch_interval_s, ex.cpu_latency_us)
 
 
 def restore_realtime(res: RtSetup) -> None:
