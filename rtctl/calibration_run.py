@@ -32,6 +32,7 @@ import numpy as np
 from rtctl.calibration import Calibration
 from rtctl.config import ConfigError, RigConfig
 from rtctl.control import make_controller
+from rtctl.control.limits import ReferenceSamples
 from rtctl.control.null_calibration import (
     NullCalibrationError,
     NullCalibrator,
@@ -40,6 +41,7 @@ from rtctl.control.null_calibration import (
     SensorZeroEstimator,
 )
 from rtctl.driver import Driver, DriverError
+from rtctl.executive.setpoints import SampledSource
 from rtctl.model import Platform
 from rtctl.trajectory import Reference, SCurveMove, Trajectory
 
@@ -296,7 +298,7 @@ class _Abort(Exception):
 
 # ---- the same procedure as a mode of the executive's loop ---------------------------------------
 
-class CalibrationSource:
+class CalibrationSource(SampledSource):
     """Setpoint source for :class:`rtctl.executive.loop.Executive`: the calibrator's schedule.
 
     The executive samples it every ENGAGED cycle with the time since ENGAGED began; it is done
@@ -304,16 +306,15 @@ class CalibrationSource:
     """
 
     def __init__(self, calibrator: NullCalibrator, period_s: float) -> None:
-        self.calibrator = calibrator
-        self.period_s = period_s
         n = int(math.ceil(calibrator.settings.max_duration_s / period_s)) + 1
-        self.pose, _, _ = calibrator.trajectory.sample_many(np.arange(n) * period_s)
+        times = np.arange(n) * period_s
+        super().__init__(ReferenceSamples(times, *calibrator.trajectory.sample_many(times)), period_s, "calibration")
+        self.calibrator = calibrator
         self.t_s = 0.0
         self.sampled = False   # set by sample(), consumed by the probe's write() of the same cycle
 
     def sample(self, t_s: float, out: np.ndarray) -> bool:
-        k = min(max(int(t_s / self.period_s + 0.5), 0), self.pose.shape[0] - 1)
-        out[:] = self.pose[k]
+        super().sample(t_s, out)
         self.t_s, self.sampled = t_s, True
         return True
 
