@@ -118,23 +118,23 @@ def test_park_while_moving_first_stops_in_pose_space_without_a_kick(tmp_path) ->
 
 
 def test_engage_from_an_uneven_rest_brings_every_leg_up_together(tmp_path) -> None:
-    """ENGAGE from legs resting at different lengths (sunk unevenly on the cushions): synchronised."""
+    """ENGAGE from legs resting at different lengths (sunk unevenly on the cushions): every
+    commanded leg covers the same fraction of its own move at every cycle, and arrives."""
     rig = Rig(tmp_path)
     try:
         rig.run(0.05)
         assert rig.ex.state is State.IDLE
-        uneven = rig.ex.meas_lengths + np.array([0.0, 1e-3, 2e-3, 0.0, -1e-3, 1.5e-3])
-        rig.ex.leg_limiter.reset(uneven)
-        rig.ex.leg_target[:] = rig.ex.neutral_lengths
-        assert rig.ex._synchronise_legs()
+        uneven = rig.ex.meas_lengths + np.array([0.0, -1e-3, -2e-3, 0.0, -0.5e-3, -1.5e-3])
         k0 = rig.k
-        for _ in range(200):
-            rig.ex.leg_limiter.step(rig.ex.leg_target, rig.cfg.executive.period_s)
-            rig.k += 1
-        x = rig.ex.leg_limiter.x
-        frac = (x - uneven) / (rig.ex.neutral_lengths - uneven)
-        assert np.ptp(frac) < 1e-9 and 0 < frac[0] < 1, frac
-        assert rig.k - k0 == 200
+        rig.ex.request("engage")
+        rig.ex.meas_lengths[:] = uneven  # what ENGAGE, applied at the start of the next cycle, starts from
+        rig.run(5.0, until=lambda ex: ex.state is not State.ENGAGING and ex.state is not State.IDLE)
+        assert rig.ex.state is State.ENGAGED, rig.ex.fault_log
+        rows = rig.ex.ring.last(rig.k - k0)
+        legs = rows[rows[:, 2] == int(State.ENGAGING)][:, rig.ex.ring.slices["cmd_lengths_m"]]
+        frac = (legs - uneven) / (rig.ex.neutral_lengths - uneven)
+        assert np.ptp(frac, axis=1).max() < 1e-9, np.ptp(frac, axis=1).max()
+        assert frac[0, 0] < 0.01 and abs(frac[-1, 0] - 1.0) < 1e-9
     finally:
         rig.close()
 
