@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import math
 import json
 from typing import Any
 
@@ -77,3 +78,19 @@ class Rig:
 
     def close(self) -> None:
         self.ex.shutdown()
+
+
+class Sine:
+    """Surge and roll at 0.5 Hz (0.1 m and 5° unless ``scale``): PARK arrives with the pose moving."""
+
+    def __init__(self, scale: float = 1.0) -> None:
+        self.scale = scale
+
+    def sample(self, t_s: float, out: np.ndarray) -> bool:
+        out[:] = 0.0
+        out[0] = self.scale * 0.1 * math.sin(math.pi * t_s)
+        out[3] = self.scale * math.radians(5) * math.sin(math.pi * t_s)
+        return True
+
+    def done(self, t_s: float) -> bool:
+        return False

@@ -290,6 +290,12 @@ def test_packed_entry_points_match_the_kernels() -> None:
     out_k = kc.legs(A, B, ll_k.buf, vec[kc.V_LEG_TARGET], DT, ref, vec[kc.V_MEAS], FKP, s["guess"], s["units"], s["ra"],
                     s["J"], s["tmp6"], s["work"])
     assert out_p == out_k and np.array_equal(vec[kc.V_REF:kc.V_REF + 3], ref)
+    vec[kc.V_BRAKE_X0], vec[kc.V_BRAKE_V0] = ll_k.x, [0.1, -0.1, 0.2, 0.0, 0.05, -0.3]
+    out_p = kc.brake_packed(geo, vec, prm, ll_p.buf, 0.05, 0.4, mk.new_work())
+    out_k = kc.brake(A, B, ll_k.buf, vec[kc.V_BRAKE_X0], vec[kc.V_BRAKE_V0], 0.05, 0.4, ref, vec[kc.V_MEAS], FKP,
+                     s["guess"], s["units"], s["ra"], s["J"], s["tmp6"], s["work"])
+    assert out_p == out_k and np.array_equal(vec[kc.V_REF:kc.V_REF + 3], ref)
+    np.testing.assert_array_equal(ll_p.buf, ll_k.buf)
     data_p, data_k = np.zeros((2, Ring(1).width)), np.zeros((2, Ring(1).width))
     bins, stats = np.zeros((3, 101), dtype=np.int64), np.zeros((3, 3))
     hk = [Histogram(100) for _ in range(3)]

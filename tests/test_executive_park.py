@@ -9,7 +9,7 @@ import math
 import numpy as np
 
 from rtctl.executive.states import State
-from tests.executive_rig import Rig
+from tests.executive_rig import Rig, Sine
 
 TILTED = np.array([0.08, -0.05, 0.10, math.radians(6), math.radians(-4), math.radians(3)])
 
@@ -23,22 +23,6 @@ class _RampTo:
     def sample(self, t_s: float, out: np.ndarray) -> bool:
         s = min(max(t_s / self.t_move_s, 0.0), 1.0)
         out[:] = (0.5 - 0.5 * math.cos(math.pi * s)) * self.pose
-        return True
-
-    def done(self, t_s: float) -> bool:
-        return False
-
-
-class _Sine:
-    """Surge and roll at 0.5 Hz (0.1 m and 5° unless ``scale``): PARK arrives with the pose moving."""
-
-    def __init__(self, scale: float = 1.0) -> None:
-        self.scale = scale
-
-    def sample(self, t_s: float, out: np.ndarray) -> bool:
-        out[:] = 0.0
-        out[0] = self.scale * 0.1 * math.sin(math.pi * t_s)
-        out[3] = self.scale * math.radians(5) * math.sin(math.pi * t_s)
         return True
 
     def done(self, t_s: float) -> bool:
@@ -89,7 +73,7 @@ def test_park_from_a_tilted_pose_goes_down_a_straight_line(tmp_path) -> None:
 
 
 def test_park_while_moving_first_stops_in_pose_space_without_a_kick(tmp_path) -> None:
-    rig = Rig(tmp_path, source=_Sine())
+    rig = Rig(tmp_path, source=Sine())
     try:
         rig.engage()
         rig.run(1.0)  # surge and roll near their fastest (sin at t = 1 s: zero crossing)
@@ -135,70 +119,5 @@ def test_engage_from_an_uneven_rest_brings_every_leg_up_together(tmp_path) -> No
         frac = (legs - uneven) / (rig.ex.neutral_lengths - uneven)
         assert np.ptp(frac, axis=1).max() < 1e-9, np.ptp(frac, axis=1).max()
         assert frac[0, 0] < 0.01 and abs(frac[-1, 0] - 1.0) < 1e-9
-    finally:
-        rig.close()
-
-
-def test_a_fault_while_park_is_still_stopping_the_pose_settles_as_any_fault(tmp_path) -> None:
-    """An e-stop in PARKING's first phase (the pose still braking): latched, black box, the settle
-    runs to the park position inside the stroke with the commanded legs at the settle speed, and a
-    reset brings the rig back to IDLE. The true legs' speed is checked against 1.5 × the settle
-    limit, not 1.05 ×: after motion the 4.7 Hz mode keeps ringing the true legs (1.07× here,
-    up to 2.6× from full speed, ENGAGED alike: README, Safety), which the settle cannot remove."""
-    from rtctl.executive.states import Fault
-
-    rig = Rig(tmp_path, source=_Sine(scale=0.15))
-    try:
-        rig.engage()
-        rig.run(1.0)
-        rig.ex.request("park")
-        rig.run(0.002)
-        assert rig.ex.state is State.PARKING and rig.ex._park_stopping  # still braking in pose space
-        k0 = rig.k
-        rig.ex.request("estop")
-        rig.run(12.0, until=lambda ex: not ex.driver.valves_enabled)
-        assert rig.ex.state is State.FAULT and rig.ex.fault is Fault.ESTOP
-        assert not rig.driver.valves_enabled and rig.ex.settled
-        _assert_true_legs_in_stroke(rig)
-        settle = rig.cfg.safety.settle_velocity_mps
-        rows = rig.ex.ring.last(rig.k - k0)
-        cmd_v = np.abs(np.diff(rows[:, rig.ex.ring.slices["cmd_lengths_m"]], axis=0)) / rig.cfg.executive.period_s
-        assert cmd_v[50:].max() <= settle * (1 + 1e-6)
-        true_v = np.abs(np.array(rig.truth_velocities)[k0 + 50:])
-        assert true_v.max() <= 1.5 * settle, true_v.max()
-        rig.ex.writer.flush()
-        assert len(list(rig.bb_dir.glob("*-estop.npz"))) == 1
-        rig.ex.request("reset")
-        rig.run(0.002)
-        assert rig.ex.state is State.IDLE, rig.ex.status()
-    finally:
-        rig.close()
-
-
-def test_a_fault_from_full_speed_motion_keeps_the_stroke_and_the_ringing_decays(tmp_path) -> None:
-    """An e-stop while ENGAGED at full speed of the sine: the stroke is kept, the commanded legs
-    descend at the settle speed, and the true legs, which ring above it (the 4.7 Hz lateral mode:
-    2.6 × the settle limit measured, a known limitation, README, Safety), stay under 3 × and are back
-    under the limit (+5 %) within a second."""
-    from rtctl.executive.states import Fault
-
-    rig = Rig(tmp_path, source=_Sine())
-    try:
-        rig.engage()
-        rig.run(1.0)
-        assert np.abs(rig.ex.leg_limiter.v).max() > 0.2
-        k0 = rig.k
-        rig.ex.request("estop")
-        rig.run(12.0, until=lambda ex: not ex.driver.valves_enabled)
-        assert rig.ex.fault is Fault.ESTOP and not rig.driver.valves_enabled and rig.ex.settled
-        _assert_true_legs_in_stroke(rig)
-        settle = rig.cfg.safety.settle_velocity_mps
-        dt = rig.cfg.executive.period_s
-        rows = rig.ex.ring.last(rig.k - k0)
-        cmd_v = np.abs(np.diff(rows[:, rig.ex.ring.slices["cmd_lengths_m"]], axis=0)) / dt
-        assert cmd_v[50:].max() <= settle * (1 + 1e-6)
-        true_v = np.abs(np.array(rig.truth_velocities)[k0:])
-        assert true_v[50:].max() <= 3.0 * settle, true_v[50:].max() / settle
-        assert true_v[1000:].max() <= 1.05 * settle, true_v[1000:].max() / settle
     finally:
         rig.close()

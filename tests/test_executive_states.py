@@ -66,7 +66,8 @@ def test_engage_timeout_faults_and_settles(tmp_path) -> None:
         rig.ex.request("engage")
         rig.run(3.0, until=lambda ex: ex.state is State.FAULT)
         assert rig.ex.fault is Fault.TIMEOUT and "ENGAGING took longer than 0.3 s" in rig.ex.fault_cause
-        rig.run(3.0, until=lambda ex: not ex.driver.valves_enabled)
+        # the rising legs (0.35 m/s) first come to rest over the 0.4 s brake, then descend at 0.04 m/s
+        rig.run(6.0, until=lambda ex: not ex.driver.valves_enabled)
         assert not rig.driver.valves_enabled and rig.ex.settled
         assert list(rig.bb_dir.glob("*timeout*.npz"))
         r = rig.ex.request("reset")

@@ -446,6 +446,9 @@ class SafetyConfig:
     engage_acceleration_mps2: float = num(0.0, 100.0, lo_open=True, unit="m/s²")
     settle_velocity_mps: float = num(0.0, 1.0, lo_open=True, unit="m/s")        # FAULT settle, per leg
     settle_acceleration_mps2: float = num(0.0, 100.0, lo_open=True, unit="m/s²")
+    # a fault while the legs move: they first come to rest together over this time (raised-cosine
+    # velocity); 0: at leg_acceleration_max_mps2 (an abrupt stop rings the platform's lowest mode)
+    settle_brake_time_s: float = num(0.0, 5.0, unit="s")
     following_error_max_m: float = num(0.0, 1.0, lo_open=True, unit="m")
     length_rate_max_mps: float = num(0.0, 100.0, lo_open=True, unit="m/s")      # faster: implausible
     stuck_time_s: float = num(0.001, 60.0, unit="s")       # reading frozen this long under command

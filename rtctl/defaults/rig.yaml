@@ -209,6 +209,9 @@ safety:                        # the supervisor (rtctl/executive/safety.py)
   engage_acceleration_mps2: 0.2
   settle_velocity_mps: 0.05    # FAULT settle, per leg
   settle_acceleration_mps2: 0.5
+  settle_brake_time_s: 0.4     # a fault while moving: every leg to rest together over this time, on a
+                               # raised-cosine velocity (>= 1.5 periods of the 4.2 Hz surge mode, which
+                               # an abrupt stop rings at 2.6 x the settle speed); shorter if the stroke needs
   following_error_max_m: 0.01  # |commanded - measured| leg length while engaged
   length_rate_max_mps: 1.5     # a reading moving faster than this is implausible
   stuck_time_s: 0.2            # a reading frozen this long ...

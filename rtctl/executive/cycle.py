@@ -1,7 +1,7 @@
 """Compiled (numba, ``cache=True``) arithmetic of one executive cycle, on preallocated arrays.
 
 ``Executive.step`` stays plain Python for the decisions (states, commands, messages); the numbers
-of a cycle go through four kernels, one call each, so that a cycle costs a handful of Python-level
+of a cycle go through a few kernels, one call each, so that a cycle costs a handful of Python-level
 calls instead of some thirty:
 
 * :func:`sense` — plausibility and hard limits of the frame (:func:`rtctl.executive.safety.check_frame`),
@@ -11,6 +11,8 @@ calls instead of some thirty:
   acted, and the following error.
 * :func:`legs` — ENGAGING, PARKING and the closed-loop fault settle: leg limiter, the reference the
   commanded legs imply, at-rest test and the following error.
+* :func:`brake` — the closed-loop fault settle's first phase: the moving legs brought to rest
+  together on a raised-cosine velocity, and the reference they imply.
 * :func:`record` — one ring row in the layout of :data:`rtctl.executive.telemetry.COLUMNS` and the
   three timing histograms.
 
@@ -36,8 +38,8 @@ from .limits import AMAX, PREV, V, VMAX, X, XMAX, XMIN, at_rest_on, limiter_step
 from .safety import check_frame
 from .timing import hist_add
 
-__all__ = ["FK_CODE", "TRACK_SCRATCH", "sense", "track", "legs", "record", "max_abs_diff", "settled_on", "clip_finite",
-           "reference_from_legs", "sense_packed", "track_packed", "legs_packed", "record_packed",
+__all__ = ["FK_CODE", "TRACK_SCRATCH", "sense", "track", "legs", "brake", "record", "max_abs_diff", "settled_on", "clip_finite",
+           "reference_from_legs", "sense_packed", "track_packed", "legs_packed", "brake_packed", "record_packed",
            "N_VEC", "N_GEO", "N_PRM"]
 
 #: ``sense`` result code of a forward-kinematics failure: ``FK_CODE * 256 + FK status``.
@@ -321,6 +323,25 @@ def legs(A, B, ll, leg_target, dt, ref, meas, fkp, guess, units, ra, J, tmp6, wo
 
 
 @njit(cache=True)
+def brake(A, B, ll, x0, v0, t_s, brake_s, ref, meas, fkp, guess, units, ra, J, tmp6, work):
+    """Fault settle, first phase: every leg from (``x0``, ``v0``) to rest, together, over ``brake_s``
+    on a raised-cosine velocity l̇ = v0·(1 + cos(π·t/T))/2 (deceleration a half sine, peak
+    π·|v0|/(2T); no acceleration step at either end to ring the platform's lowest mode). ``t_s``:
+    time since the fault. Sets the leg limiter's state and the reference the legs imply; returns
+    (at rest, following error)."""
+    s = min(max(t_s / brake_s, 0.0), 1.0)
+    c = math.cos(math.pi * s)
+    sn = math.sin(math.pi * s)
+    for i in range(6):
+        ll[X, i] = x0[i] + 0.5 * v0[i] * brake_s * (s + sn / math.pi)
+        ll[V, i] = 0.5 * v0[i] * (1.0 + c)
+        ll[ACC, i] = -0.5 * math.pi * v0[i] / brake_s * sn
+        ll[PREV, i] = ll[X, i]
+    reference_from_legs(A, B, ll, ref, fkp, guess, units, ra, J, tmp6, work)
+    return s >= 1.0, max_abs_diff(ll[X], meas)
+
+
+@njit(cache=True)
 def record(data, head, t_s, cycle, state, fault, lateness_us, compute_us, plant_us, fresh, ref, cmd_l, meas_l,
            press, pose, cur, late_bins, late_stats, comp_bins, comp_stats, ctrl_bins, ctrl_stats):
     """Row ``head % capacity`` of ``data`` (telemetry.COLUMNS layout) and the timing histograms."""
@@ -354,7 +375,8 @@ def record(data, head, t_s, cycle, state, fault, lateness_us, compute_us, plant_
 #: Rows of ``vec`` (N_VEC, 6).
 V_MEAS, V_PRESS, V_POSE, V_GUESS, V_CUR, V_NULL, V_PARK, V_LEG_TARGET, V_POSE_TARGET, V_TMP, V_HOME = range(11)
 V_REF = 11          # three rows: reference pose, velocity (ċ, ω), acceleration
-N_VEC = 14
+V_BRAKE_X0, V_BRAKE_V0 = 14, 15   # the fault brake's start: commanded leg lengths and velocities
+N_VEC = 16
 #: Row blocks of ``geo`` (N_GEO, 6): A (3), B (3), units (3), R·a (3), J (6).
 G_A, G_B, G_UNITS, G_RA, G_J = 0, 3, 6, 9, 12
 N_GEO = 18
@@ -385,6 +407,14 @@ def legs_packed(geo, vec, prm, ll, work):
     return legs(geo[G_A:G_A + 3], geo[G_B:G_B + 3], ll, vec[V_LEG_TARGET], prm[P_DT], vec[V_REF:V_REF + 3],
                 vec[V_MEAS], prm[0:5], vec[V_GUESS], geo[G_UNITS:G_UNITS + 3], geo[G_RA:G_RA + 3],
                 geo[G_J:G_J + 6], vec[V_TMP], work)
+
+
+@njit(cache=True)
+def brake_packed(geo, vec, prm, ll, t_s, brake_s, work):
+    """:func:`brake` on the loop's packed arrays."""
+    return brake(geo[G_A:G_A + 3], geo[G_B:G_B + 3], ll, vec[V_BRAKE_X0], vec[V_BRAKE_V0], t_s, brake_s,
+                 vec[V_REF:V_REF + 3], vec[V_MEAS], prm[0:5], vec[V_GUESS], geo[G_UNITS:G_UNITS + 3],
+                 geo[G_RA:G_RA + 3], geo[G_J:G_J + 6], vec[V_TMP], work)
 
 
 @njit(cache=True)

@@ -202,6 +202,8 @@ class Executive:
         self._rest_cycles = 0
         self._settle_t0_s = 0.0
         self._settle_until_s = 0.0
+        self._brake_s = 0.0           # > 0 while the closed-loop fault settle brings the moving legs to rest
+        self._hard_brake = False      # ... or, when the stroke leaves no room for that, brakes at the track limit
         self._source_t0 = 0.0
         self._source_active = False
 
@@ -368,6 +370,30 @@ class Executive:
             self._settle_open_loop = False
             self._set_leg_mode("settle")
             self.leg_target[:] = self.park_lengths
+            self._plan_brake()
+
+    def _plan_brake(self) -> None:
+        """The closed-loop settle's stop: moving legs come to rest together over
+        ``safety.settle_brake_time_s`` (shortened so that no leg leaves the soft stroke on the way),
+        then descend synchronised. A stop shorter than the track acceleration limit allows, or a
+        brake time of 0, brakes each leg at that limit instead."""
+        lim = self.leg_limiter
+        x0, v0 = self._vec[kc.V_BRAKE_X0], self._vec[kc.V_BRAKE_V0]
+        x0[:], v0[:] = lim.x, lim.v
+        self._brake_s, self._hard_brake = 0.0, False
+        speed = float(np.max(np.abs(v0)))
+        if speed <= 1e-9:
+            self._synchronise_legs()
+            return
+        brake_s = self.config.safety.settle_brake_time_s
+        room = np.where(v0 > 0.0, lim.x_max - x0, x0 - lim.x_min)
+        moving = np.abs(v0) > 1e-9
+        brake_s = min(brake_s, float(np.min(2.0 * room[moving] / np.abs(v0[moving]))))
+        if brake_s < 0.5 * math.pi * speed / self._leg_a["track"]:
+            self._hard_brake = True
+            return
+        self._brake_s = brake_s
+        self._settle_t0_s = self.t_s
 
     def _finish_settle(self) -> None:
         self.currents_ma[:] = 0.0
@@ -496,6 +522,7 @@ class Executive:
             self.driver.activate()
         self.fault, self.fault_cause = Fault.NONE, ""
         self._settle_open_loop = False
+        self._brake_s, self._hard_brake = 0.0, False
         self.checks.reset()
         self._goto(State.IDLE, "reset command")
 
@@ -618,10 +645,22 @@ class Executive:
                     kc.max_abs_diff(lim.v, self._zero6) <= 1e-6:
                 self._park_stopping = False
                 self._begin_park_descent()
+        elif st is _S_FAULT and self._brake_s > 0.0:
+            stopped, _ = kc.brake_packed(self._geo, self._vec, self._prm, lim.buf, t_s - self._settle_t0_s,
+                                         self._brake_s, self._work)
+            if stopped:
+                self._brake_s = 0.0
+                lim.hold_target(self.leg_target)
+                self._synchronise_legs()
         else:
-            if st is _S_FAULT and self._leg_mode == "settle":
-                fast = kc.max_abs_diff(lim.v, self._zero6) > self._leg_v["settle"]
-                lim.a_max[:] = self._leg_a["track"] if fast else self._leg_a["settle"]
+            if st is _S_FAULT and self._hard_brake:
+                # a leg faster than the settle speed, or still running away from the park lengths
+                # (toward a limit), brakes at the track limit; the settle's own would overrun
+                v_settle, a_track, a_settle = self._leg_v["settle"], self._leg_a["track"], self._leg_a["settle"]
+                for i in range(6):
+                    v = lim.v[i]
+                    fast = abs(v) > v_settle or v * (self.leg_target[i] - lim.x[i]) < 0.0
+                    lim.a_max[i] = a_track if fast else a_settle
             at_rest, err = kc.legs_packed(self._geo, self._vec, self._prm, lim.buf, self._work)
             if at_rest:
                 self._rest_cycles += 1
