@@ -12,6 +12,7 @@ import math
 import numpy as np
 import pytest
 
+from rtctl.executive import cycle as kc
 from rtctl.executive.states import Fault, State
 from tests.executive_rig import Rig, Sine
 
@@ -42,6 +43,7 @@ def _estop_after(rig: Rig, t_run_s: float | None) -> dict:
     rig.ex.request("estop")
     rig.run(0.001)
     at_fault["brake_s"] = rig.ex._brake_s
+    at_fault["brake_v"] = np.abs(rig.ex._vec[kc.V_BRAKE_V0]).max()   # the measured legs' speed it starts from
     rig.run(25.0, until=lambda ex: not ex.driver.valves_enabled)  # 0.7 m from the top of the stroke at 0.04 m/s
     assert rig.ex.state is State.FAULT and rig.ex.fault is Fault.ESTOP, rig.ex.fault_log
     assert not rig.driver.valves_enabled and rig.ex.settled, "the settle did not finish"
@@ -70,11 +72,41 @@ def test_a_fault_from_motion_brakes_smoothly_then_settles_under_the_limit(tmp_pa
         cmd_a = np.abs(np.diff(r["cmd"], 2, axis=0)) / dt ** 2
         # commanded: every leg slows monotonically, at most at the half sine's peak, then the settle speed
         assert np.all(np.diff(cmd_v[1:n], axis=0) <= 1e-9)
-        assert cmd_a[1:n - 1].max() <= 0.5 * math.pi * r["cmd_v"] / r["brake_s"] * 1.01
+        assert cmd_a[1:n - 1].max() <= 0.5 * math.pi * r["brake_v"] / r["brake_s"] * 1.01
         assert cmd_v[n:].max() <= settle * (1 + 1e-9)
         # true: no kick during the brake, and the settle speed under its limit once the legs are stopped
-        assert r["true"][:n].max() <= max(r["true_v"], r["cmd_v"]) + 0.5 * settle, r["true"][:n].max()
+        assert r["true"][:n].max() <= max(r["true_v"], r["cmd_v"], r["brake_v"]) + 0.5 * settle, r["true"][:n].max()
         assert r["true"][n:].max() <= settle, r["true"][n:].max() / settle
+    finally:
+        rig.close()
+
+
+def test_a_following_error_trip_brakes_from_the_measured_legs_and_settles_under_the_limit(tmp_path) -> None:
+    """A multi-axis step far beyond the valves' capacity trips FOLLOWING_ERROR within 50 ms with the
+    true legs at up to 0.77 m/s and 10 mm off the command: the brake starts from the measured legs
+    (the command has lost the platform), takes longer than the minimum to keep its peak deceleration,
+    and the true legs are under the settle limit once stopped."""
+    tilted = [0.08, -0.05, 0.10, math.radians(6), math.radians(-4), math.radians(3)]
+    rig = Rig(tmp_path, source=_Hold(tilted))
+    try:
+        rig.engage()
+        rig.run(1.0, until=lambda ex: ex.state is State.FAULT)
+        assert rig.ex.fault is Fault.FOLLOWING_ERROR, rig.ex.fault_log
+        k0, sf, dt = rig.k, rig.cfg.safety, rig.cfg.executive.period_s
+        brake_s = rig.ex._brake_s
+        v_meas = np.abs(rig.controller.terms.leg_velocity_m_s).max()
+        assert brake_s == pytest.approx(0.5 * math.pi * v_meas / sf.settle_brake_deceleration_mps2, rel=0.05)
+        assert brake_s > sf.settle_brake_time_s
+        # started where the legs are, not where the command was
+        np.testing.assert_allclose(rig.ex._vec[kc.V_BRAKE_X0], rig.truth_lengths[k0 - 2], atol=2e-3)
+        rig.run(25.0, until=lambda ex: not ex.driver.valves_enabled)
+        assert not rig.driver.valves_enabled and rig.ex.settled
+        true = np.abs(np.array(rig.truth_velocities)[k0:])
+        n = int(round(brake_s / dt))
+        assert true[n:].max() <= sf.settle_velocity_mps, true[n:].max() / sf.settle_velocity_mps
+        g = rig.cfg.geometry
+        tl = np.array(rig.truth_lengths)
+        assert tl.min() >= g.length_min_m and tl.max() <= g.length_max_m
     finally:
         rig.close()
 
@@ -109,8 +141,9 @@ def test_the_brake_is_shortened_to_keep_the_commanded_legs_in_the_soft_stroke(tm
 
 
 def test_no_room_for_a_smooth_stop_brakes_at_the_track_limit(tmp_path) -> None:
-    """A leg so close to its soft limit at speed that a raised cosine would need more than the
-    track acceleration: each leg brakes at that limit (the limiter's own stop), still inside."""
+    """A measured leg past the soft stroke (no brake from the measured legs) and a commanded leg so
+    close to its soft limit at speed that a raised cosine would need more than the track
+    acceleration: each leg brakes at that limit (the limiter's own stop), still inside."""
     rig = Rig(tmp_path)
     try:
         rig.engage()
@@ -119,6 +152,7 @@ def test_no_room_for_a_smooth_stop_brakes_at_the_track_limit(tmp_path) -> None:
         v = 0.3
         lim.x[0] = lim.x_max[0] - 0.6 * v * v / a_track   # room for v²/(2a), not for π·v²/(4a)
         lim.v[0] = v
+        rig.ex.meas_lengths[0] = lim.x_max[0] + 1e-3      # and a measured leg past the soft stroke
         rig.ex.trip(Fault.REQUESTED, "test: a fault stop with a leg near its soft limit at speed")
         assert rig.ex._brake_s == 0.0 and rig.ex._hard_brake
         cmd = []

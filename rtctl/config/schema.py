@@ -446,9 +446,11 @@ class SafetyConfig:
     engage_acceleration_mps2: float = num(0.0, 100.0, lo_open=True, unit="m/s²")
     settle_velocity_mps: float = num(0.0, 1.0, lo_open=True, unit="m/s")        # FAULT settle, per leg
     settle_acceleration_mps2: float = num(0.0, 100.0, lo_open=True, unit="m/s²")
-    # a fault while the legs move: they first come to rest together over this time (raised-cosine
-    # velocity); 0: at leg_acceleration_max_mps2 (an abrupt stop rings the platform's lowest mode)
+    # a fault while the legs move: they first come to rest together on a raised-cosine velocity over
+    # at least this time, longer if its peak deceleration would pass settle_brake_deceleration_mps2;
+    # 0: each leg at leg_acceleration_max_mps2 (an abrupt stop rings the platform's lowest mode)
     settle_brake_time_s: float = num(0.0, 5.0, unit="s")
+    settle_brake_deceleration_mps2: float = num(0.0, 1000.0, lo_open=True, unit="m/s²")
     following_error_max_m: float = num(0.0, 1.0, lo_open=True, unit="m")
     length_rate_max_mps: float = num(0.0, 100.0, lo_open=True, unit="m/s")      # faster: implausible
     stuck_time_s: float = num(0.001, 60.0, unit="s")       # reading frozen this long under command
@@ -468,6 +470,9 @@ class SafetyConfig:
         if self.settle_velocity_mps > self.leg_velocity_max_mps:
             raise ConfigError(_key(prefix, "settle_velocity_mps"),
                               f"must not exceed leg_velocity_max_mps ({self.leg_velocity_max_mps:g} m/s)")
+        if self.settle_brake_deceleration_mps2 > self.leg_acceleration_max_mps2:
+            raise ConfigError(_key(prefix, "settle_brake_deceleration_mps2"),
+                              f"must not exceed leg_acceleration_max_mps2 ({self.leg_acceleration_max_mps2:g} m/s²)")
         if self.engage_velocity_mps > self.leg_velocity_max_mps:
             raise ConfigError(_key(prefix, "engage_velocity_mps"),
                               f"must not exceed leg_velocity_max_mps ({self.leg_velocity_max_mps:g} m/s)")

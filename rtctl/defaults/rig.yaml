@@ -208,10 +208,12 @@ safety:                        # the supervisor (rtctl/executive/safety.py)
   engage_velocity_mps: 0.1     # ENGAGING and PARKING, per leg
   engage_acceleration_mps2: 0.2
   settle_velocity_mps: 0.05    # FAULT settle, per leg
-  settle_acceleration_mps2: 0.5
-  settle_brake_time_s: 0.4     # a fault while moving: every leg to rest together over this time, on a
-                               # raised-cosine velocity (>= 1.5 periods of the 4.2 Hz surge mode, which
-                               # an abrupt stop rings at 2.6 x the settle speed); shorter if the stroke needs
+  settle_acceleration_mps2: 0.15  # 0.27 s to the settle command (>= one period of the 4.2 Hz mode: no ringing up)
+  settle_brake_time_s: 0.4     # a fault while moving: every leg to rest together on a raised-cosine
+                               # velocity over at least this (>= 1.5 periods of the 4.2 Hz surge mode,
+                               # which an abrupt stop rings at 2.6 x the settle speed) ...
+  settle_brake_deceleration_mps2: 1.5   # ... and longer if its peak deceleration would pass this
+                               # (0.6 m/s: 0.63 s); shorter only where the soft stroke needs it
   following_error_max_m: 0.01  # |commanded - measured| leg length while engaged
   length_rate_max_mps: 1.5     # a reading moving faster than this is implausible
   stuck_time_s: 0.2            # a reading frozen this long ...

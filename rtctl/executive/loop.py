@@ -373,27 +373,48 @@ class Executive:
             self._plan_brake()
 
     def _plan_brake(self) -> None:
-        """The closed-loop settle's stop: moving legs come to rest together over
-        ``safety.settle_brake_time_s`` (shortened so that no leg leaves the soft stroke on the way),
-        then descend synchronised. A stop shorter than the track acceleration limit allows, or a
-        brake time of 0, brakes each leg at that limit instead."""
+        """The closed-loop settle's stop: the legs come to rest together over
+        ``safety.settle_brake_time_s``, longer if the peak deceleration would pass
+        ``safety.settle_brake_deceleration_mps2`` (shortened so that no leg leaves the soft stroke on the way),
+        then descend synchronised. The brake starts from the measured legs (lengths, filtered
+        velocities: after a following-error trip the command has lost the platform), or from the
+        commanded ones when a measured leg is outside the soft stroke or has no room to stop there.
+        When neither has room for the stop within the track acceleration limit, or the brake time
+        is 0, each leg brakes at that limit instead (the limiter, from the commanded state)."""
         lim = self.leg_limiter
         x0, v0 = self._vec[kc.V_BRAKE_X0], self._vec[kc.V_BRAKE_V0]
-        x0[:], v0[:] = lim.x, lim.v
         self._brake_s, self._hard_brake = 0.0, False
-        speed = float(np.max(np.abs(v0)))
-        if speed <= 1e-9:
+        for measured in (True, False):
+            if measured:
+                x0[:], v0[:] = self.meas_lengths, self.controller.terms.leg_velocity_m_s
+            else:
+                x0[:], v0[:] = lim.x, lim.v
+            brake_s = self._brake_time_s(x0, v0)
+            if brake_s > 0.0:
+                if measured:
+                    lim.reset(x0, v0)
+                self._brake_s, self._settle_t0_s = brake_s, self.t_s
+                return
+        if float(np.max(np.abs(lim.v))) <= 1e-9:
             self._synchronise_legs()
-            return
-        brake_s = self.config.safety.settle_brake_time_s
-        room = np.where(v0 > 0.0, lim.x_max - x0, x0 - lim.x_min)
-        moving = np.abs(v0) > 1e-9
-        brake_s = min(brake_s, float(np.min(2.0 * room[moving] / np.abs(v0[moving]))))
-        if brake_s < 0.5 * math.pi * speed / self._leg_a["track"]:
+        else:
             self._hard_brake = True
-            return
-        self._brake_s = brake_s
-        self._settle_t0_s = self.t_s
+
+    def _brake_time_s(self, x0: np.ndarray, v0: np.ndarray) -> float:
+        """The raised-cosine stop from (``x0``, ``v0``) that keeps the soft stroke and the track
+        acceleration limit (peak π·|v0|/(2T)), s; 0 when there is none."""
+        lim = self.leg_limiter
+        if not (np.all(x0 >= lim.x_min) and np.all(x0 <= lim.x_max)):
+            return 0.0
+        sf = self.config.safety
+        speed = float(np.max(np.abs(v0)))
+        moving = np.abs(v0) > 1e-9
+        if sf.settle_brake_time_s <= 0.0 or not moving.any():
+            return 0.0
+        brake_s = max(sf.settle_brake_time_s, 0.5 * math.pi * speed / sf.settle_brake_deceleration_mps2)
+        room = np.where(v0 > 0.0, lim.x_max - x0, x0 - lim.x_min)
+        brake_s = min(brake_s, float(np.min(2.0 * room[moving] / np.abs(v0[moving]))))
+        return brake_s if brake_s >= 0.5 * math.pi * speed / self._leg_a["track"] else 0.0
 
     def _finish_settle(self) -> None:
         self.currents_ma[:] = 0.0
