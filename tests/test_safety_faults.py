@@ -35,10 +35,11 @@ def _check_fault(rig: Rig, fault: Fault | tuple[Fault, ...], words: str = "", in
     g = rig.cfg.geometry
     if in_stroke:
         assert lengths.min() >= g.length_min_m and lengths.max() <= g.length_max_m, "a true leg left the stroke"
-    # the settle: after braking (at most 50 ms), no true leg faster than the settle limit (+5 %)
+    # the settle: after 50 ms (these faults come at rest: faults from motion, tests/test_safety_settle.py),
+    # no true leg faster than the settle limit
     brake = int(0.05 / rig.cfg.executive.period_s)
     if in_stroke and vel.shape[0] > brake:  # (a driver fault disables the valves at once: nothing to settle)
-        assert np.abs(vel[brake:]).max() <= rig.cfg.safety.settle_velocity_mps * 1.05, np.abs(vel[brake:]).max()
+        assert np.abs(vel[brake:]).max() <= rig.cfg.safety.settle_velocity_mps, np.abs(vel[brake:]).max()
     # black box: written first, holding the cycles up to the fault, naming it
     rig.ex.writer.flush()
     boxes = list(rig.bb_dir.glob(f"*-{rig.ex.fault.name.lower()}.npz"))
