@@ -34,7 +34,7 @@ class Rig:
     the true leg lengths and velocities of every cycle in ``truth_lengths`` / ``truth_velocities``."""
 
     def __init__(self, tmp_path, override: dict | None = None, seed: int = 3, controller: Any = None,
-                 source: Any = None) -> None:
+                 source: Any = None, fast_path: bool = True) -> None:
         self.cfg = config.load_dict(merge(FAST, override or {}))
         self.platform = Platform(self.cfg)
         self.plant = HydraulicPlant(self.cfg, seed=seed)
@@ -45,7 +45,7 @@ class Rig:
         self.log = io.StringIO()
         self.bb_dir = tmp_path / "bb"
         self.ex = Executive(self.cfg, self.driver, self.controller, self.platform, source=source,
-                            blackbox_dir=str(self.bb_dir), log_stream=self.log)
+                            blackbox_dir=str(self.bb_dir), log_stream=self.log, fast_path=fast_path)
         self.ex.start()
         self.k = 0
         self.truth_lengths: list[np.ndarray] = []

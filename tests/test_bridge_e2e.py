@@ -102,7 +102,7 @@ def test_ten_second_step_sequence_over_the_emulated_bridge(transport: str, tmp_p
     timing = summary["timing"]
     machine = (f"emulator stalled {stopped[0]['stalls']} times, {stopped[0]['stalled_ms']} ms in all, longest "
                f"{stopped[0]['max_stall_ms']} ms; loop woke up to {timing['lateness_us']['max'] / 1e3:.1f} ms late, "
-               f"{timing['overruns']} overruns")
+               f"its longest cycle took {timing['compute_us']['max'] / 1e3:.1f} ms, {timing['overruns']} overruns")
     assert not faults, (faults, machine, err[-2000:])
     assert code == 0 and summary["outcome"] == "parked" and summary["final_state"] == "IDLE", (summary["outcome"], machine)
     assert summary["duration_s"] >= 10.0

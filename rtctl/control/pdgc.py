@@ -98,6 +98,15 @@ class PDGC(Controller):
         self.terms.fk_status = status
         return self.terms.output_ma
 
+    def kernel_arrays(self) -> tuple[np.ndarray, ...]:
+        """The arrays :func:`rtctl.control.kernels.pdgc_step` works on, in its argument order
+        (P, A, B, params, params_legs, params_unit, state, null_ma, leak, terms, work, fk_work), for
+        a caller that fuses the controller's kernel into its own compiled cycle (the executive's
+        ENGAGED fast path). Owned arrays, mutated in place, never rebound: valid for the
+        controller's lifetime."""
+        return (self._p, self.A, self.B, self._params, self._params_legs, self._params_unit, self._state,
+                self.valve_null_ma, self.leakage_m3_per_s_pa, self.terms.array, self._work, self._fk_work)
+
     @property
     def pose_estimate(self) -> np.ndarray:
         """Θ from FK of the last measured lengths (a copy)."""

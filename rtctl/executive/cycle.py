@@ -13,6 +13,8 @@ calls instead of some thirty:
   commanded legs imply, at-rest test and the following error.
 * :func:`brake` — the closed-loop fault settle's first phase: the moving legs brought to rest
   together on a raised-cosine velocity, and the reference they imply.
+* :func:`engaged_pdgc` — the ENGAGED cycle with PDGC fused into one call: sense, track, the
+  controller's kernel and the output clamp (the loop's fast path; the separate calls otherwise).
 * :func:`record` — one ring row in the layout of :data:`rtctl.executive.telemetry.COLUMNS` and the
   three timing histograms.
 
@@ -31,6 +33,7 @@ import math
 import numpy as np
 from numba import njit
 
+from rtctl.control import kernels as ck
 from rtctl.model import kernels as mk
 
 from .limits import A as ACC
@@ -39,7 +42,7 @@ from .safety import check_frame
 from .timing import hist_add
 
 __all__ = ["FK_CODE", "TRACK_SCRATCH", "sense", "track", "legs", "brake", "record", "max_abs_diff", "settled_on", "clip_finite",
-           "reference_from_legs", "sense_packed", "track_packed", "legs_packed", "brake_packed", "record_packed",
+           "reference_from_legs", "sense_packed", "track_packed", "legs_packed", "brake_packed", "engaged_pdgc", "record_packed",
            "N_VEC", "N_GEO", "N_PRM"]
 
 #: ``sense`` result code of a forward-kinematics failure: ``FK_CODE * 256 + FK status``.
@@ -415,6 +418,33 @@ def brake_packed(geo, vec, prm, ll, t_s, brake_s, work):
     return brake(geo[G_A:G_A + 3], geo[G_B:G_B + 3], ll, vec[V_BRAKE_X0], vec[V_BRAKE_V0], t_s, brake_s,
                  vec[V_REF:V_REF + 3], vec[V_MEAS], prm[0:5], vec[V_GUESS], geo[G_UNITS:G_UNITS + 3],
                  geo[G_RA:G_RA + 3], geo[G_J:G_J + 6], vec[V_TMP], work)
+
+
+@njit(cache=True)
+def engaged_pdgc(geo, vec, prm, frame_t_s, chk_lim, chk_state, chk_counts, pl, ll, scr, work, follow_max_m, max_ma,
+                 t_s, P, A, B, params, params_legs, params_unit, cstate, null_ma, leak, terms, cwork, fk_work):
+    """An ENGAGED cycle with PDGC in one call: :func:`sense_packed`, then (frame plausible)
+    :func:`track_packed`, then (following error within ``follow_max_m``) the controller's own
+    kernel on this cycle's FK pose (what ``PDGC.update(..., pose_m_rad=pose)`` runs) and the output
+    clamp into ``vec[V_CUR]``. The same kernels in the same order as the separate calls: one
+    dispatch instead of four and no Python between them (about 7 µs a cycle here).
+
+    ``P`` … ``fk_work``: :meth:`rtctl.control.pdgc.PDGC.kernel_arrays`. Returns (sense code,
+    settled, following error, FK status, output finite); the caller acts on them as on the
+    separate calls' results: a sense code ≠ 0 stops after ``sense`` (nothing else touched), a
+    following error above the limit stops after ``track``."""
+    r, settled = sense_packed(geo, vec, prm, frame_t_s, chk_lim, chk_state, chk_counts, work)
+    if r != 0:
+        return r, settled, 0.0, 0, True
+    _, _, err = track_packed(geo, vec, prm, pl, ll, scr, work)
+    if err > follow_max_m:
+        return r, settled, err, 0, True
+    for i in range(6):
+        cstate[ck.S_POSE + i] = vec[V_POSE, i]
+    status = ck.pdgc_step(P, A, B, params, params_legs, params_unit, cstate, null_ma, leak, t_s, vec[V_MEAS],
+                          vec[V_PRESS], True, vec[V_REF], vec[V_REF + 1], vec[V_REF + 2], terms, cwork, fk_work, True)
+    ok = clip_finite(terms[ck.T_OUT], max_ma, vec[V_CUR])
+    return r, settled, err, status, ok
 
 
 @njit(cache=True)

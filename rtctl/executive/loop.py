@@ -97,13 +97,15 @@ class Executive:
     ``sample(t_s, out_pose) -> bool`` and ``done(t_s) -> bool`` (time from the start of ENGAGED).
     ``bridge``: the service bridge (``poll_commands``, ``beat``, ``publish_status``) or None.
     ``clock``: monotonic seconds, and ``sleep``, used by ``run`` only (tests inject virtual ones);
-    ``step`` receives its time.
+    ``step`` receives its time. ``fast_path``: with a :class:`~rtctl.control.pdgc.PDGC` controller,
+    run each ordinary ENGAGED cycle (fresh plausible frame, no e-stop or bridge fault) as one compiled
+    call (:func:`rtctl.executive.cycle.engaged_pdgc`); False: always the separate calls (same numbers).
     """
 
     def __init__(self, config: Any, driver: Driver, controller: Any, platform: Any, *, source: Any = None,
                  bridge: Any = None, clock: Callable[[], float] = time.perf_counter,
                  blackbox_dir: str | None = None, log_stream: Any = None,
-                 sleep: Callable[[float], None] = time.sleep) -> None:
+                 sleep: Callable[[float], None] = time.sleep, fast_path: bool = True) -> None:
         ex, sf, g = config.executive, config.safety, config.geometry
         self.config = config
         self.driver = driver
@@ -206,6 +208,7 @@ class Executive:
         self._hard_brake = False      # ... or, when the stroke leaves no room for that, brakes at the track limit
         self._source_t0 = 0.0
         self._source_active = False
+        self._fused = self._fused_controller_arrays(controller) if fast_path else None
 
         # timing and telemetry
         self._hist_bins = np.zeros((3, 20001), dtype=np.int64)
@@ -348,6 +351,16 @@ class Executive:
             self._bb_pending = (end, meta)
         else:
             self.blackboxes_skipped += 1
+
+    @staticmethod
+    def _fused_controller_arrays(controller: Any) -> tuple[np.ndarray, ...] | None:
+        """PDGC's kernel arrays for the fused ENGAGED cycle; None for any other controller (or a
+        PDGC subclass with its own ``update``), which then runs through its ``update``."""
+        from rtctl.control.pdgc import PDGC
+
+        if isinstance(controller, PDGC) and type(controller).update is PDGC.update:
+            return controller.kernel_arrays()
+        return None
 
     def _begin_settle(self, fault: Fault) -> None:
         self._source_active = False
@@ -586,12 +599,22 @@ class Executive:
             elif int(m.status) & _BAD_STATUS:
                 input_fault, input_cause = Fault.BRIDGE, f"bridge status {Status(int(m.status) & _BAD_STATUS)!r}"
         # 3. plausibility, staleness, hard limits, FK (one kernel)
+        fused = False   # this cycle's command already computed by the fused kernel
         if frame_fault is _F_NONE and fresh:
             self.stale_count = 0
             ch = self.checks
             frame_dt = m.time_s - ch.state[0]  # for the message only (sense updates the state)
-            r, self.settled = kc.sense_packed(self._geo, self._vec, self._prm, m.time_s, ch.lim, ch.state,
-                                              ch.counts, self._work)
+            fa = self._fused
+            if fa is not None and input_fault is _F_NONE and self.state is _S_ENGAGED:
+                self._sample_source(t_s)
+                r, self.settled, err, fk_status, out_ok = kc.engaged_pdgc(
+                    self._geo, self._vec, self._prm, m.time_s, ch.lim, ch.state, ch.counts,
+                    self.pose_limiter.buf, self.leg_limiter.buf, self._scr, self._work, self.follow_max_m,
+                    self.max_current_ma, t_s, *fa)
+                fused = r == 0
+            else:
+                r, self.settled = kc.sense_packed(self._geo, self._vec, self._prm, m.time_s, ch.lim, ch.state,
+                                                  ch.counts, self._work)
             if r:
                 frame_fault, cause = self._frame_fault(r, frame_dt)
         else:
@@ -618,7 +641,9 @@ class Executive:
         elif frame_fault is not _F_NONE and st is not _S_FAULT:
             self.trip(frame_fault, cause)
         st = self.state
-        if st is _S_ENGAGED or st is _S_ENGAGING or st is _S_PARKING or (
+        if fused:
+            self._finish_fused(err, fk_status, out_ok)
+        elif st is _S_ENGAGED or st is _S_ENGAGING or st is _S_PARKING or (
                 st is _S_FAULT and not self._settle_done):
             self._command(t_s)
         else:
@@ -643,6 +668,29 @@ class Executive:
             return Fault.FK, f"forward kinematics failed: {mk.FK_STATUS_NAMES[detail]}"
         return self.checks.describe(r, self.meas_lengths, dt, self.currents_ma)
 
+    def _sample_source(self, t_s: float) -> None:
+        """The setpoint source's pose target for this cycle (held where the pose is if it has none)."""
+        if self._source_active:
+            if not self.source.sample(t_s - self._source_t0, self.pose_target):
+                self.pose_target[:] = self.pose_limiter.x
+
+    def _finish_fused(self, err: float, fk_status: int, out_ok: bool) -> None:
+        """The decisions of :meth:`_command` on the fused kernel's results (ENGAGED)."""
+        if err > self.follow_max_m:
+            self._trip_following(err)
+            return
+        self.controller.terms.fk_status = fk_status
+        if not out_ok:
+            self._trip_non_finite()
+
+    def _trip_following(self, err: float) -> None:
+        self.trip(Fault.FOLLOWING_ERROR, f"following error {err * 1e3:.2f} mm above "
+                  f"safety.following_error_max_m = {self.follow_max_m * 1e3:g} mm")
+
+    def _trip_non_finite(self) -> None:
+        self.currents_ma[:] = self.valve_null_ma
+        self.trip(Fault.CONTROLLER, "controller returned a non-finite current")
+
     def _command(self, t_s: float) -> None:
         """Reference, controller and output clamp for the active states (and the fault settle)."""
         st = self.state
@@ -656,10 +704,7 @@ class Executive:
             self.currents_ma[:] = self.valve_null_ma + ramp * self.retract_ma
             return
         if st is _S_ENGAGED or (st is _S_PARKING and self._park_stopping):
-            if self._source_active:
-                ok = self.source.sample(t_s - self._source_t0, self.pose_target)
-                if not ok:
-                    self.pose_target[:] = self.pose_limiter.x
+            self._sample_source(t_s)
             _, _, err = kc.track_packed(self._geo, self._vec, self._prm, self.pose_limiter.buf, lim.buf,
                                         self._scr, self._work)
             if st is _S_PARKING and self.pose_limiter.at_rest_on(self.pose_target, 1e-9) and \
@@ -706,8 +751,7 @@ class Executive:
                 self._rest_cycles = 0
         if st is not _S_FAULT:
             if err > self.follow_max_m:
-                self.trip(Fault.FOLLOWING_ERROR, f"following error {err * 1e3:.2f} mm above "
-                          f"safety.following_error_max_m = {self.follow_max_m * 1e3:g} mm")
+                self._trip_following(err)
                 return
             if st is not _S_ENGAGED:
                 limit_s = self.config.executive.engage_timeout_s if st is _S_ENGAGING else \
@@ -723,8 +767,7 @@ class Executive:
             self.trip(Fault.CONTROLLER, f"controller raised {type(exc).__name__}: {exc}")
             return
         if not kc.clip_finite(out, self.max_current_ma, self.currents_ma):
-            self.currents_ma[:] = self.valve_null_ma
-            self.trip(Fault.CONTROLLER, "controller returned a non-finite current")
+            self._trip_non_finite()
 
     def source_done(self) -> bool:
         """True once the setpoint source has run to its end (or there is none)."""
