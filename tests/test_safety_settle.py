@@ -188,3 +188,30 @@ def test_a_fault_while_park_is_still_stopping_the_pose_settles_as_any_fault(tmp_
         assert rig.ex.state is State.IDLE, rig.ex.status()
     finally:
         rig.close()
+
+
+def test_a_controller_without_terms_brakes_from_the_commanded_legs(tmp_path) -> None:
+    """The executive takes any controller with ``update``: one that keeps no ControlTerms (so no
+    measured leg velocities) still gets the smooth brake, from the commanded legs."""
+    from rtctl.control import make_controller
+
+    class _Bare:
+        def __init__(self, inner) -> None:
+            self._inner, self.valve_null_ma = inner, inner.valve_null_ma
+
+        def update(self, *args):
+            return self._inner.update(*args)
+
+    probe = Rig(tmp_path / "probe")
+    inner = make_controller(probe.cfg, platform=probe.platform, valve_null_ma=probe.plant.truth.valve_null_bias_ma)
+    probe.close()
+    rig = Rig(tmp_path, controller=_Bare(inner), source=Sine())
+    try:
+        assert not hasattr(rig.controller, "terms") and rig.ex._fused is None
+        r = _estop_after(rig, 1.0)
+        assert r["brake_s"] == rig.cfg.safety.settle_brake_time_s
+        n = int(round(r["brake_s"] / rig.cfg.executive.period_s))
+        assert r["brake_v"] == pytest.approx(r["cmd_v"])   # started from the command
+        assert r["true"][n:].max() <= rig.cfg.safety.settle_velocity_mps, r["true"][n:].max()
+    finally:
+        rig.close()

@@ -397,9 +397,11 @@ class Executive:
         lim = self.leg_limiter
         x0, v0 = self._vec[kc.V_BRAKE_X0], self._vec[kc.V_BRAKE_V0]
         self._brake_s, self._hard_brake = 0.0, False
-        for measured in (True, False):
+        # the controller's filtered measured leg velocities, if it keeps them (ControlTerms)
+        meas_v = getattr(getattr(self.controller, "terms", None), "leg_velocity_m_s", None)
+        for measured in ((True, False) if meas_v is not None else (False,)):
             if measured:
-                x0[:], v0[:] = self.meas_lengths, self.controller.terms.leg_velocity_m_s
+                x0[:], v0[:] = self.meas_lengths, meas_v
             else:
                 x0[:], v0[:] = lim.x, lim.v
             brake_s = self._brake_time_s(x0, v0)
