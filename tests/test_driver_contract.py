@@ -163,10 +163,18 @@ def test_silent_bridge_reads_are_bounded_then_fault_with_safe_outputs(rig) -> No
     rig.silence()
     drv.read()                           # the answer to the last command may be on its way already
     drv.write(np.full(6, 5.0))
-    t0 = time.monotonic()
-    m = drv.read()
-    took = time.monotonic() - t0
-    assert not m.fresh and took < drv.read_budget_s + 0.01
+    # bounded: a silent read returns within its budget (+10 ms). The least of up to three reads,
+    # because this VM's host freezes the process for 10-130 ms now and then (42.7 ms seen once in
+    # a clean-clone run): a read that waited for a frame would take far longer every time.
+    took = []
+    for _ in range(3):
+        t0 = time.monotonic()
+        m = drv.read()
+        took.append(time.monotonic() - t0)
+        assert not m.fresh
+        if took[-1] < drv.read_budget_s + 0.01:
+            break
+    assert min(took) < drv.read_budget_s + 0.01, took
     fresh, exc = run_cycles(drv, 200, 5.0)
     assert isinstance(exc, DriverOperationError) and "error bucket full" in str(exc)
     assert drv.state is DriverState.FAULTED and not drv.valves_enabled
