@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import contextlib
 import os
+import threading
+import time
 
 import numpy as np
 import pytest
@@ -45,6 +47,36 @@ def _plant(cfg):
     return HydraulicPlant(cfg, seed=SEED)
 
 
+class _FreezeProbe(threading.Thread):
+    """Sleeps 5 ms at a time and keeps the longest gap beyond that: how long this process was not
+    scheduled (the VM's host freezes it for 10-130 ms now and then; README, Timing)."""
+
+    def __init__(self) -> None:
+        super().__init__(daemon=True)
+        self.longest_s = 0.0
+        self._done = threading.Event()
+
+    def run(self) -> None:
+        last = time.monotonic()
+        while not self._done.wait(0.005):
+            now = time.monotonic()
+            self.longest_s = max(self.longest_s, now - last - 0.005)
+            last = now
+
+    def __enter__(self) -> "_FreezeProbe":
+        self.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._done.set()
+        self.join(1.0)
+
+
+#: A process frozen longer than this (s), more than any scheduling delay of a quiet machine: a
+#: failed session may be run again (see the test).
+_FREEZE_S = 0.02
+
+
 @pytest.mark.parametrize("transport", ["serial", "can"])
 def test_calibrate_over_emulated_bridge(transport) -> None:
     if transport == "can":
@@ -53,16 +85,24 @@ def test_calibrate_over_emulated_bridge(transport) -> None:
         why = ensure_loopback_multicast()
         if why is not None:
             pytest.skip(f"emulated CAN needs loopback multicast: {why}")
-    with EmulatedBridge({**RELAXED, **SHORT}, transport, _plant) as bridge:
-        cfg = bridge.config
-        from drivers import create_driver
+    from drivers import create_driver
 
-        with _realtime_host():
-            res = CalibrationSession(cfg, create_driver(cfg), backend=transport, realtime=True).run()
-    assert res.ok, (res.reason, res.events)
+    # Over the emulated bridge the rig runs on while this process is frozen, so a long freeze can
+    # take a leg out of the calibration window, as on a real rig. Such a session says nothing about
+    # the software: it is run again (at most twice more) only when the probe saw the freeze.
+    attempts = []
+    for _ in range(3):
+        with EmulatedBridge({**RELAXED, **SHORT}, transport, _plant) as bridge:
+            cfg = bridge.config
+            with _realtime_host(), _FreezeProbe() as probe:
+                res = CalibrationSession(cfg, create_driver(cfg), backend=transport, realtime=True).run()
+        attempts.append((res.reason, f"longest freeze {probe.longest_s * 1e3:.1f} ms"))
+        if res.ok or probe.longest_s <= _FREEZE_S:
+            break
+    assert res.ok, (res.reason, res.events, attempts)
     truth = HydraulicPlant(config.load_dict(SHORT), seed=SEED).truth.valve_null_bias_ma
     err = res.calibration.valve_null_ma - truth
     # real-time transport jitter and a 4 s measurement: a looser bound than the in-process 0.02 mA
-    print(f"{transport}: null errors mA {np.round(err, 4).tolist()}, U {np.round(res.calibration.valve_null_uncertainty_ma, 4).tolist()}")
+    print(f"{transport}: null errors mA {np.round(err, 4).tolist()}, U {np.round(res.calibration.valve_null_uncertainty_ma, 4).tolist()}; attempts {attempts}")
     assert np.max(np.abs(err)) < 0.05, err
     assert res.calibration.backend == transport
