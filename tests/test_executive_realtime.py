@@ -72,3 +72,34 @@ def test_executive_holds_the_request_only_while_it_runs(tmp_path, monkeypatch) -
         os.fstat(seen[0])
     assert int.from_bytes(qos.read_bytes(), sys.byteorder, signed=True) == 0
     assert rig.ex.state in (State.POWER_UP, State.IDLE)
+
+
+_WARM_PROBE = r"""
+import re, sys, tempfile, pathlib
+sys.path.insert(0, sys.argv[1])
+from numba.core.registry import CPUDispatcher
+from rtctl.executive import cycle as kc
+from tests.executive_rig import Rig
+rig = Rig(pathlib.Path(tempfile.mkdtemp()))     # Executive.start() runs the warm-up
+called = set(re.findall(r"\bkc\.(\w+)\(", open(sys.argv[2]).read()))
+cold = [n for n in sorted(called) if isinstance(getattr(kc, n), CPUDispatcher) and not getattr(kc, n).signatures]
+print(",".join(called)); print("cold:" + ",".join(cold))
+"""
+
+
+def test_start_compiles_every_kernel_the_loop_calls(tmp_path) -> None:
+    """In a fresh interpreter, after ``Executive.start()`` every compiled kernel that loop.py calls
+    (``kc.<name>(``) has been compiled or loaded: none is left to do so on the 1 ms path, where a
+    first call costs milliseconds from the cache and seconds without one."""
+    import subprocess
+    from pathlib import Path
+
+    import rtctl.executive.loop as loop
+
+    root = Path(__file__).resolve().parents[1]
+    r = subprocess.run([sys.executable, "-c", _WARM_PROBE, str(root), loop.__file__], capture_output=True,
+                       text=True, timeout=300, cwd=root)
+    assert r.returncode == 0, r.stderr[-2000:]
+    called, cold = r.stdout.strip().splitlines()
+    assert {"engaged_pdgc", "brake_packed", "sense_packed", "record_packed"} <= set(called.split(","))
+    assert cold == "cold:", f"kernels the loop calls that start() left cold: {cold[5:]}"

@@ -378,7 +378,7 @@ def record(data, head, t_s, cycle, state, fault, lateness_us, compute_us, plant_
 #: Rows of ``vec`` (N_VEC, 6).
 V_MEAS, V_PRESS, V_POSE, V_GUESS, V_CUR, V_NULL, V_PARK, V_LEG_TARGET, V_POSE_TARGET, V_TMP, V_HOME = range(11)
 V_REF = 11          # three rows: reference pose, velocity (ċ, ω), acceleration
-V_BRAKE_X0, V_BRAKE_V0 = 14, 15   # the fault brake's start: commanded leg lengths and velocities
+V_BRAKE_X0, V_BRAKE_V0 = 14, 15   # the fault brake's start: leg lengths and velocities (measured or commanded)
 N_VEC = 16
 #: Row blocks of ``geo`` (N_GEO, 6): A (3), B (3), units (3), R·a (3), J (6).
 G_A, G_B, G_UNITS, G_RA, G_J = 0, 3, 6, 9, 12
@@ -427,7 +427,7 @@ def engaged_pdgc(geo, vec, prm, frame_t_s, chk_lim, chk_state, chk_counts, pl, l
     :func:`track_packed`, then (following error within ``follow_max_m``) the controller's own
     kernel on this cycle's FK pose (what ``PDGC.update(..., pose_m_rad=pose)`` runs) and the output
     clamp into ``vec[V_CUR]``. The same kernels in the same order as the separate calls: one
-    dispatch instead of four and no Python between them (about 7 µs a cycle here).
+    dispatch instead of four and no Python between them (about 1 µs of the cycle's median here).
 
     ``P`` … ``fk_work``: :meth:`rtctl.control.pdgc.PDGC.kernel_arrays`. Returns (sense code,
     settled, following error, FK status, output finite); the caller acts on them as on the

@@ -169,7 +169,8 @@ class Executive:
                                     np.array([lim.linear_velocity_mps] * 3 + [lim.angular_velocity_radps] * 3),
                                     np.array([lim.linear_acceleration_mps2] * 3 + [lim.angular_acceleration_radps2] * 3))
         # The settle command runs at 80 % of the settle limit: the limit caps the *true* leg speed,
-        # and the closed loop overshoots a velocity corner by up to ~20 % (the oil-column mode).
+        # and the closed loop overshoots a velocity corner (the 4.2 Hz mode; 28 % at 0.5 m/s², ~6 % at
+        # the default 0.15 m/s²).
         self._leg_v = {"track": sf.leg_velocity_max_mps, "engage": sf.engage_velocity_mps,
                        "settle": 0.8 * sf.settle_velocity_mps}
         self._leg_a = {"track": sf.leg_acceleration_max_mps2, "engage": sf.engage_acceleration_mps2,
@@ -273,6 +274,10 @@ class Executive:
         kc.sense_packed(geo, vec, prm, 0.0, ch.lim, ch.state.copy(), ch.counts.copy(), self._work)
         kc.track_packed(geo, vec, prm, pl.buf, ll.buf, self._scr.copy(), self._work)
         kc.legs_packed(geo, vec, prm, ll.buf, self._work)
+        kc.brake_packed(geo, vec, prm, ll.buf, 0.1, 0.4, self._work)
+        if self._fused is not None:  # on copies of the controller's arrays: its state is left alone
+            kc.engaged_pdgc(geo, vec, prm, 0.0, ch.lim, ch.state.copy(), ch.counts.copy(), pl.buf, ll.buf,
+                            self._scr.copy(), self._work, 1.0, 1.0, 0.0, *(a.copy() for a in self._fused))
         kc.clip_finite(self.currents_ma, 1.0, np.zeros(6))
         kc.max_abs_diff(z, z)
         kc.settled_on(z, z, 0.0)
