@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import io
-import math
 import json
+import math
 from typing import Any
 
 import numpy as np
@@ -76,6 +76,13 @@ class Rig:
         self.ex.writer.flush()
         return [json.loads(line) for line in self.log.getvalue().splitlines() if line.strip()]
 
+    def assert_true_legs_in_stroke(self) -> None:
+        """Every true leg length of every cycle run so far inside [length_min_m, length_max_m]."""
+        tl = np.array(self.truth_lengths)
+        g = self.cfg.geometry
+        assert tl.min() >= g.length_min_m and tl.max() <= g.length_max_m, \
+            f"a true leg left the stroke: {tl.min():.4f}..{tl.max():.4f} m"
+
     def close(self) -> None:
         self.ex.shutdown()
 
@@ -90,6 +97,20 @@ class Sine:
         out[:] = 0.0
         out[0] = self.scale * 0.1 * math.sin(math.pi * t_s)
         out[3] = self.scale * math.radians(5) * math.sin(math.pi * t_s)
+        return True
+
+    def done(self, t_s: float) -> bool:
+        return False
+
+
+class JumpSource:
+    """Holds pose 0, then jumps to ``far`` at ``t_jump_s`` (what a garbage host packet would do)."""
+
+    def __init__(self, far, t_jump_s: float = 0.1) -> None:
+        self.far, self.t_jump_s = np.asarray(far, dtype=float), t_jump_s
+
+    def sample(self, t_s: float, out: np.ndarray) -> bool:
+        out[:] = self.far if t_s >= self.t_jump_s else 0.0
         return True
 
     def done(self, t_s: float) -> bool:

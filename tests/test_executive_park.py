@@ -39,12 +39,6 @@ def _park_rows(rig: Rig) -> tuple[np.ndarray, dict]:
     return rows[rows[:, 2] == int(State.PARKING)], rig.ex.ring.slices
 
 
-def _assert_true_legs_in_stroke(rig: Rig) -> None:
-    tl = np.array(rig.truth_lengths)
-    g = rig.cfg.geometry
-    assert tl.min() >= g.length_min_m and tl.max() <= g.length_max_m
-
-
 def test_park_from_a_tilted_pose_goes_down_a_straight_line(tmp_path) -> None:
     rig = Rig(tmp_path, source=_RampTo(TILTED))
     try:
@@ -67,7 +61,7 @@ def test_park_from_a_tilted_pose_goes_down_a_straight_line(tmp_path) -> None:
         # every leg starts and arrives together: the same fraction of its own move at every cycle
         frac = (legs - legs[0]) / (rig.ex.park_lengths - legs[0])
         assert np.ptp(frac, axis=1).max() < 1e-6
-        _assert_true_legs_in_stroke(rig)
+        rig.assert_true_legs_in_stroke()
     finally:
         rig.close()
 
@@ -96,7 +90,7 @@ def test_park_while_moving_first_stops_in_pose_space_without_a_kick(tmp_path) ->
         for j in (0, 3):
             assert np.all(v[:stop - 1, j] * np.sign(v0[j]) >= -1e-9), j
         assert np.all(np.abs(v[stop - 2, :]) < 1e-6)
-        _assert_true_legs_in_stroke(rig)
+        rig.assert_true_legs_in_stroke()
     finally:
         rig.close()
 

@@ -7,21 +7,7 @@ import numpy as np
 import pytest
 
 from rtctl.executive.states import State
-from tests.executive_rig import Rig
-
-
-class _JumpSource:
-    """Holds pose 0, then jumps to ``far`` at ``t_jump_s`` (what a garbage host packet would do)."""
-
-    def __init__(self, far, t_jump_s: float = 0.1) -> None:
-        self.far, self.t_jump_s = np.asarray(far, dtype=float), t_jump_s
-
-    def sample(self, t_s: float, out: np.ndarray) -> bool:
-        out[:] = self.far if t_s >= self.t_jump_s else 0.0
-        return True
-
-    def done(self, t_s: float) -> bool:
-        return False
+from tests.executive_rig import JumpSource, Rig
 
 
 @pytest.mark.parametrize("far", [
@@ -33,7 +19,7 @@ class _JumpSource:
     [0.5, -0.5, -0.5, 0.5, -0.5, 1.0],
 ])
 def test_far_reference_step_is_limited(tmp_path, far) -> None:
-    rig = Rig(tmp_path, source=_JumpSource(far))
+    rig = Rig(tmp_path, source=JumpSource(far))
     try:
         rig.engage()
         k0 = rig.k
@@ -85,7 +71,7 @@ def test_tight_leg_acceleration_limit_brakes_the_pose_instead_of_letting_it_coas
     braking that passed, and the commanded pose coasted 240 mm past a 24 mm target."""
     target = 0.3 * np.array([0.08, -0.05, 0.10, np.radians(6), np.radians(-4), np.radians(3)])
     rig = Rig(tmp_path, {"safety": {"leg_velocity_max_mps": 0.45, "leg_acceleration_max_mps2": 6.0,
-                                    "following_error_max_m": 0.05}}, source=_JumpSource(target))
+                                    "following_error_max_m": 0.05}}, source=JumpSource(target))
     try:
         rig.engage()
         k0 = rig.k

@@ -14,21 +14,7 @@ import pytest
 
 from rtctl.executive import cycle as kc
 from rtctl.executive.states import Fault, State
-from tests.executive_rig import Rig, Sine
-
-
-class _Hold:
-    """A constant pose target (the limiter gets there at its limits)."""
-
-    def __init__(self, pose: list[float]) -> None:
-        self.pose = np.array(pose, dtype=float)
-
-    def sample(self, t_s: float, out: np.ndarray) -> bool:
-        out[:] = self.pose
-        return True
-
-    def done(self, t_s: float) -> bool:
-        return False
+from tests.executive_rig import JumpSource, Rig, Sine
 
 
 def _estop_after(rig: Rig, t_run_s: float | None) -> dict:
@@ -43,13 +29,11 @@ def _estop_after(rig: Rig, t_run_s: float | None) -> dict:
     rig.ex.request("estop")
     rig.run(0.001)
     at_fault["brake_s"] = rig.ex._brake_s
-    at_fault["brake_v"] = np.abs(rig.ex._vec[kc.V_BRAKE_V0]).max()   # the measured legs' speed it starts from
+    at_fault["brake_v"] = np.abs(rig.ex._vec[kc.V_BRAKE_V0]).max()   # the speed the brake starts from
     rig.run(25.0, until=lambda ex: not ex.driver.valves_enabled)  # 0.7 m from the top of the stroke at 0.04 m/s
     assert rig.ex.state is State.FAULT and rig.ex.fault is Fault.ESTOP, rig.ex.fault_log
     assert not rig.driver.valves_enabled and rig.ex.settled, "the settle did not finish"
-    g = rig.cfg.geometry
-    tl = np.array(rig.truth_lengths)
-    assert tl.min() >= g.length_min_m and tl.max() <= g.length_max_m, "a true leg left the stroke"
+    rig.assert_true_legs_in_stroke()
     rows = rig.ex.ring.last(rig.k - k0)
     at_fault["cmd"] = rows[:, rig.ex.ring.slices["cmd_lengths_m"]]
     at_fault["true"] = np.abs(np.array(rig.truth_velocities)[k0:])
@@ -87,7 +71,7 @@ def test_a_following_error_trip_brakes_from_the_measured_legs_and_settles_under_
     (the command has lost the platform), takes longer than the minimum to keep its peak deceleration,
     and the true legs are under the settle limit once stopped."""
     tilted = [0.08, -0.05, 0.10, math.radians(6), math.radians(-4), math.radians(3)]
-    rig = Rig(tmp_path, source=_Hold(tilted))
+    rig = Rig(tmp_path, source=JumpSource(tilted, t_jump_s=0.0))
     try:
         rig.engage()
         rig.run(1.0, until=lambda ex: ex.state is State.FAULT)
@@ -104,9 +88,7 @@ def test_a_following_error_trip_brakes_from_the_measured_legs_and_settles_under_
         true = np.abs(np.array(rig.truth_velocities)[k0:])
         n = int(round(brake_s / dt))
         assert true[n:].max() <= sf.settle_velocity_mps, true[n:].max() / sf.settle_velocity_mps
-        g = rig.cfg.geometry
-        tl = np.array(rig.truth_lengths)
-        assert tl.min() >= g.length_min_m and tl.max() <= g.length_max_m
+        rig.assert_true_legs_in_stroke()
     finally:
         rig.close()
 
@@ -130,7 +112,7 @@ def test_without_the_brake_the_platform_rings_above_the_settle_speed(tmp_path) -
 def test_the_brake_is_shortened_to_keep_the_commanded_legs_in_the_soft_stroke(tmp_path, t_run_s: float) -> None:
     """Heading for a pose beyond the stroke at full leg speed: a fault with too little room for
     the full brake time stops the legs in less (all together still), on the soft limit at most."""
-    rig = Rig(tmp_path, source=_Hold([0.0, 0.0, 0.3, 0.25, 0.0, 0.0]))
+    rig = Rig(tmp_path, source=JumpSource([0.0, 0.0, 0.3, 0.25, 0.0, 0.0], t_jump_s=0.0))
     try:
         r = _estop_after(rig, t_run_s)
         assert 0.0 < r["brake_s"] < rig.cfg.safety.settle_brake_time_s
