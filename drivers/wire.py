@@ -5,6 +5,8 @@ Everything here is pure and allocation-light; see docs/bridge-protocol.md for th
 
 from __future__ import annotations
 
+import binascii
+
 from rtctl.driver import DriverOperationError
 
 __all__ = ["ProtocolError", "crc16", "cobs_encode", "cobs_decode"]
@@ -22,28 +24,13 @@ class ProtocolError(DriverOperationError):
         super().__init__(message)
 
 
-def _crc16_table() -> tuple[int, ...]:
-    table = []
-    for byte in range(256):
-        crc = byte << 8
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1021) if crc & 0x8000 else (crc << 1)
-        table.append(crc & 0xFFFF)
-    return tuple(table)
-
-
-_CRC16_TABLE = _crc16_table()
-
-
 def crc16(data: bytes | bytearray | memoryview, crc: int = 0xFFFF) -> int:
     """CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection, no final xor).
 
-    Check value: ``crc16(b"123456789") == 0x29B1``.
+    The standard library's ``binascii.crc_hqx`` computes exactly this in C. Check value:
+    ``crc16(b"123456789") == 0x29B1``.
     """
-    table = _CRC16_TABLE
-    for b in data:
-        crc = ((crc << 8) & 0xFF00) ^ table[(crc >> 8) ^ b]
-    return crc
+    return binascii.crc_hqx(data, crc)
 
 
 def cobs_encode(data: bytes | bytearray) -> bytes:

@@ -26,6 +26,22 @@ def test_crc16_ccitt_false_check_values() -> None:
     assert crc16(b"A") == 0xB915
 
 
+def _crc16_bitwise(data: bytes, crc: int = 0xFFFF) -> int:
+    # the textbook shift-register form of CRC-16/CCITT-FALSE, one bit at a time
+    for b in data:
+        crc ^= b << 8
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1021) & 0xFFFF if crc & 0x8000 else (crc << 1) & 0xFFFF
+    return crc
+
+
+@given(st.binary(max_size=80), st.binary(max_size=80))
+def test_crc16_matches_the_bitwise_register_and_chains(a: bytes, b: bytes) -> None:
+    assert crc16(a + b) == _crc16_bitwise(a + b)
+    assert crc16(b, crc16(a)) == crc16(a + b)        # the running value seeds the next chunk
+    assert crc16(memoryview(bytearray(a))) == crc16(a)
+
+
 @pytest.mark.parametrize("raw, enc", [
     (b"\x00", b"\x01\x01"),
     (b"\x00\x00", b"\x01\x01\x01"),
