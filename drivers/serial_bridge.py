@@ -6,6 +6,7 @@ import os
 import select
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import serial
 
@@ -15,7 +16,18 @@ from . import serial_protocol as sp
 from .bridge import BridgeDriver
 from .messages import Command, ConfigMessage, Feedback, StatusReport
 
-__all__ = ["SerialBridgeDriver"]
+__all__ = ["SerialBridgeDriver", "usb_latency_timer_ms"]
+
+
+def usb_latency_timer_ms(port: str, sysfs: str | Path = "/sys") -> int | None:
+    """The latency timer (ms) of the USB-serial adapter behind ``port``, or None for a port that has
+    none (a UART, a pty). The adapter holds received bytes up to this long before it sends a
+    partial USB packet (FTDI's default: 16 ms)."""
+    name = Path(os.path.realpath(port)).name
+    try:
+        return int((Path(sysfs) / "bus/usb-serial/devices" / name / "latency_timer").read_text().strip())
+    except (OSError, ValueError):
+        return None
 
 
 class SerialBridgeDriver(BridgeDriver):
@@ -32,6 +44,7 @@ class SerialBridgeDriver(BridgeDriver):
         self._deframer = sp.Deframer()
         self._err_seen = 0
         self._pending: list = []
+        self.low_latency_timer_ms: int | None = None   # the USB adapter's, after open; None: no adapter
 
     def _link_open(self) -> None:
         sc = self.serial_config
@@ -40,7 +53,30 @@ class SerialBridgeDriver(BridgeDriver):
         except (serial.SerialException, OSError, ValueError) as exc:
             raise DriverInitError(f"cannot open serial port {sc.port!r} at {sc.baudrate} baud: {exc}") from exc
         self._fd = self.port.fileno()
+        self._set_low_latency()
         self.port.reset_input_buffer()
+
+    def _set_low_latency(self) -> None:
+        """Ask for ASYNC_LOW_LATENCY (ftdi_sio then sets its latency timer to 1 ms); a port that has
+        no such flag (a pty) is left as it is. Refuses an adapter whose latency timer is still longer
+        than a command's answer may take (it is sent after one cycle's compute and read in the next
+        cycle's read budget, so one period plus driver.read_budget_ms): with FTDI's default 16 ms
+        every feedback would be late."""
+        sc = self.serial_config
+        try:
+            self.port.set_low_latency_mode(True)
+            refused = ""
+        except (ValueError, OSError) as exc:     # pyserial raises ValueError for a failed ioctl
+            refused = f" (low-latency mode refused: {exc})"
+        self.low_latency_timer_ms = usb_latency_timer_ms(sc.port)
+        period_ms = self.config.executive.period_s * 1e3
+        budget_ms = self.read_budget_s * 1e3
+        if self.low_latency_timer_ms is not None and self.low_latency_timer_ms > period_ms + budget_ms:
+            self._link_close()
+            raise DriverInitError(
+                f"serial port {sc.port!r}: the USB adapter's latency timer is {self.low_latency_timer_ms} ms, "
+                f"longer than executive.period_s + driver.read_budget_ms ({period_ms:g} + {budget_ms:g} ms)"
+                f"{refused}; set it to 1 ms (deploy/99-rtctl.rules does so for FTDI adapters)")
 
     def _link_close(self) -> None:
         if self.port is not None:

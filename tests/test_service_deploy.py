@@ -84,14 +84,29 @@ def test_example_rig_config_is_valid() -> None:
     assert r.returncode == 0 and r.stdout.startswith("OK"), r.stderr
 
 
+def _udev_rule(key: str, value: str) -> dict[str, str]:
+    """The one rule of deploy/99-rtctl.rules whose ``key`` matches ``value``, as {key: value}."""
+    rules = [ln for ln in (ROOT / "deploy/99-rtctl.rules").read_text().splitlines()
+             if ln.strip() and not ln.lstrip().startswith("#")]
+    parsed = [dict(tuple(x.strip().replace('"', "").split("==" if "==" in x else "=", 1)) for x in r.split(","))
+              for r in rules]
+    hits = [r for r in parsed if r.get(key) == value]
+    assert len(hits) == 1, f"expected one rule with {key}=={value}, found {len(hits)}"
+    return hits[0]
+
+
+def test_udev_rule_sets_ftdi_adapters_to_a_1_ms_latency_timer() -> None:
+    """The serial driver refuses an adapter whose latency timer exceeds a cycle + the read budget."""
+    fields = _udev_rule("DRIVERS", "ftdi_sio")
+    assert fields["SUBSYSTEM"] == "usb-serial" and fields["ACTION"] == "add"
+    cfg = config.load()
+    assert int(fields["ATTR{latency_timer}"]) <= cfg.executive.period_s * 1e3 + cfg.driver.read_budget_ms
+
+
 def test_udev_rule_opens_the_pm_qos_device_to_the_units_group() -> None:
     """executive.cpu_latency_us needs write access to /dev/cpu_dma_latency (root-only by default)."""
     one = {k: v[-1] for k, v in _directives(UNIT.read_text()).items()}
-    rules = [ln for ln in (ROOT / "deploy/99-rtctl.rules").read_text().splitlines()
-             if ln.strip() and not ln.lstrip().startswith("#")]
-    assert len(rules) == 1
-    fields = dict(tuple(x.strip().replace('"', "").split("==" if "==" in x else "=", 1)) for x in rules[0].split(","))
-    assert fields["KERNEL"] == "cpu_dma_latency"
+    fields = _udev_rule("KERNEL", "cpu_dma_latency")
     assert fields["GROUP"] == one["Group"]
     assert int(fields["MODE"], 8) & 0o020  # group write
     # and the unit does not hide the device from the service
