@@ -3,7 +3,7 @@
 Every command module exposes ``register(subparsers)``, which adds its parser and sets
 ``func`` to a callable taking the parsed namespace and returning an exit code. Bad input
 (:class:`rtctl.config.ConfigError`, :class:`UsageError`) prints one clear line to stderr and exits 2,
-never a traceback.
+never a traceback. Every exit code is in :mod:`rtctl.exitcodes`.
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ import importlib
 import sys
 from collections.abc import Sequence
 
+from rtctl import __version__, exitcodes
 from rtctl.config import ConfigError
 
 # Order is the order of `rtctl --help`.
@@ -43,6 +44,7 @@ class _Parser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="rtctl", description="Controller for hydraulic 6-DOF Gough-Stewart motion platforms.")
+    parser.add_argument("--version", action="version", version=f"rtctl {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for name in COMMAND_MODULES:
         importlib.import_module(name).register(sub)
@@ -55,14 +57,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     func = getattr(args, "func", None)
     if func is None:
         parser.print_help(sys.stderr)
-        return 2
+        return exitcodes.USAGE
     try:
         return int(func(args) or 0)
     except (ConfigError, UsageError) as exc:
         print(f"rtctl {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+        return exitcodes.USAGE
     except KeyboardInterrupt:
-        return 130
+        return exitcodes.INTERRUPTED
 
 
 if __name__ == "__main__":  # pragma: no cover

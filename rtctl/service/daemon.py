@@ -19,6 +19,7 @@ import time
 from collections.abc import Callable, Mapping
 from typing import Any, Protocol
 
+from rtctl import exitcodes
 from rtctl.config.schema import ServiceConfig
 
 from .bridge import QueueFull, ServiceBridge, StatusSnapshot
@@ -28,10 +29,10 @@ from .sdnotify import Notifier, WatchdogPinger, watchdog_interval_s
 
 __all__ = ["Daemon", "Loop", "EXIT_OK", "EXIT_ABORTED", "EXIT_START_FAILED", "EXIT_LOOP_DIED", "status_line"]
 
-EXIT_OK = 0
-EXIT_ABORTED = 3        # second signal or park timeout: fault settle, then exit
-EXIT_START_FAILED = 1   # the loop never ran
-EXIT_LOOP_DIED = 1      # the loop thread ended on its own (systemd restarts the service)
+EXIT_OK = exitcodes.OK
+EXIT_ABORTED = exitcodes.ABORTED       # second signal or park timeout: fault settle, then exit
+EXIT_START_FAILED = exitcodes.FAILED   # the loop never ran
+EXIT_LOOP_DIED = exitcodes.FAILED      # the loop thread ended on its own (systemd restarts the service)
 
 
 class Loop(Protocol):
