@@ -6,6 +6,7 @@ test reads it back (``plant.truth``) to judge the result.
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -102,15 +103,36 @@ def test_cli_calibrate_writes_a_loadable_file(tmp_path, cfg, capsys) -> None:
 
 
 @pytest.mark.parametrize("loop", ["executive", "direct"])
-def test_cli_abort_exits_2_and_writes_nothing(tmp_path, capsys, loop) -> None:
-    # a window far too tight for the hold: the first measurement outside it aborts, then parks
+def test_cli_abort_exits_3_and_writes_nothing(tmp_path, capsys, loop) -> None:
+    # a window far too tight for the hold: the first measurement outside it aborts, then parks.
+    # An abort is not bad input: exit 3 (exitcodes.ABORTED), not the usage error's 2.
     f = tmp_path / "rig.yaml"
     f.write_text("calibration:\n  window_m: 1.0e-5\n")
     out = tmp_path / "cal.yaml"
-    assert cli.main(["calibrate", "--config", str(f), "--out", str(out), "--quiet", "--loop", loop]) == 2
+    assert cli.main(["calibrate", "--config", str(f), "--out", str(out), "--quiet", "--loop", loop]) == 3
     err = capsys.readouterr().err
     assert "aborted: leg" in err and "calibration.window_m" in err
     assert not out.exists()
+    assert cli.main(["calibrate", "--config", str(f), "--out", str(out), "--quiet", "--loop", loop, "--json"]) == 3
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["ok"] is False and doc["exit_code"] == 3 and "calibration.window_m" in doc["reason"]
+    assert doc["calibration"] is None and doc["written"] is None and not out.exists()
+
+
+def test_cli_json_report_matches_the_written_file(tmp_path, cfg, capsys) -> None:
+    out = tmp_path / "cal.yaml"
+    assert cli.main(["calibrate", "--out", str(out), "--seed", "5", "--quiet"]) == 0
+    capsys.readouterr()
+    first = load_calibration(out, cfg)
+    assert cli.main(["calibrate", "--out", str(out), "--seed", "5", "--quiet", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)     # stdout is the JSON document and nothing else
+    second = load_calibration(out, cfg)
+    assert doc["ok"] is True and doc["exit_code"] == 0 and doc["reason"] == "" and doc["written"] == str(out)
+    assert doc["rig_id"] == cfg.rig_id and doc["backend"] == "sim"
+    assert doc["calibration"]["valve_null_ma"] == [float(v) for v in second.valve_null_ma]
+    assert doc["previous_null_ma"] == [float(v) for v in first.valve_null_ma]
+    np.testing.assert_allclose(doc["change_ma"], second.valve_null_ma - first.valve_null_ma, atol=1e-12)
+    assert doc["calibration_time_s"] > 0 and doc["events"]
 
 
 @pytest.mark.parametrize("args, words", [
@@ -126,7 +148,7 @@ def test_cli_refuses_too_uncertain_result(tmp_path, capsys) -> None:
     f = tmp_path / "rig.yaml"
     f.write_text("calibration:\n  max_uncertainty_ma: 1.0e-5\n  measure_s: 1.0\n  settle_s: 0.2\n  move_time_s: 2.0\n")
     out = tmp_path / "cal.yaml"
-    assert cli.main(["calibrate", "--config", str(f), "--out", str(out), "--quiet"]) == 2
+    assert cli.main(["calibrate", "--config", str(f), "--out", str(out), "--quiet"]) == 3
     assert "exceeds calibration.max_uncertainty_ma" in capsys.readouterr().err
     assert not out.exists()
 

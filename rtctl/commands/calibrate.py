@@ -4,14 +4,16 @@ Engages the rig named by the config (``driver.backend``: the in-process simulate
 the serial bridge), holds the calibration poses, finds each valve's null current by flow balance
 (rtctl/control/null_calibration.py), parks, prints a table per valve (null, uncertainty, change from
 the previous calibration) and writes the calibration file. Exit 0 on success; 2 when the run is
-refused (bad config or arguments) or aborted (a fault, a leg out of its window, the time bound, a
-result less certain than ``calibration.max_uncertainty_ma``).
+refused (bad config or arguments, nothing was moved); 3 when it was aborted (a fault, a leg out of
+its window, the time bound, a result less certain than ``calibration.max_uncertainty_ma``; nothing is
+written). ``--json`` prints one JSON document on stdout instead of the table (see :func:`report`).
 """
 
 from __future__ import annotations
 
 import argparse
 import io
+import json
 import math
 import sys
 from pathlib import Path
@@ -19,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from rtctl import config as rtconfig
+from rtctl import exitcodes
 from rtctl.calibration import Calibration, CalibrationError, load_calibration, save_calibration
 
 DEFAULT_OUT = "rtctl-calibration.yaml"
@@ -37,6 +40,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "direct: the session's own loop on the driver contract; auto (default): executive on "
                         "the in-process simulated rig, direct on the bridges")
     p.add_argument("--quiet", action="store_true", help="no progress lines, only the summary")
+    p.add_argument("--json", action="store_true", help="print the result as one JSON document on stdout")
     p.set_defaults(func=run)
 
 
@@ -118,11 +122,33 @@ def run(args: argparse.Namespace) -> int:
     if not args.quiet:
         for line in result.events:
             print(f"  - {line}", file=sys.stderr)
+    code = exitcodes.OK if result.ok else exitcodes.ABORTED
+    if result.ok:
+        assert result.calibration is not None
+        save_calibration(result.calibration, out)
+    if args.json:
+        print(json.dumps(report(cfg, result, previous, out if result.ok else None, code), indent=2))
+    elif result.ok:
+        print(summary_table(result.calibration, previous))
+        print(f"wrote {out} (calibration phase {result.calibration_time_s:.1f} s of rig time)")
     if not result.ok:
         print(f"rtctl calibrate: aborted: {result.reason}", file=sys.stderr)
-        return 2
-    assert result.calibration is not None
-    print(summary_table(result.calibration, previous))
-    save_calibration(result.calibration, out)
-    print(f"wrote {out} (calibration phase {result.calibration_time_s:.1f} s of rig time)")
-    return 0
+    return code
+
+
+def report(cfg: rtconfig.RigConfig, result, previous: Calibration | None, written: Path | None,
+           exit_code: int) -> dict:
+    """``rtctl calibrate --json``: ok, exit_code, reason (empty when ok), rig_id, backend, written (the
+    calibration file, null when aborted), calibration (the file's document, null when aborted),
+    previous_null_ma and change_ma (mA per valve, null without a previous calibration),
+    calibration_time_s and total_time_s (rig time), events."""
+    cal = result.calibration if result.ok else None
+    prev = None if previous is None else [float(v) for v in previous.valve_null_ma]
+    change = None if cal is None or prev is None else [float(a - b) for a, b in zip(cal.valve_null_ma, prev)]
+    return {
+        "ok": bool(result.ok), "exit_code": exit_code, "reason": result.reason, "rig_id": cfg.rig_id,
+        "backend": cfg.driver.backend, "written": None if written is None else str(written),
+        "calibration": None if cal is None else cal.to_dict(), "previous_null_ma": prev, "change_ma": change,
+        "calibration_time_s": result.calibration_time_s, "total_time_s": result.total_time_s,
+        "events": list(result.events),
+    }
