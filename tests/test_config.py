@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 
@@ -94,3 +95,20 @@ def test_check_config_cli(tmp_path) -> None:
     assert r.returncode == 2 and "not valid YAML" in r.stderr and "Traceback" not in r.stderr
     r = _cli("check-config", str(tmp_path / "missing.yaml"))
     assert r.returncode == 2 and "cannot read" in r.stderr
+
+
+def test_check_config_json(tmp_path, capsys) -> None:
+    from rtctl.cli import main
+
+    good = tmp_path / "good.yaml"
+    good.write_text("rig_id: test-rig\ndriver:\n  backend: can\n")
+    assert main(["check-config", str(good), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out) == {"ok": True, "file": str(good), "rig_id": "test-rig",
+                                                   "backend": "can"}
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("valve:\n  rated_current_ma: 0\n")
+    assert main(["check-config", str(bad), "--json"]) == 2
+    out = capsys.readouterr()
+    doc = json.loads(out.out)
+    assert doc["ok"] is False and doc["key"] == "valve.rated_current_ma" and doc["file"] == str(bad)
+    assert "out of range; allowed range [0.1, 1000] mA" in doc["error"] and out.err == ""

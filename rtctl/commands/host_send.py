@@ -2,16 +2,19 @@
 
 CSV: header ``t, surge, sway, heave, roll, pitch, yaw`` (s, m, m, m, deg, deg, deg), as ``rtctl run``
 reads. Sine: ``--sine AXIS AMPLITUDE FREQ_HZ`` with the amplitude in m (surge, sway, heave) or deg
-(roll, pitch, yaw). Exit 0 when the stream was sent (and, with --engage, the daemon engaged).
+(roll, pitch, yaw). Exit 0 when the stream was sent (and, with --engage, the daemon engaged), 1
+when the daemon did not engage or never replied, 2 for bad input. ``--json`` prints one object on
+stdout instead of the summary line (see :func:`report`).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import sys
 
-from rtctl import config
+from rtctl import config, exitcodes
 from rtctl.service import hostproto as hp
 from rtctl.service.hostsend import HostSender
 
@@ -29,10 +32,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rate", type=float, default=60.0, metavar="HZ", help="datagrams per second, 30-1000 (default 60)")
     p.add_argument("--ramp", type=float, default=1.0, metavar="S", help="sine: fade-in time (default 1 s)")
     p.add_argument("--to", metavar="ADDR:PORT", help="daemon address (default: service.host bind_address:port)")
-    p.add_argument("--config", metavar="FILE", help="rig config to take the address from")
+    p.add_argument("--config", metavar="FILE", help="rig config to take the address from (default: "
+                   f"${config.ENV_VAR}, else {config.SYSTEM_PATH} if it exists, else the built-in default)")
     p.add_argument("--engage", action="store_true", help="send ENGAGE first and wait for ENGAGED")
     p.add_argument("--park", action="store_true", help="send PARK at the end")
     p.add_argument("--wait", type=float, default=60.0, metavar="S", help="--engage: seconds to wait (default 60)")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object on stdout")
     p.set_defaults(func=run)
 
 
@@ -44,7 +49,7 @@ def _target(args: argparse.Namespace) -> tuple[str, int]:
         if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
             raise UsageError(f"--to: expected ADDRESS:PORT, got {args.to!r}")
         return host.strip("[]"), int(port)
-    h = config.load(args.config).service.host
+    h = config.load(config.discover(args.config)[0]).service.host   # --config > $RTCTL_CONFIG > /etc/rtctl
     return h.bind_address, h.port
 
 
@@ -87,31 +92,48 @@ def run(args: argparse.Namespace) -> int:
         return tuple(float(v) for v in traj.sample_many([t])[0][0])
 
     sender = HostSender(address, port)
+    error = ""
     try:
         first = pose_at(0.0)
         if args.engage:
             sender.send(hp.CMD_ENGAGE, first)
             if not sender.wait_state(("ENGAGED",), first, args.rate, args.wait):
-                print(f"rtctl host-send: the daemon did not engage within {args.wait:g} s "
-                      f"(last state {sender.summary.last_state}, faults {_bits(sender.summary.last_fault_bits)})",
-                      file=sys.stderr)
-                return 1
-        sender.stream(pose_at, duration, args.rate)
-        if args.park:
-            sender.send(hp.CMD_PARK, pose_at(duration))
-        sender.wait_state((), pose_at(duration), args.rate, 0.1)  # collect the last replies
+                error = (f"the daemon did not engage within {args.wait:g} s (last state {sender.summary.last_state}, "
+                         f"faults {_bits(sender.summary.last_fault_bits)})")
+        if not error:
+            sender.stream(pose_at, duration, args.rate)
+            if args.park:
+                sender.send(hp.CMD_PARK, pose_at(duration))
+            sender.wait_state((), pose_at(duration), args.rate, 0.1)  # collect the last replies
     finally:
         sender.close()
     s = sender.summary
-    print(f"sent {s.sent} datagrams to {address}:{port}, {s.replies} replies; daemon state {s.last_state}, "
-          f"dropped {s.dropped_by_daemon}, faults {_bits(s.last_fault_bits)}")
-    if s.replies == 0:
-        print(f"rtctl host-send: no reply from {address}:{port} (is the daemon running with service.host.enabled, "
-              "and is this host its service.host.source_address?)", file=sys.stderr)
-        return 1
-    return 0
+    if not error and s.replies == 0:
+        error = (f"no reply from {address}:{port} (is the daemon running with service.host.enabled, "
+                 "and is this host its service.host.source_address?)")
+    code = exitcodes.FAILED if error else exitcodes.OK
+    if args.json:
+        print(json.dumps(report(s, address, port, error, code)))
+    else:
+        print(f"sent {s.sent} datagrams to {address}:{port}, {s.replies} replies; daemon state {s.last_state}, "
+              f"dropped {s.dropped_by_daemon}, faults {_bits(s.last_fault_bits)}")
+    if error:
+        print(f"rtctl host-send: {error}", file=sys.stderr)
+    return code
+
+
+def report(s, address: str, port: int, error: str, exit_code: int) -> dict:
+    """``rtctl host-send --json``: ok, exit_code, error ("" when ok), to (address:port), sent,
+    replies, bad_replies, daemon_state (the newest reply's), dropped_by_daemon, faults (names)."""
+    return {"ok": not error, "exit_code": exit_code, "error": error, "to": f"{address}:{port}", "sent": s.sent,
+            "replies": s.replies, "bad_replies": s.bad_replies, "daemon_state": s.last_state,
+            "dropped_by_daemon": s.dropped_by_daemon,
+            "faults": _fault_names(s.last_fault_bits)}
+
+
+def _fault_names(bits: int) -> list[str]:
+    return [_FAULTS.get(b, "other") for b in range(32) if bits >> b & 1]
 
 
 def _bits(bits: int) -> str:
-    names = [_FAULTS.get(b, "other") for b in range(32) if bits >> b & 1]
-    return ", ".join(names) if names else "none"
+    return ", ".join(_fault_names(bits)) or "none"
