@@ -116,3 +116,64 @@ def test_host_send_without_daemon_exits_1(capsys) -> None:
     port = _free_port()
     assert main(["host-send", "--sine", "heave", "0.01", "1", "--duration", "0.1", "--to", f"127.0.0.1:{port}"]) == 1
     assert "no reply" in capsys.readouterr().err
+
+
+def _rig_with_socket(tmp_path, name: str, socket_path: str):
+    f = tmp_path / name
+    f.write_text(f"service:\n  socket_path: {socket_path}\n")
+    return f
+
+
+def test_status_finds_the_config_in_rtctl_config_then_etc(daemon, tmp_path, monkeypatch, capsys) -> None:
+    """--config > $RTCTL_CONFIG > /etc/rtctl/rig.yaml > built-in default; --json and --verbose say which."""
+    path, loop = daemon
+    monkeypatch.delenv(config.ENV_VAR, raising=False)
+    monkeypatch.setattr(config, "SYSTEM_PATH", tmp_path / "etc-rig.yaml")   # absent for now
+    assert main(["status", "--verbose", "--timeout", "0.5"]) in (0, 1)  # 0 only where a daemon runs there
+    err = capsys.readouterr().err
+    assert "config (none) (built-in default), socket /run/rtctl/control.sock" in err
+
+    system = _rig_with_socket(tmp_path, "etc-rig.yaml", path)
+    assert main(["status", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["status"]["state"] == "IDLE"
+    assert doc["client"] == {"config": str(system), "config_source": str(system), "socket": path}
+
+    env = _rig_with_socket(tmp_path, "env-rig.yaml", path)
+    (tmp_path / "etc-rig.yaml").write_text("service:\n  socket_path: /nonexistent/ctl.sock\n")
+    monkeypatch.setenv(config.ENV_VAR, str(env))
+    assert main(["status", "--json"]) == 0                               # the variable beats /etc
+    assert json.loads(capsys.readouterr().out)["client"]["config_source"] == "$RTCTL_CONFIG"
+
+    explicit = _rig_with_socket(tmp_path, "cli-rig.yaml", str(tmp_path / "other.sock"))
+    assert main(["status", "--config", str(explicit), "--verbose"]) == 1   # --config beats the variable
+    err = capsys.readouterr().err
+    assert f"config {explicit} (--config), socket {tmp_path / 'other.sock'}" in err
+    assert "no control socket at" in err
+
+
+def test_a_missing_rtctl_config_file_is_refused_naming_the_variable(tmp_path, monkeypatch, capsys) -> None:
+    monkeypatch.setenv(config.ENV_VAR, str(tmp_path / "gone.yaml"))
+    assert main(["status"]) == 2
+    err = capsys.readouterr().err
+    assert "cannot read config file" in err and "gone.yaml" in err and "$RTCTL_CONFIG" in err
+
+
+def test_host_send_json_summary(capsys) -> None:
+    rx, (addr, port) = _receiver()
+    try:
+        assert main(["host-send", "--sine", "heave", "0.01", "1", "--duration", "0.2", "--rate", "100",
+                     "--to", f"{addr}:{port}", "--json"]) == 0
+        doc = json.loads(capsys.readouterr().out)
+        assert doc["ok"] is True and doc["exit_code"] == 0 and doc["error"] == "" and doc["to"] == f"{addr}:{port}"
+        assert doc["sent"] >= 21 and 0 < doc["replies"] <= doc["sent"] and doc["dropped_by_daemon"] == 0
+        assert rx.counters["accepted"] == doc["sent"]
+        assert doc["daemon_state"] != "?" and isinstance(doc["faults"], list)
+    finally:
+        rx.stop()
+        rx.bridge.close()
+    port = _free_port()
+    assert main(["host-send", "--sine", "heave", "0.01", "1", "--duration", "0.1", "--to", f"127.0.0.1:{port}",
+                 "--json"]) == 1
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["ok"] is False and doc["exit_code"] == 1 and "no reply" in doc["error"] and doc["replies"] == 0

@@ -1,7 +1,9 @@
 """``rtctl status | engage | park | reset | estop | record start|stop``: clients of the control socket.
 
 Exit codes: 0 done (or accepted), 1 refused by the daemon or the daemon unreachable (the reason on
-stderr), 2 bad input.
+stderr), 2 bad input. Without ``--socket`` or ``--config`` the socket path comes from
+``$RTCTL_CONFIG``, else ``/etc/rtctl/rig.yaml``, else the built-in default (``rtctl.config.discover``);
+``--verbose`` says which, and ``--json`` adds it as ``client``.
 """
 
 from __future__ import annotations
@@ -26,9 +28,11 @@ _HELP = {
 
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--socket", metavar="PATH", help="control socket (default: service.socket_path of the config)")
-    p.add_argument("--config", metavar="FILE", help="rig config whose service.socket_path to use")
+    p.add_argument("--config", metavar="FILE", help="rig config whose service.socket_path to use "
+                   f"(default: ${config.ENV_VAR}, else {config.SYSTEM_PATH} if it exists, else the built-in default)")
     p.add_argument("--timeout", type=float, default=5.0, metavar="S", help="seconds to wait for an answer")
     p.add_argument("--json", action="store_true", help="print the daemon's answer as JSON")
+    p.add_argument("--verbose", action="store_true", help="say which config file and socket are used (stderr)")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -43,10 +47,21 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run, request_cmd="record")
 
 
-def socket_path(args: argparse.Namespace) -> str:
+def socket_path(args: argparse.Namespace) -> tuple[str, dict[str, Any]]:
+    """The control socket to use, and {config, config_source, socket}: which file gave it."""
     if args.socket:
-        return args.socket
-    return config.load(args.config).service.socket_path
+        return args.socket, {"config": None, "config_source": "--socket", "socket": args.socket}
+    path, source = config.discover(args.config)
+    try:
+        cfg = config.load(path)
+    except config.ConfigError as exc:
+        if source == "--config":
+            raise
+        err = config.ConfigError("", f"{exc} (config from {source})")
+        err.key = exc.key
+        raise err from None
+    sock = cfg.service.socket_path
+    return sock, {"config": None if path is None else str(path), "config_source": source, "socket": sock}
 
 
 def run(args: argparse.Namespace) -> int:
@@ -61,14 +76,17 @@ def run(args: argparse.Namespace) -> int:
         req["action"] = args.action
         if args.path:
             req["path"] = args.path
-    path = socket_path(args)
+    path, client = socket_path(args)
+    if args.verbose:
+        print(f"rtctl {args.request_cmd}: config {client['config'] or '(none)'} ({client['config_source']}), "
+              f"socket {path}", file=sys.stderr)
     try:
         answer = request(path, req, timeout_s=args.timeout)
     except ControlClientError as exc:
         print(f"rtctl {args.request_cmd}: {exc}", file=sys.stderr)
         return 1
     if args.json:
-        print(json.dumps(answer, indent=2, sort_keys=True))
+        print(json.dumps({**answer, "client": client}, indent=2, sort_keys=True))
     elif answer.get("ok"):
         if args.request_cmd == "status":
             print(format_status(answer))

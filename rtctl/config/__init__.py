@@ -2,7 +2,8 @@
 
 ``load(path=None)`` returns the built-in default rig (the paper's Table 1 plus the defaults of the
 notes) with the file at ``path`` merged over it key by key. Errors raise :class:`ConfigError`
-naming the key path and the allowed range.
+naming the key path and the allowed range. ``discover(path)`` says which file a client command
+(``rtctl status`` and the other control-socket commands) uses when it is given no ``--config``.
 """
 
 from __future__ import annotations
@@ -10,6 +11,8 @@ from __future__ import annotations
 from importlib import resources
 from pathlib import Path
 from typing import Any
+
+import os
 
 import yaml
 
@@ -30,10 +33,29 @@ from .schema import (
 )
 
 __all__ = [
-    "ConfigError", "RigConfig", "load", "load_dict", "default_dict", "ControlConfig", "FkConfig",
+    "ConfigError", "RigConfig", "load", "load_dict", "default_dict", "discover", "ENV_VAR", "SYSTEM_PATH", "ControlConfig", "FkConfig",
     "GeometryConfig", "HydraulicsConfig", "LegsConfig", "PdgcConfig", "PidConfig", "PlatformConfig",
     "SensorsConfig", "SimConfig", "ValveConfig",
 ]
+
+
+ENV_VAR = "RTCTL_CONFIG"
+SYSTEM_PATH = Path("/etc/rtctl/rig.yaml")   # where deploy/INSTALL.md installs the rig's config
+
+
+def discover(explicit: str | Path | None = None) -> tuple[Path | None, str]:
+    """(path, where it came from) of the config file to use: ``explicit`` (a ``--config``), else
+    ``$RTCTL_CONFIG`` when set and not empty, else :data:`SYSTEM_PATH` when it exists, else
+    ``(None, "built-in default")``. A named file that does not exist is not skipped: :func:`load`
+    then refuses it."""
+    if explicit:
+        return Path(explicit), "--config"
+    env = os.environ.get(ENV_VAR, "")
+    if env:
+        return Path(env), f"${ENV_VAR}"
+    if SYSTEM_PATH.is_file():
+        return SYSTEM_PATH, str(SYSTEM_PATH)
+    return None, "built-in default"
 
 
 def _read_yaml(text: str, source: str) -> Any:
