@@ -25,6 +25,7 @@ COMMAND_MODULES = [
     "rtctl.commands.host_send",
     "rtctl.commands.calibrate",
     "rtctl.commands.bridge_sim",
+    "rtctl.commands.dbc",
     "rtctl.commands.run",
     "rtctl.commands.serve",
     "rtctl.commands.bench",
