@@ -1,14 +1,24 @@
 """The CAN bridge driver: the bridge protocol over python-can, on any interface the config names
-(socketcan on the rig, udp_multicast for the emulator)."""
+(socketcan on the rig, udp_multicast for the emulator).
+
+python-can sets the bitrate itself on most interfaces, but not on socketcan: there the kernel's
+interface runs at whatever it was brought up with (deploy/80-rtctl-can.network, by
+systemd-networkd), and changing it needs CAP_NET_ADMIN, which the service does not have. So on
+socketcan :func:`open_bus` checks instead: the interface must be up and run at
+``driver.can.bitrate`` (and ``data_bitrate`` with ``fd``), else a ConfigError names the key.
+"""
 
 from __future__ import annotations
 
+import json
+import subprocess
 import time
 from collections.abc import Callable
 from typing import Any
 
 import can
 
+from rtctl.config import ConfigError
 from rtctl.driver import DriverInitError, DriverOperationError
 
 from . import can_protocol as cp
@@ -16,13 +26,59 @@ from .bridge import BridgeDriver
 from .messages import Command, ConfigMessage, Feedback
 from .wire import ProtocolError
 
-__all__ = ["CanBridgeDriver", "open_bus"]
+__all__ = ["CanBridgeDriver", "open_bus", "check_socketcan", "socketcan_link", "NETWORK_FILE"]
+
+NETWORK_FILE = "80-rtctl-can.network"   # in deploy/; installed to /etc/systemd/network/
+_FIX = (f"python-can cannot set a socketcan interface's bitrate; set it in /etc/systemd/network/{NETWORK_FILE} "
+        f"(deploy/{NETWORK_FILE}, deploy/INSTALL.md section 6)")
+
+
+def socketcan_link(channel: str) -> dict[str, Any] | None:
+    """The interface as ``ip -details -json link show`` reports it, or None where that is not known
+    (no ``ip``, no such interface: python-can's open then names the problem)."""
+    try:
+        r = subprocess.run(["ip", "-details", "-json", "link", "show", "dev", channel],
+                           capture_output=True, text=True, timeout=5)
+        return json.loads(r.stdout)[0] if r.returncode == 0 else None
+    except (OSError, subprocess.TimeoutExpired, ValueError, IndexError, KeyError, TypeError):
+        return None
+
+
+def check_socketcan(cc: Any, link: dict[str, Any] | None) -> None:
+    """ConfigError unless the socketcan interface ``link`` (:func:`socketcan_link`) is up and runs at
+    ``cc.bitrate`` (and ``cc.data_bitrate`` when ``cc.fd``). A virtual interface (vcan) has no
+    bitrate and passes; an unknown one (None) too."""
+    if link is None:
+        return
+    info = link.get("linkinfo") or {}
+    if info.get("info_kind") != "can":      # vcan, vxcan: no bit timing
+        return
+    name = link.get("ifname", cc.channel)
+    data = info.get("info_data") or {}
+    actual = (data.get("bittiming") or {}).get("bitrate")
+    if actual != cc.bitrate:
+        now = "has no bitrate set" if actual is None else f"runs at {actual} bit/s"
+        raise ConfigError("driver.can.bitrate", f"{cc.bitrate} bit/s, but {name} {now}: {_FIX}, or make "
+                                                "driver.can.bitrate match")
+    if cc.fd:
+        actual = (data.get("data_bittiming") or {}).get("bitrate")
+        if actual != cc.data_bitrate:
+            now = "is not in CAN FD mode" if actual is None else f"runs its data phase at {actual} bit/s"
+            raise ConfigError("driver.can.data_bitrate", f"{cc.data_bitrate} bit/s with driver.can.fd, but {name} "
+                                                         f"{now}: {_FIX} (DataBitRate=, FDMode=yes)")
+    if "UP" not in (link.get("flags") or []):
+        raise ConfigError("driver.can.channel", f"{name} is down: bring it up with systemd-networkd "
+                                                f"(deploy/{NETWORK_FILE}, deploy/INSTALL.md section 6)")
 
 
 def open_bus(cc: Any, *, receive_own_messages: bool = False) -> can.BusABC:
-    """A python-can bus from the ``driver.can`` config section. Raises can.CanError/OSError."""
+    """A python-can bus from the ``driver.can`` config section. Raises can.CanError/OSError, and
+    ConfigError for a socketcan interface that is down or at another bitrate (:func:`check_socketcan`)."""
     kwargs: dict[str, Any] = {"interface": cc.interface, "channel": cc.channel}
-    if cc.interface == "udp_multicast":
+    if cc.interface == "socketcan":       # the kernel's interface has its bitrate already
+        check_socketcan(cc, socketcan_link(cc.channel))
+        kwargs.update(fd=cc.fd, receive_own_messages=receive_own_messages)
+    elif cc.interface == "udp_multicast":
         kwargs.update(port=cc.udp_port, fd=True)
     else:
         kwargs.update(bitrate=cc.bitrate, fd=cc.fd, receive_own_messages=receive_own_messages)
