@@ -113,3 +113,96 @@ def test_udev_rule_opens_the_pm_qos_device_to_the_units_group() -> None:
     assert one.get("PrivateDevices", "no") in ("no", "false")
     assert one.get("DevicePolicy", "auto") == "auto" or "/dev/cpu_dma_latency" in one.get("DeviceAllow", "")
     assert config.load().executive.cpu_latency_us is not None
+
+
+def _syscall_group(name: str, seen: set[str] | None = None) -> set[str]:
+    """The system calls of a systemd syscall group (``@system-service``), nested groups expanded."""
+    seen = set() if seen is None else seen
+    if name in seen:
+        return set()
+    seen.add(name)
+    out = subprocess.run(["systemd-analyze", "syscall-filter", name], capture_output=True, text=True, timeout=60)
+    calls: set[str] = set()
+    for ln in out.stdout.splitlines()[1:]:
+        ln = ln.strip()
+        if not ln or ln.startswith("#"):
+            continue
+        calls |= _syscall_group(ln, seen) if ln.startswith("@") else {ln}
+    return calls
+
+
+def _allowed_syscalls(lines: list[str]) -> set[str]:
+    """The allow list the unit's SystemCallFilter= lines build, in order (an allow list first, then
+    '~' lines remove and plain lines add, as systemd.exec says)."""
+    assert lines and not lines[0].startswith("~"), "the first SystemCallFilter= must be an allow list"
+    allowed: set[str] = set()
+    for ln in lines:
+        deny = ln.startswith("~")
+        names: set[str] = set()
+        for item in ln.lstrip("~").split():
+            names |= _syscall_group(item) if item.startswith("@") else {item}
+        allowed = allowed - names if deny else allowed | names
+    return allowed
+
+
+@pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="systemd-analyze is not installed")
+def test_syscall_filter_keeps_what_the_daemon_numba_can_and_serial_need() -> None:
+    allowed = _allowed_syscalls(_directives(UNIT.read_text())["SystemCallFilter"])
+    needed = {
+        # the executive's real-time set-up (executive.rt_priority, cpu_affinity, lock_memory, timer_slack_ns)
+        "sched_setscheduler", "sched_setaffinity", "sched_getaffinity", "mlockall", "prctl", "clock_nanosleep",
+        # numba/llvmlite: map compiled code executable; threads
+        "mmap", "mprotect", "munmap", "madvise", "clone", "clone3", "futex",
+        # python-can socketcan and UDP, the control socket, select/poll
+        "socket", "bind", "setsockopt", "sendto", "recvfrom", "recvmsg", "sendmsg", "select", "poll", "epoll_wait",
+        # pyserial: termios and TIOCSSERIAL (low-latency mode), the PM QoS device
+        "ioctl", "openat", "read", "write",
+        # the socketcan bitrate check runs ip, which drops its capabilities
+        "execve", "wait4", "capset", "capget",
+    }
+    assert needed <= allowed, sorted(needed - allowed)
+    for forbidden in ("reboot", "init_module", "mount", "settimeofday", "setuid", "swapon", "kexec_load"):
+        assert forbidden not in allowed, forbidden
+    d = {k: v[-1] for k, v in _directives(UNIT.read_text()).items()}
+    assert d["SystemCallErrorNumber"] == "EPERM" and d["SystemCallArchitectures"] == "native"
+
+
+def test_unit_hardening_and_device_acl() -> None:
+    d = _directives(UNIT.read_text())
+    one = {k: v[-1] for k, v in d.items()}
+    for key in ("ProtectKernelModules", "ProtectKernelLogs", "ProtectClock", "ProtectHostname", "LockPersonality",
+                "RestrictNamespaces", "RestrictSUIDSGID", "NoNewPrivileges", "ProtectKernelTunables"):
+        assert one.get(key) == "true", key
+    # numba writes executable code; the loop runs SCHED_FIFO: neither may be forbidden
+    assert one.get("MemoryDenyWriteExecute", "false") == "false" and one.get("RestrictRealtime", "false") == "false"
+    assert "AF_CAN" in one["RestrictAddressFamilies"] and "AF_NETLINK" in one["RestrictAddressFamilies"]
+    assert one["DevicePolicy"] == "closed"
+    allow = {a.split()[0] for a in d["DeviceAllow"]}
+    assert {"char-ttyUSB", "char-ttyACM", "char-ttyS", "char-pts", "/dev/cpu_dma_latency"} <= allow
+    # the default serial port's driver group is allowed
+    assert Path(config.load().driver.serial.port).name.rstrip("0123456789") in {a.removeprefix("char-") for a in allow}
+
+
+def test_documentation_points_at_files_install_md_installs() -> None:
+    docs = _directives(UNIT.read_text())["Documentation"]
+    install = (ROOT / "deploy" / "INSTALL.md").read_text()
+    line = next(ln for ln in install.splitlines() if "/usr/share/doc/rtctl" in ln and ln.startswith("sudo install -m"))
+    sources = line.split()[4:-1]           # sudo install -m 0644 SRC... DEST
+    assert line.split()[-1] == "/usr/share/doc/rtctl/"
+    for url in docs:
+        assert url.startswith("file:///usr/share/doc/rtctl/"), url
+        name = url.rsplit("/", 1)[1]
+        assert name in {Path(s).name for s in sources}, f"{name} is not installed by INSTALL.md"
+        assert any((ROOT / s).is_file() and Path(s).name == name for s in sources), f"{name} is not in the repository"
+
+
+@pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="systemd-analyze is not installed")
+def test_systemd_analyze_security_exposure_stays_low(tmp_path) -> None:
+    unit = tmp_path / "rtctl.service"
+    unit.write_text(UNIT.read_text())
+    r = subprocess.run(["systemd-analyze", "security", "--offline=true", "--no-pager", str(unit)],
+                       capture_output=True, text=True, timeout=60)
+    if "offline" in r.stderr and r.returncode != 0:
+        pytest.skip(f"systemd-analyze security --offline is not supported here: {r.stderr.strip()[:200]}")
+    score = float(r.stdout.split("Overall exposure level for rtctl.service:")[1].split()[0])
+    assert score <= 2.5, r.stdout[-3000:]    # 5.7 before the hardening of issue 14; 2.2 with it
