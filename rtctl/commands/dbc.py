@@ -25,11 +25,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from rtctl.cli import UsageError
 
+    from rtctl.optional import require
+
+    require("cantools", "rtctl dbc")
     cfg = config.load(args.config)  # ConfigError -> exit 2
-    try:
-        from drivers.can_dbc import dbc_string
-    except ImportError as exc:  # cantools is in the [tools] extra
-        raise UsageError(f"rtctl dbc needs cantools ({exc}); install rtctl[tools]") from None
+    from drivers.can_dbc import dbc_string
     text = dbc_string(cfg)         # a converter wider than the wire: ConfigError naming sensors.*_bits
     if not args.out:
         sys.stdout.write(text)

@@ -108,6 +108,10 @@ def build_executive(cfg: Any, *, seed: int = 0, realtime: bool = True, trajector
 
 
 def run(args: argparse.Namespace) -> int:
+    if not args.no_plots:
+        from rtctl.optional import require
+
+        require("matplotlib", "rtctl run's plots", "pass --no-plots")
     cfg = rconfig.load(args.config)
     if args.duration is not None and not args.duration > 0:
         raise UsageError(f"--duration must be positive seconds, got {args.duration!r}")

@@ -36,6 +36,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from rtctl.optional import require
+
+    require("matplotlib", "rtctl sim's plots")
+    if not args.no_progress:
+        require("tqdm", "rtctl sim's progress bar", "pass --no-progress")
     from rtctl.cli import UsageError
     from rtctl.experiments.report import markdown_table, write_all
     from rtctl.experiments.suite import Experiment
