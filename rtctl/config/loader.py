@@ -2,7 +2,8 @@
 
 Every option is read once, with its type and bounds, in the manner of Klipper's config reader:
 an error names the key path (``valve.rated_current_ma``) and the allowed range; unknown keys are
-rejected. Bounds live in each dataclass field's metadata (see :func:`num`).
+rejected. Bounds, unit and meaning (``doc``) live in each dataclass field's metadata (see :func:`num`,
+:func:`choice`, :func:`opt`); docs/config-reference.md is generated from them.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import types
 import typing
 from typing import Any, Literal, Union, get_args, get_origin
 
-__all__ = ["ConfigError", "num", "choice", "build", "merge"]
+__all__ = ["ConfigError", "num", "choice", "opt", "build", "merge", "range_text"]
 
 
 class ConfigError(ValueError):
@@ -35,16 +36,29 @@ def num(
     hi_open: bool = False,
     length: int | None = None,
     unit: str = "",
+    doc: str = "",
 ) -> Any:
-    """A dataclass field holding a number (or a fixed-length tuple of numbers) within bounds."""
+    """A dataclass field holding a number (or a fixed-length tuple of numbers) within bounds;
+    ``doc``: what it means, for the config reference."""
     return dataclasses.field(
-        metadata={"lo": lo, "hi": hi, "lo_open": lo_open, "hi_open": hi_open, "length": length, "unit": unit}
+        metadata={"lo": lo, "hi": hi, "lo_open": lo_open, "hi_open": hi_open, "length": length, "unit": unit,
+                  "doc": doc}
     )
 
 
-def choice(*options: str) -> Any:
+def choice(*options: str, doc: str = "") -> Any:
     """A dataclass field holding one of the given strings."""
-    return dataclasses.field(metadata={"choices": options})
+    return dataclasses.field(metadata={"choices": options, "doc": doc})
+
+
+def opt(doc: str) -> Any:
+    """A dataclass field with no bounds (a flag, a free string or path): only its meaning."""
+    return dataclasses.field(metadata={"doc": doc})
+
+
+def range_text(meta: dict[str, Any]) -> str:
+    """The allowed range of a :func:`num` field without its unit, e.g. ``(0, 200]``."""
+    return _range_text({**meta, "unit": ""})
 
 
 def _range_text(meta: dict[str, Any]) -> str:

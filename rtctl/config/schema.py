@@ -1,7 +1,10 @@
 """Typed, frozen configuration of a rig. Defaults live in ``rtctl/defaults/rig.yaml``.
 
-Each field's bounds are in its metadata (see ``loader.num``); cross-field checks are in the
-``validate`` methods, which name the key path in any error. Units are in the key names.
+Each field's bounds, unit and meaning (``doc``) are in its metadata (see ``loader.num``, ``choice``,
+``opt``); each section's first docstring paragraph describes it. docs/config-reference.md is
+generated from them (``python -m rtctl.config.reference --out docs/config-reference.md``; a test
+fails when it is stale). Cross-field checks are in the ``validate`` methods, which name the key path
+in any error. Units are in the key names.
 """
 
 from __future__ import annotations
@@ -11,7 +14,7 @@ from typing import Optional
 
 import numpy as np
 
-from .loader import ConfigError, choice, num
+from .loader import ConfigError, choice, num, opt
 
 Vec3 = tuple[float, float, float]
 Joints = tuple[tuple[float, ...], ...]
@@ -23,15 +26,34 @@ def _key(prefix: str, name: str) -> str:
 
 @dataclass(frozen=True)
 class GeometryConfig:
-    upper_joint_radius_m: float = num(0.05, 10.0, unit="m")
-    lower_joint_radius_m: float = num(0.05, 10.0, unit="m")
-    upper_joint_spacing_m: float = num(0.0, 10.0, lo_open=True, unit="m")
-    lower_joint_spacing_m: float = num(0.0, 10.0, lo_open=True, unit="m")
-    neutral_leg_length_m: float = num(0.1, 20.0, unit="m")
-    stroke_min_m: float = num(-10.0, 0.0, hi_open=True, unit="m")
-    stroke_max_m: float = num(0.0, 10.0, lo_open=True, unit="m")
-    upper_joints_m: Optional[Joints] = num(-20.0, 20.0, length=6, unit="m")
-    lower_joints_m: Optional[Joints] = num(-20.0, 20.0, length=6, unit="m")
+    """Joint layout and stroke (the paper's Table 1, or surveyed joints)."""
+
+    upper_joint_radius_m: float = num(
+        0.05, 10.0, unit="m",
+        doc="radius of the circle through the six upper (platform) joints (Table 1)")
+    lower_joint_radius_m: float = num(
+        0.05, 10.0, unit="m",
+        doc="radius of the circle through the six lower (base) joints (Table 1)")
+    upper_joint_spacing_m: float = num(
+        0.0, 10.0, lo_open=True, unit="m",
+        doc="chord between the two upper joints of a pair")
+    lower_joint_spacing_m: float = num(
+        0.0, 10.0, lo_open=True, unit="m",
+        doc="chord between the two lower joints of a pair")
+    neutral_leg_length_m: float = num(0.1, 20.0, unit="m", doc="joint-to-joint length of every leg at pose 0")
+    stroke_min_m: float = num(
+        -10.0, 0.0, hi_open=True, unit="m",
+        doc="shortest leg, as an offset from the neutral length")
+    stroke_max_m: float = num(
+        0.0, 10.0, lo_open=True, unit="m",
+        doc="longest leg, as an offset from the neutral length")
+    upper_joints_m: Optional[Joints] = num(
+        -20.0, 20.0, length=6, unit="m",
+        doc="surveyed upper joints, six [x, y, z] rows in the body frame (origin: centre of the upper joint "
+            "plane); null: the Table 1 layout")
+    lower_joints_m: Optional[Joints] = num(
+        -20.0, 20.0, length=6, unit="m",
+        doc="surveyed lower joints, six [x, y, z] rows in the base frame; give both or neither")
 
     def validate(self, prefix: str) -> None:
         for name in ("upper_joints_m", "lower_joints_m"):
@@ -99,9 +121,13 @@ def _check_six_legs(a: np.ndarray, b: np.ndarray, prefix: str) -> None:
 
 @dataclass(frozen=True)
 class PlatformConfig:
-    mass_kg: float = num(1.0, 1e6, unit="kg")
-    inertia_kgm2: Vec3 = num(1e-3, 1e7, length=3, unit="kg·m²")
-    com_m: Vec3 = num(-5.0, 5.0, length=3, unit="m")
+    """The upper platform with its payload: mass and inertia."""
+
+    mass_kg: float = num(1.0, 1e6, unit="kg", doc="mass of the upper platform with its payload")
+    inertia_kgm2: Vec3 = num(
+        1e-3, 1e7, length=3, unit="kg·m²",
+        doc="principal inertias about the centre of mass, body axes")
+    com_m: Vec3 = num(-5.0, 5.0, length=3, unit="m", doc="centre of mass in the body frame")
 
     def validate(self, prefix: str) -> None:
         ixx, iyy, izz = self.inertia_kgm2
@@ -112,26 +138,44 @@ class PlatformConfig:
 
 @dataclass(frozen=True)
 class LegsConfig:
-    cylinder_mass_kg: float = num(0.0, 1e4, unit="kg")
-    rod_mass_kg: float = num(0.0, 1e4, unit="kg")
-    cylinder_inertia_kgm2: float = num(0.0, 1e4, unit="kg·m²")
-    rod_inertia_kgm2: float = num(0.0, 1e4, unit="kg·m²")
-    cylinder_com_from_lower_joint_m: float = num(0.0, 20.0, unit="m")
-    rod_com_from_upper_joint_m: float = num(0.0, 20.0, unit="m")
+    """Each actuator's cylinder (hinged at the base) and piston rod (hinged at the platform)."""
+
+    cylinder_mass_kg: float = num(0.0, 1e4, unit="kg", doc="mass of one cylinder (the part hinged at the base)")
+    rod_mass_kg: float = num(0.0, 1e4, unit="kg", doc="mass of one piston rod (the part hinged at the platform)")
+    cylinder_inertia_kgm2: float = num(
+        0.0, 1e4, unit="kg·m²",
+        doc="transverse inertia of a cylinder about its own centre of mass")
+    rod_inertia_kgm2: float = num(
+        0.0, 1e4, unit="kg·m²",
+        doc="transverse inertia of a rod about its own centre of mass")
+    cylinder_com_from_lower_joint_m: float = num(
+        0.0, 20.0, unit="m",
+        doc="distance of the cylinder's centre of mass from the lower joint")
+    rod_com_from_upper_joint_m: float = num(
+        0.0, 20.0, unit="m",
+        doc="distance of the rod's centre of mass from the upper joint")
 
 
 @dataclass(frozen=True)
 class HydraulicsConfig:
-    supply_pressure_pa: float = num(1e5, 1e8, unit="Pa")
-    return_pressure_pa: float = num(0.0, 1e7, unit="Pa")
-    oil_density_kgpm3: float = num(100.0, 2000.0, unit="kg/m³")
-    bulk_modulus_pa: float = num(1e7, 1e11, unit="Pa")
-    piston_area_m2: float = num(1e-6, 1.0, unit="m²")
-    total_volume_m3: float = num(1e-7, 1.0, unit="m³")
-    leakage_m3_per_s_pa: float = num(0.0, 1e-9, unit="m³/(s·Pa)")
-    viscous_friction_ns_per_m: float = num(0.0, 1e7, unit="N·s/m")
-    coulomb_friction_n: float = num(0.0, 1e6, unit="N")
-    breakaway_friction_n: float = num(0.0, 1e6, unit="N")
+    """Supply, oil and cylinder of each leg (the plant model and PDGC's feed-forward)."""
+
+    supply_pressure_pa: float = num(1e5, 1e8, unit="Pa", doc="pump supply pressure p_s")
+    return_pressure_pa: float = num(0.0, 1e7, unit="Pa", doc="tank return pressure p_r; below the supply")
+    oil_density_kgpm3: float = num(100.0, 2000.0, unit="kg/m³", doc="oil density (orifice flow)")
+    bulk_modulus_pa: float = num(1e7, 1e11, unit="Pa", doc="effective bulk modulus E of oil, hoses and cylinder")
+    piston_area_m2: float = num(
+        1e-6, 1.0, unit="m²",
+        doc="effective piston area A of the symmetric cylinder (default: bore 63 mm, rod 45 mm)")
+    total_volume_m3: float = num(1e-7, 1.0, unit="m³", doc="V_t: oil volume of both chambers and the lines")
+    leakage_m3_per_s_pa: float = num(
+        0.0, 1e-9, unit="m³/(s·Pa)",
+        doc="C_te: total (internal) leakage coefficient per leg")
+    viscous_friction_ns_per_m: float = num(0.0, 1e7, unit="N·s/m", doc="viscous friction of a leg")
+    coulomb_friction_n: float = num(0.0, 1e6, unit="N", doc="Coulomb (sliding) friction of a leg")
+    breakaway_friction_n: float = num(
+        0.0, 1e6, unit="N",
+        doc="static friction to break a leg loose; at least coulomb_friction_n")
 
     def validate(self, prefix: str) -> None:
         if self.return_pressure_pa >= self.supply_pressure_pa:
@@ -148,12 +192,22 @@ class HydraulicsConfig:
 
 @dataclass(frozen=True)
 class ValveConfig:
-    rated_current_ma: float = num(0.1, 1000.0, unit="mA")
-    rated_flow_m3ps: float = num(1e-7, 1.0, unit="m³/s")
-    rated_drop_pa: float = num(1e5, 1e8, unit="Pa")
-    natural_frequency_hz: float = num(1.0, 2000.0, unit="Hz")
-    damping_ratio: float = num(0.05, 5.0)
-    flow_pressure_coeff_m3_per_s_pa: float = num(0.0, 1e-9, unit="m³/(s·Pa)")
+    """The servovalves (MOOG-class two-stage by default)."""
+
+    rated_current_ma: float = num(
+        0.1, 1000.0, unit="mA",
+        doc="servovalve rated current (full opening); the D/A spans ± this")
+    rated_flow_m3ps: float = num(
+        1e-7, 1.0, unit="m³/s",
+        doc="flow at rated current and the rated valve drop (default: 38 L/min)")
+    rated_drop_pa: float = num(1e5, 1e8, unit="Pa", doc="valve pressure drop at which rated_flow_m3ps is given")
+    natural_frequency_hz: float = num(
+        1.0, 2000.0, unit="Hz",
+        doc="spool dynamics: natural frequency of the second-order model")
+    damping_ratio: float = num(0.05, 5.0, doc="spool dynamics: damping ratio of the second-order model")
+    flow_pressure_coeff_m3_per_s_pa: float = num(
+        0.0, 1e-9, unit="m³/(s·Pa)",
+        doc="K_c of eq. 16 at null (a critically lapped valve: 0)")
 
     @property
     def flow_per_ma_at_rated_drop(self) -> float:
@@ -163,14 +217,28 @@ class ValveConfig:
 
 @dataclass(frozen=True)
 class SensorsConfig:
-    length_adc_bits: int = num(8, 32)
-    length_min_m: float = num(0.0, 20.0, unit="m")
-    length_max_m: float = num(0.0, 20.0, unit="m")
-    length_noise_m: float = num(0.0, 0.01, unit="m")
-    pressure_adc_bits: int = num(8, 32)
-    pressure_full_scale_pa: float = num(1e5, 1e9, unit="Pa")
-    pressure_noise_pa: float = num(0.0, 1e7, unit="Pa")
-    dac_bits: int = num(8, 24)
+    """What the A/D and D/A boards see: converter widths, ranges and noise."""
+
+    length_adc_bits: int = num(
+        8, 32,
+        doc="width of the length A/D, over [length_min_m, length_max_m]; at most 16 on the bridges")
+    length_min_m: float = num(0.0, 20.0, unit="m", doc="leg length at A/D code 0; at most the shortest leg")
+    length_max_m: float = num(
+        0.0, 20.0, unit="m",
+        doc="leg length at the top of the A/D range; at least the longest leg")
+    length_noise_m: float = num(
+        0.0, 0.01, unit="m",
+        doc="1-sigma noise of a length reading (the simulated sensors; the stuck-sensor test)")
+    pressure_adc_bits: int = num(
+        8, 32,
+        doc="width of the load-pressure A/D, over ± pressure_full_scale_pa; at most 16 on the bridges")
+    pressure_full_scale_pa: float = num(
+        1e5, 1e9, unit="Pa",
+        doc="load pressure at the top of the A/D range; at least the supply pressure")
+    pressure_noise_pa: float = num(
+        0.0, 1e7, unit="Pa",
+        doc="1-sigma noise of a pressure reading (the simulated sensors)")
+    dac_bits: int = num(8, 24, doc="width of the valve D/A, over ± rated current; at most 12 on the bridges")
 
     def validate(self, prefix: str) -> None:
         if self.length_max_m <= self.length_min_m:
@@ -179,47 +247,80 @@ class SensorsConfig:
 
 @dataclass(frozen=True)
 class PdgcConfig:
-    position_gain_per_s: float = num(0.0, 200.0, lo_open=True, unit="1/s")
-    derivative_gain: float = num(0.0, 1.0)
-    velocity_feedforward: bool
-    leakage_compensation: bool
-    inverse_dynamics_feedforward: bool
-    payload_estimation: bool
-    derivative_filter_hz: float = num(0.1, 500.0, unit="Hz")
-    payload_time_constant_s: float = num(0.01, 1000.0, unit="s")
-    payload_speed_limit_mps: float = num(0.0, 1.0, lo_open=True, unit="m/s")
+    """PDGC, the paper's controller (rtctl/control/pdgc.py)."""
+
+    position_gain_per_s: float = num(
+        0.0, 200.0, lo_open=True, unit="1/s",
+        doc="k_p: commanded leg velocity per m of length error")
+    derivative_gain: float = num(0.0, 1.0, doc="k_d: commanded leg velocity per m/s of error rate")
+    velocity_feedforward: bool = opt("eq. 20's A·s·L term (local velocity compensation)")
+    leakage_compensation: bool = opt("eq. 20's (K_c + C_te)·F/A term, from G*")
+    inverse_dynamics_feedforward: bool = opt("beyond the paper: also the M* and V* terms, not only G*")
+    payload_estimation: bool = opt("beyond the paper: estimate the payload while at rest")
+    derivative_filter_hz: float = num(
+        0.1, 500.0, unit="Hz",
+        doc="first-order filter of the measured leg velocity (the k_d term)")
+    payload_time_constant_s: float = num(
+        0.01, 1000.0, unit="s",
+        doc="averaging time constant of the payload estimate")
+    payload_speed_limit_mps: float = num(
+        0.0, 1.0, lo_open=True, unit="m/s",
+        doc="the payload estimate is updated only while every leg is slower than this")
 
 
 @dataclass(frozen=True)
 class PidConfig:
-    proportional_gain_per_s: float = num(0.0, 200.0, lo_open=True, unit="1/s")
-    integral_gain_per_s2: float = num(0.0, 1e4, unit="1/s²")
-    derivative_gain: float = num(0.0, 1.0)
-    derivative_filter_hz: float = num(0.1, 500.0, unit="Hz")
-    integral_limit_ma: float = num(0.0, 1000.0, unit="mA")
+    """The PID baseline of the paper's comparison (rtctl/control/pid.py)."""
+
+    proportional_gain_per_s: float = num(
+        0.0, 200.0, lo_open=True, unit="1/s",
+        doc="k_p: commanded leg velocity per m of length error (same as PDGC's)")
+    integral_gain_per_s2: float = num(
+        0.0, 1e4, unit="1/s²",
+        doc="k_i; at most proportional_gain_per_s²/4, else the loop oscillates")
+    derivative_gain: float = num(0.0, 1.0, doc="k_d: commanded leg velocity per m/s of error rate")
+    derivative_filter_hz: float = num(
+        0.1, 500.0, unit="Hz",
+        doc="first-order filter of the measured leg velocity (the k_d term)")
+    integral_limit_ma: float = num(0.0, 1000.0, unit="mA", doc="anti-windup clamp of the integral term")
 
 
 @dataclass(frozen=True)
 class LimitsConfig:
     """Limits every reference is checked against before use (rtctl.control.limits)."""
 
-    stroke_margin_m: float = num(0.0, 1.0, unit="m")
-    linear_velocity_mps: float = num(0.0, 10.0, lo_open=True, unit="m/s")
-    angular_velocity_radps: float = num(0.0, 10.0, lo_open=True, unit="rad/s")
-    linear_acceleration_mps2: float = num(0.0, 100.0, lo_open=True, unit="m/s²")
-    angular_acceleration_radps2: float = num(0.0, 1000.0, lo_open=True, unit="rad/s²")
+    stroke_margin_m: float = num(0.0, 1.0, unit="m", doc="every reference keeps the legs this far inside the stroke")
+    linear_velocity_mps: float = num(
+        0.0, 10.0, lo_open=True, unit="m/s",
+        doc="reference velocity limit per axis (surge, sway, heave)")
+    angular_velocity_radps: float = num(
+        0.0, 10.0, lo_open=True, unit="rad/s",
+        doc="reference angular velocity limit per component of ω")
+    linear_acceleration_mps2: float = num(
+        0.0, 100.0, lo_open=True, unit="m/s²",
+        doc="reference acceleration limit per axis")
+    angular_acceleration_radps2: float = num(
+        0.0, 1000.0, lo_open=True, unit="rad/s²",
+        doc="reference angular acceleration limit per component")
 
 
 @dataclass(frozen=True)
 class ControlConfig:
-    controller: str = choice("pdgc", "pid")
-    calibration_file: Optional[str]
+    """The position controller, its calibration and the shared pressure feedback."""
+
+    controller: str = choice("pdgc", "pid", doc="the position controller: pdgc (the paper's) or pid (the baseline)")
+    calibration_file: Optional[str] = opt("valve null calibration written by rtctl calibrate; null: none")
     pdgc: PdgcConfig
     pid: PidConfig
     limits: LimitsConfig
-    dac_noise_shaping: bool
-    pressure_feedback_m3_per_s_pa: float = num(0.0, 1e-9, unit="m³/(s·Pa)")
-    pressure_feedback_hz: float = num(0.01, 100.0, unit="Hz")
+    dac_noise_shaping: bool = opt("round valve currents to the D/A grid with error diffusion (both controllers)")
+    pressure_feedback_m3_per_s_pa: float = num(
+        0.0, 1e-9, unit="m³/(s·Pa)",
+        doc="K_pf of the dynamic pressure feedback: flow -K_pf·(p_L - p_model - lowpass); damps the oil-"
+            "column modes")
+    pressure_feedback_hz: float = num(
+        0.01, 100.0, unit="Hz",
+        doc="corner of the high-pass of the pressure feedback (the static load is left alone)")
 
     def validate(self, prefix: str) -> None:
         p = self.pid
@@ -232,42 +333,74 @@ class ControlConfig:
 
 @dataclass(frozen=True)
 class FkConfig:
-    tolerance_m: float = num(1e-14, 1e-3, unit="m")
-    max_iterations: int = num(1, 1000)
-    max_condition_number: float = num(10.0, 1e15)
+    """Forward kinematics (Newton iteration on the leg lengths)."""
+
+    tolerance_m: float = num(1e-14, 1e-3, unit="m", doc="forward kinematics stops when max |Δl| is below this")
+    max_iterations: int = num(1, 1000, doc="forward kinematics gives up after this many Newton steps")
+    max_condition_number: float = num(
+        10.0, 1e15,
+        doc="a Jacobian condition number above this is near-singular: refused")
 
 
 @dataclass(frozen=True)
 class SimConfig:
-    valve_null_bias_ma: Optional[tuple[float, ...]] = num(-1000.0, 1000.0, length=6, unit="mA")
-    null_bias_fraction: float = num(0.0, 0.5)
-    payload_mass_factor: float = num(0.1, 10.0)
-    payload_com_offset_m: Vec3 = num(-2.0, 2.0, length=3, unit="m")
-    friction_scatter: float = num(0.0, 0.5)
-    leakage_scatter: float = num(0.0, 0.5)
-    length_offset_scatter_m: float = num(0.0, 0.01, unit="m")
-    pressure_offset_scatter_pa: float = num(0.0, 1e6, unit="Pa")
-    substep_s: float = num(1e-6, 1e-3, unit="s")
-    settled_stroke_m: float = num(-10.0, 10.0, unit="m")
-    end_stop_stiffness_npm: float = num(1e4, 1e10, unit="N/m")
-    end_stop_damping_nspm: float = num(0.0, 1e8, unit="N·s/m")
-    rotation_stop_rad: float = num(0.05, 1.5, unit="rad")   # platform rotation where the joints bottom out
-    rotation_stop_stiffness_nm_per_rad: float = num(1e3, 1e10, unit="N·m/rad")
-    rotation_stop_damping_nms_per_rad: float = num(0.0, 1e8, unit="N·m·s/rad")
+    """The simulated plant's hidden truths; only sim_backend reads them."""
+
+    valve_null_bias_ma: Optional[tuple[float, ...]] = num(
+        -1000.0, 1000.0, length=6, unit="mA",
+        doc="simulated valves' true null biases, six values; null: seeded random within ± null_bias_fraction")
+    null_bias_fraction: float = num(0.0, 0.5, doc="random null bias bound, as a fraction of rated current")
+    payload_mass_factor: float = num(0.1, 10.0, doc="true payload mass / nominal (the robustness study uses 1.12)")
+    payload_com_offset_m: Vec3 = num(
+        -2.0, 2.0, length=3, unit="m",
+        doc="true centre of mass minus nominal, body frame")
+    friction_scatter: float = num(0.0, 0.5, doc="relative 1-sigma scatter of friction per simulated leg")
+    leakage_scatter: float = num(0.0, 0.5, doc="relative 1-sigma scatter of leakage per simulated leg")
+    length_offset_scatter_m: float = num(
+        0.0, 0.01, unit="m",
+        doc="1-sigma offset of each simulated length transducer")
+    pressure_offset_scatter_pa: float = num(
+        0.0, 1e6, unit="Pa",
+        doc="1-sigma offset of each simulated pressure transducer")
+    substep_s: float = num(
+        1e-6, 1e-3, unit="s",
+        doc="internal RK4 step of the plant (2 per 1 ms; stiffest mode ~1.7e3 1/s, so h·λ < 0.9)")
+    settled_stroke_m: float = num(
+        -10.0, 10.0, unit="m",
+        doc="where the simulated rig rests (parked): every leg this far from neutral")
+    end_stop_stiffness_npm: float = num(1e4, 1e10, unit="N/m", doc="stiffness of a leg's end cushions")
+    end_stop_damping_nspm: float = num(0.0, 1e8, unit="N·s/m", doc="damping of a leg's end cushions")
+    rotation_stop_rad: float = num(
+        0.05, 1.5, unit="rad",
+        doc="platform rotation from pose 0 (axis-angle magnitude) where the joints' angle limits act")
+    rotation_stop_stiffness_nm_per_rad: float = num(
+        1e3, 1e10, unit="N·m/rad",
+        doc="stiffness of the joints' angle limits (~ end-stop stiffness × upper radius²)")
+    rotation_stop_damping_nms_per_rad: float = num(
+        0.0, 1e8, unit="N·m·s/rad",
+        doc="damping of the joints' angle limits")
 
 
 @dataclass(frozen=True)
 class HostStreamConfig:
     """The host UDP pose stream (rtctl/service/hoststream.py, docs/host-protocol.md)."""
 
-    enabled: bool
-    bind_address: str
-    port: int = num(1, 65535)
-    source_address: str                        # the only sender accepted
-    stream_timeout_s: float = num(0.01, 60.0, unit="s")    # silence while ENGAGED -> hold, then park
-    interpolation_delay_s: float = num(0.0, 1.0, unit="s")  # render this far behind the newest pose
-    max_translation_m: float = num(0.0, 10.0, lo_open=True, unit="m")
-    max_rotation_rad: float = num(0.0, 3.2, lo_open=True, unit="rad")
+    enabled: bool = opt("listen for the host's UDP pose stream (docs/host-protocol.md)")
+    bind_address: str = opt("address to receive the pose stream on")
+    port: int = num(1, 65535, doc="UDP port of the pose stream")
+    source_address: str = opt("the only sender accepted")
+    stream_timeout_s: float = num(
+        0.01, 60.0, unit="s",
+        doc="no valid pose for this long while ENGAGED: hold, then park")
+    interpolation_delay_s: float = num(
+        0.0, 1.0, unit="s",
+        doc="render this far behind the newest pose; at least the host's period plus jitter")
+    max_translation_m: float = num(
+        0.0, 10.0, lo_open=True, unit="m",
+        doc="coarse range check of a received pose per axis (the reference limits still apply)")
+    max_rotation_rad: float = num(
+        0.0, 3.2, lo_open=True, unit="rad",
+        doc="coarse range check of a received rotation per axis")
 
     def validate(self, prefix: str) -> None:
         import ipaddress
@@ -284,15 +417,17 @@ class HostStreamConfig:
 class ServiceConfig:
     """The daemon's operator interfaces (rtctl/service/)."""
 
-    socket_path: str
-    socket_group: Optional[str]                # group owning the control socket; null: our own
-    socket_mode: str                           # octal, e.g. "0660"
-    max_clients: int = num(1, 256)
-    max_line_bytes: int = num(64, 1 << 20, unit="B")
-    client_timeout_s: float = num(0.1, 3600.0, unit="s")
-    command_timeout_s: float = num(0.01, 60.0, unit="s")
-    shutdown_timeout_s: float = num(0.1, 600.0, unit="s")   # SIGTERM: wait this long for the park
-    status_period_s: float = num(0.01, 60.0, unit="s")      # STATUS= and snapshot refresh
+    socket_path: str = opt("the control socket (rtctl status, engage, park, ...); absolute, at most 107 bytes")
+    socket_group: Optional[str] = opt("group owning the control socket (e.g. rtctl); null: the daemon's own")
+    socket_mode: str = opt("octal mode of the control socket, e.g. \"0660\"; the owner must read and write")
+    max_clients: int = num(1, 256, doc="simultaneous control-socket clients")
+    max_line_bytes: int = num(64, 1 << 20, unit="B", doc="longest request line; longer: an error and disconnect")
+    client_timeout_s: float = num(0.1, 3600.0, unit="s", doc="an idle or stalled client is disconnected after this")
+    command_timeout_s: float = num(0.01, 60.0, unit="s", doc="the loop must answer a command within this")
+    shutdown_timeout_s: float = num(
+        0.1, 600.0, unit="s",
+        doc="SIGTERM: park within this, else a fault settle and exit 3")
+    status_period_s: float = num(0.01, 60.0, unit="s", doc="refresh of systemd's STATUS= and the status snapshot")
     host: HostStreamConfig
 
     def validate(self, prefix: str) -> None:
@@ -317,12 +452,14 @@ class ServiceConfig:
 class DriverCanConfig:
     """CAN bridge transport (python-can); docs/bridge-protocol.md gives the frames."""
 
-    interface: str                 # any python-can interface: socketcan, udp_multicast, pcan, ...
-    channel: str                   # can0; for udp_multicast the multicast group address
-    udp_port: int = num(1, 65535)  # udp_multicast only: UDP port of the emulated bus
-    bitrate: int = num(10_000, 1_000_000, unit="bit/s")
-    fd: bool
-    data_bitrate: int = num(1_000_000, 8_000_000, unit="bit/s")   # CAN FD data phase
+    interface: str = opt("python-can interface: socketcan on the rig, udp_multicast for the emulator, pcan, ...")
+    channel: str = opt("CAN interface (can0); for udp_multicast the multicast group, e.g. 239.74.163.2")
+    udp_port: int = num(1, 65535, doc="UDP port of the emulated bus (udp_multicast only)")
+    bitrate: int = num(
+        10_000, 1_000_000, unit="bit/s",
+        doc="bus bitrate; on socketcan the interface must already run at it (deploy/80-rtctl-can.network)")
+    fd: bool = opt("CAN FD: one command and one feedback frame per cycle")
+    data_bitrate: int = num(1_000_000, 8_000_000, unit="bit/s", doc="CAN FD data-phase bitrate")
 
     def validate(self, prefix: str) -> None:
         if not self.interface or not self.channel:
@@ -334,17 +471,23 @@ class DriverCanConfig:
 class DriverSerialConfig:
     """Serial bridge transport (pyserial): COBS frames with CRC-16."""
 
-    port: str                      # /dev/ttyUSB0, or a pty the emulator names
-    baudrate: int = num(9600, 12_000_000, unit="baud")
+    port: str = opt("serial device of the bridge (a USB adapter, or a pty the emulator names)")
+    baudrate: int = num(
+        9600, 12_000_000, unit="baud",
+        doc="line rate, 8N1; a cycle needs about 20 bytes out and 32 back")
 
 
 @dataclass(frozen=True)
 class DriverScalingConfig:
     """Per-channel corrections between the boards' codes and SI values, applied on the host."""
 
-    length_offset_m: tuple[float, ...] = num(-0.1, 0.1, length=6, unit="m")     # added after decoding
-    pressure_offset_pa: tuple[float, ...] = num(-1e7, 1e7, length=6, unit="Pa")
-    valve_polarity: tuple[int, ...] = num(-1, 1, length=6)                      # +1, or -1: valve wired reversed
+    length_offset_m: tuple[float, ...] = num(
+        -0.1, 0.1, length=6, unit="m",
+        doc="per leg, added to the decoded length (board correction)")
+    pressure_offset_pa: tuple[float, ...] = num(
+        -1e7, 1e7, length=6, unit="Pa",
+        doc="per leg, added to the decoded load pressure (board correction)")
+    valve_polarity: tuple[int, ...] = num(-1, 1, length=6, doc="per valve, 1, or -1 for a valve wired reversed")
 
     def validate(self, prefix: str) -> None:
         for i, v in enumerate(self.valve_polarity):
@@ -356,11 +499,21 @@ class DriverScalingConfig:
 class DriverConfig:
     """Which backend drives the rig, and the hardware bridge's timing and error policy."""
 
-    backend: str = choice("sim", "can", "serial")
-    read_budget_ms: float = num(0.05, 100.0, unit="ms")       # longest a read may block
-    reply_timeout_ms: float = num(1.0, 5000.0, unit="ms")     # bridge must answer at start-up within this
-    hardware_watchdog_ms: float = num(1.5, 1000.0, unit="ms")  # bridge nulls valves after this long without commands
-    error_limit: int = num(2, 1000)                           # leaky bucket: +2 per error, -1 per good frame
+    backend: str = choice(
+        "sim", "can", "serial",
+        doc="the rig's I/O: sim (in-process simulated rig), can or serial (a hardware bridge)")
+    read_budget_ms: float = num(
+        0.05, 100.0, unit="ms",
+        doc="longest a read may block waiting for feedback (80 % of the 1 ms period)")
+    reply_timeout_ms: float = num(
+        1.0, 5000.0, unit="ms",
+        doc="the bridge must answer the first command within this at start-up")
+    hardware_watchdog_ms: float = num(
+        1.5, 1000.0, unit="ms",
+        doc="the bridge nulls and disables the valves after this long without a command")
+    error_limit: int = num(
+        2, 1000,
+        doc="leaky bucket of wire errors (+2 per error, -1 per good frame): fault at this level")
     can: DriverCanConfig
     serial: DriverSerialConfig
     scaling: DriverScalingConfig
@@ -375,21 +528,40 @@ class CalibrationConfig:
     differently let the procedure separate each leg's leakage from its null.
     """
 
-    max_age_s: float = num(60.0, 3.2e8, unit="s")              # rtctl run refuses older files
-    hold_pose_m_rad: tuple[float, ...] = num(-1.0, 1.0, length=6, unit="m, rad")
-    load_poses_m_rad: tuple[tuple[float, ...], ...] = num(-1.0, 1.0, unit="m, rad")
-    move_time_s: float = num(0.1, 60.0, unit="s")              # S-curve between poses
-    settle_s: float = num(0.0, 60.0, unit="s")                 # wait after a move before measuring
-    measure_s: float = num(0.2, 600.0, unit="s")               # averaging time per pose
-    block_s: float = num(0.02, 60.0, unit="s")                 # sub-window for the noise estimate
-    window_m: float = num(1e-5, 0.1, unit="m")                 # |leg - its reference| above: abort
-    max_duration_s: float = num(1.0, 3600.0, unit="s")         # bound on the whole procedure
-    dither_dac_lsb: float = num(0.0, 100.0)                    # triangle dither amplitude, D/A steps
-    dither_hz: float = num(1.0, 400.0, unit="Hz")
-    leakage_prior_uncertainty: float = num(0.0, 10.0, lo_open=True)   # relative 1-sigma of C_te
-    max_uncertainty_ma: float = num(0.0, 100.0, lo_open=True, unit="mA")   # worse: refused
-    reference_lengths_m: Optional[tuple[float, ...]] = num(0.01, 20.0, length=6, unit="m")
-    sensor_zero_s: float = num(0.01, 60.0, unit="s")           # averaging at the reference position
+    max_age_s: float = num(
+        60.0, 3.2e8, unit="s",
+        doc="rtctl run refuses a calibration file older than this (default: 30 days)")
+    hold_pose_m_rad: tuple[float, ...] = num(
+        -1.0, 1.0, length=6, unit="m, rad",
+        doc="pose held while the nulls are measured (surge, sway, heave m; roll, pitch, yaw rad)")
+    load_poses_m_rad: tuple[tuple[float, ...], ...] = num(
+        -1.0, 1.0, unit="m, rad",
+        doc="1 to 8 offsets from the hold pose; loading legs differently separates each leg's leakage from "
+            "its null")
+    move_time_s: float = num(0.1, 60.0, unit="s", doc="S-curve time between poses")
+    settle_s: float = num(0.0, 60.0, unit="s", doc="wait after each move before measuring")
+    measure_s: float = num(0.2, 600.0, unit="s", doc="flow-balance averaging time per pose")
+    block_s: float = num(
+        0.02, 60.0, unit="s",
+        doc="sub-window whose scatter gives the noise uncertainty; at most measure_s")
+    window_m: float = num(
+        1e-5, 0.1, unit="m",
+        doc="a leg further than this from its reference length aborts the calibration")
+    max_duration_s: float = num(
+        1.0, 3600.0, unit="s",
+        doc="bound on the whole procedure (moves, settles, measurements)")
+    dither_dac_lsb: float = num(0.0, 100.0, doc="triangle dither amplitude in D/A steps, to average below one step")
+    dither_hz: float = num(1.0, 400.0, unit="Hz", doc="triangle dither frequency")
+    leakage_prior_uncertainty: float = num(
+        0.0, 10.0, lo_open=True,
+        doc="relative 1-sigma of hydraulics.leakage (+ valve K_c) per leg, before measuring")
+    max_uncertainty_ma: float = num(
+        0.0, 100.0, lo_open=True, unit="mA",
+        doc="a null less certain than this (expanded, k = 2) is refused")
+    reference_lengths_m: Optional[tuple[float, ...]] = num(
+        0.01, 20.0, length=6, unit="m",
+        doc="surveyed leg lengths when settled, to measure the transducer zeros there; null: not measured")
+    sensor_zero_s: float = num(0.01, 60.0, unit="s", doc="averaging time for the transducer zeros")
 
     def validate(self, prefix: str) -> None:
         if not 1 <= len(self.load_poses_m_rad) <= 8:
@@ -412,24 +584,47 @@ class CalibrationConfig:
 class ExecutiveConfig:
     """The real-time loop (rtctl/executive/): period, sleep, real-time setup, state timeouts."""
 
-    period_s: float = num(1e-4, 0.1, unit="s")
-    spin_margin_s: float = num(0.0, 0.01, unit="s")        # sleep to this before the deadline, then spin
-    overrun_fault_count: int = num(1, 100000)              # consecutive overruns that fault the loop
-    rt_priority: int = num(0, 99)                          # SCHED_FIFO priority; 0: do not ask
-    cpu_affinity: Optional[tuple[int, ...]] = num(0, 4095) # CPUs of the loop thread; null: leave
-    lock_memory: bool                                      # mlockall(MCL_CURRENT | MCL_FUTURE)
-    freeze_gc: bool                                        # gc.freeze() + gc.disable() while the loop runs
-    timer_slack_ns: int = num(0, 10**9, unit="ns")         # PR_SET_TIMERSLACK; 0: leave
-    switch_interval_s: float = num(1e-6, 0.1, unit="s")    # GIL switch interval while the loop runs
-    cpu_latency_us: Optional[int] = num(0, 10**6, unit="µs")  # PM QoS /dev/cpu_dma_latency; null: leave
-    powerup_frames: int = num(1, 10**6)                    # good frames before POWER_UP -> IDLE
-    powerup_timeout_s: float = num(0.01, 3600.0, unit="s")
-    engage_timeout_s: float = num(0.1, 3600.0, unit="s")
-    park_timeout_s: float = num(0.1, 3600.0, unit="s")
-    settled_tolerance_m: float = num(1e-6, 0.1, unit="m")  # every leg this close to settled: "settled"
-    neutral_pose_m_rad: tuple[float, ...] = num(-1.0, 1.0, length=6, unit="m, rad")   # ENGAGE goes here
-    park_stroke_m: float = num(-10.0, 10.0, unit="m")      # PARK and the fault settle go here (every leg)
-    estop_action: str = choice("settle", "disable", "null")
+    period_s: float = num(1e-4, 0.1, unit="s", doc="control period (1 kHz: the paper's sample time)")
+    spin_margin_s: float = num(
+        0.0, 0.01, unit="s",
+        doc="sleep until this long before each deadline, then spin; 0: sleep only")
+    overrun_fault_count: int = num(
+        1, 100000,
+        doc="consecutive overruns (a cycle ending past the next deadline) that fault the loop")
+    rt_priority: int = num(0, 99, doc="SCHED_FIFO priority of the loop thread; 0: do not ask")
+    cpu_affinity: Optional[tuple[int, ...]] = num(
+        0, 4095,
+        doc="CPUs to pin the loop thread to, e.g. [1]; null: leave as is")
+    lock_memory: bool = opt("mlockall(MCL_CURRENT | MCL_FUTURE); a failure is a warning")
+    freeze_gc: bool = opt("gc.freeze() and gc.disable() while the loop runs")
+    timer_slack_ns: int = num(0, 10**9, unit="ns", doc="PR_SET_TIMERSLACK of the loop thread; 0: leave")
+    switch_interval_s: float = num(
+        1e-6, 0.1, unit="s",
+        doc="GIL switch interval while the loop runs (Python's default: 5 ms)")
+    cpu_latency_us: Optional[int] = num(
+        0, 10**6, unit="µs",
+        doc="PM QoS request on /dev/cpu_dma_latency while the loop runs: no slower CPU idle state; null: "
+            "leave")
+    powerup_frames: int = num(1, 10**6, doc="consecutive good frames before POWER_UP -> IDLE")
+    powerup_timeout_s: float = num(0.01, 3600.0, unit="s", doc="POWER_UP must reach IDLE within this, else FAULT")
+    engage_timeout_s: float = num(
+        0.1, 3600.0, unit="s",
+        doc="ENGAGING must reach the neutral pose within this, else FAULT")
+    park_timeout_s: float = num(
+        0.1, 3600.0, unit="s",
+        doc="PARKING must reach the settled position within this, else FAULT")
+    settled_tolerance_m: float = num(
+        1e-6, 0.1, unit="m",
+        doc="every leg this close to its settled length counts as settled")
+    neutral_pose_m_rad: tuple[float, ...] = num(
+        -1.0, 1.0, length=6, unit="m, rad",
+        doc="where ENGAGE goes (surge, sway, heave m; roll, pitch, yaw rad)")
+    park_stroke_m: float = num(
+        -10.0, 10.0, unit="m",
+        doc="where PARK and the fault settle go: every leg this far from neutral")
+    estop_action: str = choice(
+        "settle", "disable", "null",
+        doc="on e-stop: settle (controlled descent), disable (amplifiers off) or null (0 mA, enabled)")
 
     def validate(self, prefix: str) -> None:
         if self.spin_margin_s >= self.period_s:
@@ -440,31 +635,54 @@ class ExecutiveConfig:
 class SafetyConfig:
     """Safety supervisor (rtctl/executive/safety.py): commanded-leg limits, plausibility, watchdogs."""
 
-    leg_velocity_max_mps: float = num(0.0, 10.0, lo_open=True, unit="m/s")
-    leg_acceleration_max_mps2: float = num(0.0, 1000.0, lo_open=True, unit="m/s²")
-    engage_velocity_mps: float = num(0.0, 1.0, lo_open=True, unit="m/s")        # ENGAGING / PARKING
-    engage_acceleration_mps2: float = num(0.0, 100.0, lo_open=True, unit="m/s²")
-    settle_velocity_mps: float = num(0.0, 1.0, lo_open=True, unit="m/s")        # FAULT settle, per leg
-    settle_acceleration_mps2: float = num(0.0, 100.0, lo_open=True, unit="m/s²")
-    # a fault while the legs move: they first come to rest together on a raised-cosine velocity over
-    # at least this time, longer if its peak deceleration would pass settle_brake_deceleration_mps2;
-    # 0: each leg at leg_acceleration_max_mps2 (an abrupt stop rings the platform's lowest mode)
-    settle_brake_time_s: float = num(0.0, 5.0, unit="s")
-    settle_brake_deceleration_mps2: float = num(0.0, 1000.0, lo_open=True, unit="m/s²")
-    following_error_max_m: float = num(0.0, 1.0, lo_open=True, unit="m")
-    length_rate_max_mps: float = num(0.0, 100.0, lo_open=True, unit="m/s")      # faster: implausible
-    stuck_time_s: float = num(0.001, 60.0, unit="s")       # reading frozen this long under command
-    stuck_current_ma: float = num(0.0, 1000.0, lo_open=True, unit="mA")
-    # a reading frozen (any command) longer than the noise model allows a live sensor, if that is shorter
-    # than this: stuck; 0 turns the check off
-    stuck_quiet_time_max_s: float = num(0.0, 60.0, unit="s")
-    stale_frames_max: int = num(1, 10**6)                  # consecutive reads without a fresh frame
-    max_current_ma: float = num(0.0, 1000.0, lo_open=True, unit="mA")   # output clamp
-    pose_limit_m_rad: tuple[float, ...] = num(0.0, 2.0, lo_open=True, length=6, unit="m, rad")  # ± per axis
-    soft_stroke_margin_m: float = num(0.0, 1.0, unit="m")  # commanded legs kept this far inside the stroke
-    # a measured leg this far beyond the stroke is still no hard-limit fault: the end cushion's
-    # compression under the platform's weight (resting on the bottom stops), not a runaway
-    hard_limit_overtravel_m: float = num(0.0, 0.05, unit="m")
+    leg_velocity_max_mps: float = num(
+        0.0, 10.0, lo_open=True, unit="m/s",
+        doc="commanded leg speed limit (the valves give about 0.7 m/s unloaded)")
+    leg_acceleration_max_mps2: float = num(
+        0.0, 1000.0, lo_open=True, unit="m/s²",
+        doc="commanded leg acceleration limit")
+    engage_velocity_mps: float = num(0.0, 1.0, lo_open=True, unit="m/s", doc="leg speed in ENGAGING and PARKING")
+    engage_acceleration_mps2: float = num(
+        0.0, 100.0, lo_open=True, unit="m/s²",
+        doc="leg acceleration in ENGAGING and PARKING")
+    settle_velocity_mps: float = num(0.0, 1.0, lo_open=True, unit="m/s", doc="leg speed of the FAULT settle")
+    settle_acceleration_mps2: float = num(
+        0.0, 100.0, lo_open=True, unit="m/s²",
+        doc="leg acceleration of the FAULT settle")
+    settle_brake_time_s: float = num(
+        0.0, 5.0, unit="s",
+        doc="a fault while moving: all legs come to rest together on a raised-cosine velocity over at least "
+            "this; 0: each at leg_acceleration_max_mps2")
+    settle_brake_deceleration_mps2: float = num(
+        0.0, 1000.0, lo_open=True, unit="m/s²",
+        doc="... longer if the brake's peak deceleration would pass this")
+    following_error_max_m: float = num(
+        0.0, 1.0, lo_open=True, unit="m",
+        doc="|commanded - measured| leg length allowed while engaged")
+    length_rate_max_mps: float = num(
+        0.0, 100.0, lo_open=True, unit="m/s",
+        doc="a length reading moving faster than this is implausible")
+    stuck_time_s: float = num(
+        0.001, 60.0, unit="s",
+        doc="a reading frozen this long while its valve is commanded at least stuck_current_ma: stuck sensor")
+    stuck_current_ma: float = num(0.0, 1000.0, lo_open=True, unit="mA", doc="see stuck_time_s")
+    stuck_quiet_time_max_s: float = num(
+        0.0, 60.0, unit="s",
+        doc="a reading frozen under any command longer than the noise allows a live sensor, if that is "
+            "shorter than this: stuck; 0: off")
+    stale_frames_max: int = num(1, 10**6, doc="consecutive reads without a fresh frame that fault the loop")
+    max_current_ma: float = num(
+        0.0, 1000.0, lo_open=True, unit="mA",
+        doc="valve current clamp (the valve's rated current)")
+    pose_limit_m_rad: tuple[float, ...] = num(
+        0.0, 2.0, lo_open=True, length=6, unit="m, rad",
+        doc="commanded pose kept within ± these per axis (m, m, m, rad, rad, rad)")
+    soft_stroke_margin_m: float = num(
+        0.0, 1.0, unit="m",
+        doc="commanded legs stay this far inside the stroke (braking look-ahead)")
+    hard_limit_overtravel_m: float = num(
+        0.0, 0.05, unit="m",
+        doc="a measured leg this little beyond the stroke is a compressed end cushion, not a hard-limit fault")
 
     def validate(self, prefix: str) -> None:
         if self.settle_velocity_mps > self.leg_velocity_max_mps:
@@ -482,11 +700,13 @@ class SafetyConfig:
 class TelemetryConfig:
     """Ring buffer, recordings, black box and the event log (rtctl/executive/telemetry.py)."""
 
-    ring_s: float = num(0.1, 600.0, unit="s")              # every cycle is kept this long
-    blackbox_s: float = num(0.1, 600.0, unit="s")          # written on every fault
-    blackbox_dir: str
-    event_queue_size: int = num(16, 10**6)                 # loop -> logger hand-off; drops are counted
-    log_json: bool                                         # structlog JSON on stdout; false: key=value
+    ring_s: float = num(0.1, 600.0, unit="s", doc="every cycle is kept this long in memory")
+    blackbox_s: float = num(
+        0.1, 600.0, unit="s",
+        doc="the last this-many seconds are written on every fault; at most ring_s")
+    blackbox_dir: str = opt("folder for black boxes, relative to the working directory")
+    event_queue_size: int = num(16, 10**6, doc="loop -> logger hand-off; overflow is dropped and counted")
+    log_json: bool = opt("structlog JSON events on stdout; false: key=value lines")
 
     def validate(self, prefix: str) -> None:
         if self.blackbox_s > self.ring_s:
@@ -497,9 +717,13 @@ class TelemetryConfig:
 
 @dataclass(frozen=True)
 class RigConfig:
-    schema_version: int = num(1, 1)
-    rig_id: str
-    gravity_mps2: float = num(0.0, 100.0, unit="m/s²")
+    """A rig: every section below. A user file gives only what differs from the built-in default."""
+
+    schema_version: int = num(1, 1, doc="version of this config format; only 1 exists")
+    rig_id: str = opt("name of the rig; a calibration file must carry the same one")
+    gravity_mps2: float = num(
+        0.0, 100.0, unit="m/s²",
+        doc="gravitational acceleration at the rig (standard gravity by default)")
     geometry: GeometryConfig
     platform: PlatformConfig
     legs: LegsConfig
