@@ -51,7 +51,7 @@ def test_engage_accepted_then_refused_with_the_reason(daemon, capsys) -> None:
     assert main(["engage", "--socket", path]) == 1
     err = capsys.readouterr().err
     assert "refused: ENGAGE is accepted only from IDLE" in err and "ENGAGED" in err
-    assert main(["record", "start", "/tmp/r1", "--socket", path]) == 0
+    assert main(["record", "start", "r1", "--socket", path]) == 0
     assert main(["record", "stop", "--socket", path]) == 0
     capsys.readouterr()
 

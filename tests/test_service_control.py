@@ -87,7 +87,7 @@ def test_status_carries_state_faults_timing_health_calibration(rig) -> None:
 
 def test_record_start_stop_and_bad_record_requests(rig) -> None:
     path, loop, _ = rig
-    assert request(path, {"cmd": "record", "action": "start", "path": "/tmp/x"})["ok"]
+    assert request(path, {"cmd": "record", "action": "start", "path": "x"})["ok"]
     again = request(path, {"cmd": "record", "action": "start"})
     assert not again["ok"] and "already recording" in again["error"]
     assert request(path, {"cmd": "record", "action": "stop"})["ok"]
@@ -258,7 +258,7 @@ def test_record_handler_answers_on_the_service_thread(tmp_path) -> None:
 
     def record(action, path):
         calls.append((action, path))
-        if path == "/nope":
+        if path == "nope":
             raise PermissionError("read-only file system")
         return (True, f"recording to {path}") if action == "start" else (False, "not recording")
 
@@ -267,17 +267,17 @@ def test_record_handler_answers_on_the_service_thread(tmp_path) -> None:
     server = ControlServer(cfg, bridge, record=record)
     server.start()
     try:
-        a = request(cfg.socket_path, {"cmd": "record", "action": "start", "path": "/data/r1"})
-        assert a == {"ok": True, "cmd": "record", "detail": "recording to /data/r1"}
+        a = request(cfg.socket_path, {"cmd": "record", "action": "start", "path": "r1"})
+        assert a == {"ok": True, "cmd": "record", "detail": "recording to r1"}
         a = request(cfg.socket_path, {"cmd": "record", "action": "stop"})
         assert a == {"ok": False, "cmd": "record", "error": "not recording"}
-        a = request(cfg.socket_path, {"cmd": "record", "action": "start", "path": "/nope"})
+        a = request(cfg.socket_path, {"cmd": "record", "action": "start", "path": "nope"})
         assert not a["ok"] and "read-only file system" in a["error"]
         assert bridge.pending() == 0  # nothing went to the loop
     finally:
         server.stop()
         bridge.close()
-    assert calls == [("start", "/data/r1"), ("stop", None), ("start", "/nope")]
+    assert calls == [("start", "r1"), ("stop", None), ("start", "nope")]
 
 
 def test_status_with_computed_mappings_and_numpy_values(tmp_path) -> None:

@@ -21,6 +21,7 @@ executive:
 
 telemetry:
   blackbox_dir: /var/lib/rtctl/blackbox
+  record_dir: /var/lib/rtctl/recordings   # `rtctl record start NAME`: plain names only, never overwritten
 
 service:
   socket_path: /run/rtctl/control.sock   # RuntimeDirectory=rtctl creates /run/rtctl

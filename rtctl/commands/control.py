@@ -42,7 +42,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         p.set_defaults(func=run, request_cmd=name)
     p = sub.add_parser("record", help=_HELP["record"], description=_HELP["record"])
     p.add_argument("action", choices=("start", "stop"))
-    p.add_argument("path", nargs="?", help="file to record to (start only; default: the daemon's choice)")
+    p.add_argument("path", nargs="?", help="name of the recording (start only): NAME.bin/.json in the daemon's "
+                   "telemetry.record_dir; a plain name, no directories (default: record-<UTC time>)")
     _common(p)
     p.set_defaults(func=run, request_cmd="record")
 

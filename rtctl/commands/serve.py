@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import errno
+import os
 import sys
 import threading
 import time
@@ -63,8 +65,27 @@ class ExecutiveLoop:
         return self._thread is not None and self._thread.is_alive()
 
 
+def record_directory(record_dir: str | None) -> Path:
+    """``telemetry.record_dir`` made absolute; null: the state directory.
+
+    The state directory is systemd's ``$STATE_DIRECTORY`` (``StateDirectory=rtctl`` in
+    deploy/rtctl.service: /var/lib/rtctl; its first entry if several), else the working directory.
+    """
+    if record_dir is None:
+        state = os.environ.get("STATE_DIRECTORY", "").split(":")[0]
+        record_dir = state or "."
+    return Path(record_dir).absolute()
+
+
 class Recorder:
-    """``record start|stop`` and SIGHUP on the telemetry writer, from service threads."""
+    """``record start|stop`` and SIGHUP on the telemetry writer, from service threads.
+
+    A client names a recording by a plain name only (:func:`rtctl.service.paths.resolve_client_path`);
+    it goes to ``directory`` (``telemetry.record_dir``) and never overwrites a file. Refusals name
+    the rule.
+    """
+
+    _MAX_TRIES = 1000  # default names and SIGHUP rotations: suffixes tried before giving up
 
     def __init__(self, writer: Any, directory: Path) -> None:
         self.writer = writer
@@ -73,18 +94,41 @@ class Recorder:
         self._rotations = 0
 
     def __call__(self, action: str, path: str | None) -> tuple[bool, str]:
+        from rtctl.service.paths import ClientPathError, resolve_client_path
+
         with self._lock:
             current = self.writer.recording
             if action == "start":
                 if current is not None:
                     return False, f"already recording to {current}; record stop first"
-                target = Path(path) if path else self.directory / time.strftime("record-%Y%m%dT%H%M%SZ", time.gmtime())
-                p = self.writer.start_recording(target)
+                try:
+                    if path is None:
+                        p = self._start_free(self.directory / time.strftime("record-%Y%m%dT%H%M%SZ", time.gmtime()))
+                    else:
+                        p = self.writer.start_recording(resolve_client_path(path, self.directory, "record: path"),
+                                                        overwrite=False)
+                except ClientPathError as exc:
+                    return False, str(exc)
+                except FileExistsError as exc:
+                    return False, (f"record: {exc.filename} exists; recordings are never overwritten: "
+                                   "choose another name")
+                except OSError as exc:
+                    return False, f"record: cannot create the recording in {self.directory}: {exc.strerror or exc}"
                 return True, f"recording to {p}"
             if current is None:
                 return False, "not recording"
             p = self.writer.stop_recording()
             return True, f"recorded to {p}"
+
+    def _start_free(self, stem: Path) -> Path:
+        """Start recording at ``stem``, or ``stem-2``, ``stem-3``, ... if taken (never overwrites)."""
+        for k in range(1, self._MAX_TRIES + 1):
+            try:
+                return self.writer.start_recording(stem if k == 1 else stem.with_name(f"{stem.name}-{k}"),
+                                                   overwrite=False)
+            except FileExistsError:
+                continue
+        raise FileExistsError(errno.EEXIST, "every name tried is taken", f"{stem}-{self._MAX_TRIES}")
 
     def reopen(self) -> None:
         """SIGHUP: continue a running recording in a new file (after logrotate moved the old one)."""
@@ -93,8 +137,14 @@ class Recorder:
             if current is None:
                 return
             self.writer.stop_recording()
-            self._rotations += 1
-            self.writer.start_recording(current.with_name(f"{current.stem}-{self._rotations}"))
+            for _ in range(self._MAX_TRIES):
+                self._rotations += 1
+                try:
+                    self.writer.start_recording(current.with_name(f"{current.stem}-{self._rotations}"),
+                                                overwrite=False)
+                    return
+                except FileExistsError:
+                    continue
 
 
 def run(args: argparse.Namespace) -> int:
@@ -120,7 +170,7 @@ def run(args: argparse.Namespace) -> int:
     host = HostPoseSource(svc.host.interpolation_delay_s) if svc.host.enabled else None
     ex.source = HostSetpointSource(host) if host is not None else None
     ex.bridge = bridge
-    recorder = Recorder(ex.writer, Path(cfg.telemetry.blackbox_dir).parent / "recordings")
+    recorder = Recorder(ex.writer, record_directory(cfg.telemetry.record_dir))
 
     from rtctl.executive.states import State
 

@@ -705,6 +705,10 @@ class TelemetryConfig:
         0.1, 600.0, unit="s",
         doc="the last this-many seconds are written on every fault; at most ring_s")
     blackbox_dir: str = opt("folder for black boxes, relative to the working directory")
+    record_dir: Optional[str] = opt(
+        "`record start NAME` from a client writes NAME.bin/.json here: plain names only, never "
+        "overwritten, mode 0640 (rtctl/service/paths.py); null: the state directory ($STATE_DIRECTORY, "
+        "else the working directory)")
     event_queue_size: int = num(16, 10**6, doc="loop -> logger hand-off; overflow is dropped and counted")
     log_json: bool = opt("structlog JSON events on stdout; false: key=value lines")
 
@@ -713,6 +717,8 @@ class TelemetryConfig:
             raise ConfigError(_key(prefix, "blackbox_s"), f"must not exceed ring_s ({self.ring_s:g} s)")
         if not self.blackbox_dir:
             raise ConfigError(_key(prefix, "blackbox_dir"), "must be a non-empty path")
+        if self.record_dir is not None and (not self.record_dir or "\0" in self.record_dir):
+            raise ConfigError(_key(prefix, "record_dir"), "must be a non-empty path, or null for the state directory")
 
 
 @dataclass(frozen=True)

@@ -232,5 +232,7 @@ telemetry:                     # ring buffer, black box, event log (rtctl/execut
   ring_s: 12.0                 # every cycle kept this long, in memory
   blackbox_s: 10.0             # the last this-many seconds are written on every fault
   blackbox_dir: rtctl-blackbox # relative to the working directory
+  record_dir: null             # `record start NAME` writes NAME.bin/.json here (plain names only, never
+                               # overwritten, mode 0640); null: $STATE_DIRECTORY, else the working directory
   event_queue_size: 4096       # loop -> logger hand-off; overflow is dropped and counted
   log_json: true               # structlog JSON events on stdout

@@ -13,6 +13,7 @@ the last ``blackbox_s`` seconds, the columns and the fault's cause.
 from __future__ import annotations
 
 import json
+import os
 import sys
 import threading
 import time
@@ -217,14 +218,29 @@ class TelemetryWriter:
         self.flush()
         self.stop_recording()
 
-    def start_recording(self, path: str | Path) -> Path:
-        """Record every cycle from now into ``path`` (.bin + .json)."""
+    def start_recording(self, path: str | Path, *, overwrite: bool = True) -> Path:
+        """Record every cycle from now into ``path`` (.bin + .json), files created with mode 0640.
+
+        ``overwrite=False`` (a name a client chose): :class:`FileExistsError` if either file, or a
+        symlink under its name, is already there; nothing is created then.
+        """
         p = Path(path).with_suffix(".bin")
         p.parent.mkdir(parents=True, exist_ok=True)
+        j = p.with_suffix(".json")
+        flags = os.O_WRONLY | os.O_CREAT | os.O_CLOEXEC | (os.O_TRUNC if overwrite else os.O_EXCL | os.O_NOFOLLOW)
         with self._lock:
+            fd_json = os.open(j, flags, 0o640)
+            try:
+                fd_bin = os.open(p, flags, 0o640)
+            except OSError:
+                os.close(fd_json)
+                if not overwrite:
+                    os.unlink(j)
+                raise
+            with open(fd_json, "w") as f:
+                f.write(json.dumps({"columns": self.ring.columns, "dtype": "<f8"}))
             self._close_recording()
-            Path(p.with_suffix(".json")).write_text(json.dumps({"columns": self.ring.columns, "dtype": "<f8"}))
-            self._rec_file = open(p, "wb")
+            self._rec_file = open(fd_bin, "wb")
             self._rec_cursor = self.ring.head
             self.recording = p
         return p

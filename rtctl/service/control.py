@@ -5,7 +5,10 @@ One request per line, one JSON object per answer line::
     {"cmd": "status"}                       -> {"ok": true, "cmd": "status", "status": {...}, "service": {...}}
     {"cmd": "engage"}                       -> {"ok": true, "cmd": "engage", "detail": "..."}
                                             or {"ok": false, "cmd": "engage", "error": "<reason>"}
-    {"cmd": "record", "action": "start", "path": "/var/lib/rtctl/run1"}
+    {"cmd": "record", "action": "start", "path": "run1"}   -> run1.bin/.json in telemetry.record_dir
+
+A path a client names is a plain name only (rtctl/service/paths.py): the daemon, perhaps root,
+chooses the directory and never overwrites a file.
 
 ``status`` is answered here from the loop's last published snapshot; every other command goes to the
 loop through the :class:`~rtctl.service.bridge.ServiceBridge` and its answer (accepted, or refused with
@@ -32,8 +35,9 @@ from typing import Any
 from rtctl.config.schema import ServiceConfig
 
 from .bridge import COMMANDS, Command, QueueFull, ServiceBridge
+from .paths import ClientPathError, check_client_name
 
-__all__ = ["ControlServer", "ControlSocketError", "REQUESTS", "RECORD_ACTIONS"]
+__all__ = ["ControlServer", "ControlSocketError", "BadRequest", "parse_request", "REQUESTS", "RECORD_ACTIONS"]
 
 #: Requests a client may send; ``fault`` is internal (second signal) and not offered on the socket.
 REQUESTS = ("status", "engage", "park", "reset", "estop", "record")
@@ -44,6 +48,55 @@ _MAX_BAD_REQUESTS = 8  # per connection: a client that keeps sending garbage is 
 
 class ControlSocketError(OSError):
     """The control socket cannot be created (path taken, group unknown, permissions)."""
+
+
+class BadRequest(ValueError):
+    """A request line that is refused before it reaches the loop; ``cmd`` is its command when known."""
+
+    def __init__(self, message: str, cmd: str | None = None) -> None:
+        self.cmd = cmd
+        super().__init__(message)
+
+
+#: Fields each request may carry besides ``cmd``.
+_FIELDS: dict[str, frozenset[str]] = {"record": frozenset({"action", "path"})}
+
+
+def parse_request(line: bytes) -> tuple[str, dict[str, Any]]:
+    """One request line -> ``(cmd, args)``; :class:`BadRequest` says what is wrong (pure: no I/O).
+
+    ``record`` gives ``args = {"action": "start"|"stop", "path": name or None}``; a path must be a
+    plain name by :func:`rtctl.service.paths.check_client_name` (start only). Every other request
+    takes no field but ``cmd``.
+    """
+    try:
+        req = json.loads(line)
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise BadRequest(f"not a JSON object: {exc}") from None
+    except RecursionError:
+        raise BadRequest("not a JSON object: nested too deeply") from None
+    if not isinstance(req, dict):
+        raise BadRequest(f"expected a JSON object like {{\"cmd\": \"status\"}}, got {type(req).__name__}")
+    cmd = req.get("cmd")
+    if not isinstance(cmd, str) or cmd not in REQUESTS:
+        raise BadRequest(f"unknown cmd {cmd!r}; known: {', '.join(REQUESTS)}"[:300])
+    unknown = sorted(set(req) - {"cmd"} - _FIELDS.get(cmd, frozenset()))
+    if unknown:
+        raise BadRequest(f"{cmd}: unknown field {unknown[0][:100]!r}", cmd)
+    if cmd != "record":
+        return cmd, {}
+    action = req.get("action")
+    if not isinstance(action, str) or action not in RECORD_ACTIONS:
+        raise BadRequest(f"record: action must be one of {', '.join(RECORD_ACTIONS)}, got {action!r}"[:300], cmd)
+    path = req.get("path")
+    if path is not None:
+        if action == "stop":
+            raise BadRequest("record: stop takes no path", cmd)
+        try:
+            check_client_name(path, "record: path")
+        except ClientPathError as exc:
+            raise BadRequest(str(exc), cmd) from None
+    return cmd, {"action": action, "path": path}
 
 
 class _Client:
@@ -295,28 +348,11 @@ class ControlServer:
     def _request(self, c: _Client, line: bytes) -> None:
         self.counters["requests"] += 1
         try:
-            req = json.loads(line)
-        except (ValueError, UnicodeDecodeError) as exc:
-            return self._bad(c, f"not a JSON object: {exc}")
-        if not isinstance(req, dict):
-            return self._bad(c, f"expected a JSON object like {{\"cmd\": \"status\"}}, got {type(req).__name__}")
-        cmd = req.get("cmd")
-        if cmd not in REQUESTS:
-            return self._bad(c, f"unknown cmd {cmd!r}; known: {', '.join(REQUESTS)}")
+            cmd, args = parse_request(line)
+        except BadRequest as exc:
+            return self._bad(c, str(exc), exc.cmd)
         if cmd == "status":
             return self._send(c, self.status_answer())
-        args: dict[str, Any] = {}
-        if cmd == "record":
-            action = req.get("action")
-            if action not in RECORD_ACTIONS:
-                return self._bad(c, f"record: action must be one of {', '.join(RECORD_ACTIONS)}, got {action!r}", cmd)
-            path = req.get("path")
-            if path is not None and not isinstance(path, str):
-                return self._bad(c, f"record: path must be a string, got {type(path).__name__}", cmd)
-            args = {"action": action, "path": path}
-        unknown = sorted(set(req) - {"cmd", "action", "path"})
-        if unknown:
-            return self._bad(c, f"{cmd}: unknown field {unknown[0]!r}", cmd)
         assert cmd in COMMANDS
         if cmd == "record" and self.record is not None:
             try:
