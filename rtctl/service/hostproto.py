@@ -3,7 +3,7 @@
 Command datagram, 72 bytes, network byte order::
 
     magic  4s  b"RTCH"          version  B  1            command  B  1 ENGAGE, 2 PARK, 3 NEW_POSE
-    flags  H   0 (reserved)     sequence I  +1 per datagram (wraps at 2**32)
+    flags  H   0 (reserved; else refused) sequence I  +1 per datagram (wraps at 2**32)
     timestamp_us Q  the host's clock, µs (monotonic on the host)
     pose   6d  x, y, z in m; roll, pitch, yaw in rad (Z-Y-X Euler, as the paper's eq. 2)
     crc32  I   zlib/IEEE CRC-32 of the 68 bytes before it
@@ -101,13 +101,15 @@ def decode_command(data: bytes) -> HostDatagram:
     body, crc = data[:-4], data[-4:]
     if _crc(body) != crc:
         raise ProtocolError("bad_crc", "CRC-32 mismatch")
-    magic, version, command, _flags, seq, ts, *pose = _CMD.unpack(body)
+    magic, version, command, flags, seq, ts, *pose = _CMD.unpack(body)
     if magic != MAGIC_COMMAND:
         raise ProtocolError("malformed", f"bad magic {magic!r}")
     if version != VERSION:
         raise ProtocolError("malformed", f"protocol version {version}, expected {VERSION}")
     if command not in COMMAND_NAMES:
         raise ProtocolError("malformed", f"unknown command word {command}")
+    if flags != 0:
+        raise ProtocolError("malformed", f"flags 0x{flags:04x}: reserved, must be 0")
     for i, v in enumerate(pose):
         if not math.isfinite(v):
             raise ProtocolError("non_finite", f"pose[{i}] is {v!r}")
