@@ -80,6 +80,9 @@ def _check_number(key: str, value: Any, kind: type, meta: dict[str, Any]) -> flo
             pass
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ConfigError(key, f"expected a number, got {type(value).__name__} {value!r}")
+    if isinstance(value, int) and abs(value) >= 1 << 64:  # YAML: 400 digits; no float holds it, no bound is that far
+        raise ConfigError(key, f"an integer of {value.bit_length()} bits is out of range; allowed range "
+                               f"{_range_text(meta)}")
     if kind is int:
         if isinstance(value, float) and not value.is_integer():
             raise ConfigError(key, f"expected an integer, got {value!r}")
@@ -141,6 +144,11 @@ def _convert(key: str, value: Any, hint: Any, meta: dict[str, Any]) -> Any:
     raise TypeError(f"{key}: unsupported schema type {hint!r}")  # a bug in the schema, not in input
 
 
+def _key_text(key: Any) -> str:
+    """A key as an error names it: itself if a plain word, else quoted (``''``, ``1``, ``None``)."""
+    return key if isinstance(key, str) and key.isidentifier() else repr(key)
+
+
 def build(cls: type, data: Any, prefix: str = "") -> Any:
     """Build dataclass ``cls`` from mapping ``data``; every field required, unknown keys rejected."""
     where = prefix or "the top level"
@@ -148,9 +156,9 @@ def build(cls: type, data: Any, prefix: str = "") -> Any:
         raise ConfigError(prefix, f"expected a mapping of options at {where}, got {type(data).__name__}")
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(data) - set(fields))
+    unknown = sorted(set(data) - set(fields), key=_key_text)
     if unknown:
-        path = f"{prefix}.{unknown[0]}" if prefix else str(unknown[0])
+        path = f"{prefix}.{_key_text(unknown[0])}" if prefix else _key_text(unknown[0])
         raise ConfigError(path, f"unknown key (known keys at {where}: {', '.join(fields)})")
     values = {}
     for name, f in fields.items():
