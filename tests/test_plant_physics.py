@@ -88,7 +88,7 @@ def test_linearised_natural_frequencies_match_oil_column_formula() -> None:
     f_formula, _ = an.oil_column_frequencies_hz(plant)
     f_lin = an.mechanical_frequencies_hz(an.linearised_modes(plant), max_hz=60.0)
     assert f_lin.shape == (6,)
-    assert np.allclose(f_lin, f_formula, rtol=0.10)
+    assert np.allclose(f_lin, f_formula, rtol=0.03)  # measured 0.31 % (seed 3)
     # plausibility of the formula itself: a 3-tonne platform on ~5 MN/m legs, 4-20 Hz
     assert 3.0 < f_formula[0] and f_formula[-1] < 25.0
 
@@ -106,7 +106,7 @@ def test_free_heave_oscillation_matches_oil_column_formula() -> None:
         t.append(tr.time_s)
         vz.append(tr.velocity[2])
     f_meas = an.oscillation_frequency_hz(np.array(t[20:]), np.array(vz[20:]))
-    assert f_meas == pytest.approx(f_heave, rel=0.10)
+    assert f_meas == pytest.approx(f_heave, rel=0.02)  # measured 0.21 % (seed 3)
 
 
 def test_power_balance_over_one_second() -> None:
@@ -124,7 +124,7 @@ def test_power_balance_over_one_second() -> None:
     stored = (e.kinetic_j - e0.kinetic_j) + (e.potential_j - e0.potential_j) + (e.oil_j - e0.oil_j)
     out = stored + e.friction_j + e.leakage_j - e.end_stop_work_j
     assert e.friction_j > 0.0 and e.leakage_j > 0.0 and abs(e.potential_j - e0.potential_j) > 10.0
-    assert abs(e.hydraulic_in_j - out) < 0.02 * (abs(e.hydraulic_in_j) + e.friction_j)
+    assert abs(e.hydraulic_in_j - out) < 1e-7 * (abs(e.hydraulic_in_j) + e.friction_j)  # measured 1.1e-8
 
 
 def test_power_balance_with_end_stop_impact() -> None:
@@ -140,7 +140,7 @@ def test_power_balance_with_end_stop_impact() -> None:
     stored = sum(getattr(e, f) - getattr(e0, f) for f in ("kinetic_j", "potential_j", "oil_j"))
     out = stored + e.friction_j + e.leakage_j - e.end_stop_work_j
     scale = abs(e.hydraulic_in_j) + e.friction_j + abs(e.potential_j - e0.potential_j)
-    assert abs(e.hydraulic_in_j - out) < 0.02 * scale
+    assert abs(e.hydraulic_in_j - out) < 7e-4 * scale  # measured 6.9e-5 (the cushion impact)
     # the cushion's work is its stored spring energy plus what its damper dissipated
     assert -e.end_stop_work_j > e.end_stop_spring_j - e0.end_stop_spring_j > 0.0
 
@@ -191,7 +191,7 @@ def test_runaway_ends_on_the_cushions_with_the_energy_accounted() -> None:
     e = plant.energy()
     stored = sum(getattr(e, f) - getattr(e0, f) for f in ("kinetic_j", "potential_j", "oil_j"))
     out = stored + e.friction_j + e.leakage_j - e.end_stop_work_j
-    assert abs(e.hydraulic_in_j - out) < 0.02 * (abs(e.hydraulic_in_j) + e.friction_j)
+    assert abs(e.hydraulic_in_j - out) < 1e-7 * (abs(e.hydraulic_in_j) + e.friction_j)  # measured 1.1e-8
 
 
 @pytest.mark.parametrize("kc", [0.0, 2e-12])
