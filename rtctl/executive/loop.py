@@ -201,6 +201,7 @@ class Executive:
         self.valve_null_ma[:] = 0.0 if null is None else np.asarray(null, dtype=float)
         self._settle_open_loop = False
         self._settle_done = False
+        self._null_hold = False       # estop_action null: the valves get their null every cycle until reset
         self._park_stopping = False   # PARKING from ENGAGED: the commanded pose is first brought to rest
         self._rest_cycles = 0
         self._settle_t0_s = 0.0
@@ -370,6 +371,7 @@ class Executive:
     def _begin_settle(self, fault: Fault) -> None:
         self._source_active = False
         self._settle_done = False
+        self._null_hold = False
         action = self.config.executive.estop_action if fault is Fault.ESTOP else "settle"
         if fault is Fault.DRIVER or not self.driver.valves_enabled:
             self._finish_settle()
@@ -379,6 +381,7 @@ class Executive:
         elif action == "null":
             self.currents_ma[:] = self.valve_null_ma
             self._settle_done = True  # held at null, amplifiers on, until reset
+            self._null_hold = True
         elif fault in SENSOR_FAULTS or not self.sensors_trusted:
             self._settle_open_loop = True
             drop = float(np.max(self.leg_limiter.x - self.park_lengths))
@@ -563,6 +566,7 @@ class Executive:
             self.driver.activate()
         self.fault, self.fault_cause = Fault.NONE, ""
         self._settle_open_loop = False
+        self._null_hold = False
         self._brake_s, self._hard_brake = 0.0, False
         self.checks.reset()
         self._goto(State.IDLE, "reset command")
@@ -653,6 +657,8 @@ class Executive:
         elif st is _S_ENGAGED or st is _S_ENGAGING or st is _S_PARKING or (
                 st is _S_FAULT and not self._settle_done):
             self._command(t_s)
+        elif st is _S_FAULT and self._null_hold:
+            self.currents_ma[:] = self.valve_null_ma  # not 0 mA: off the null by its bias, the legs would drift
         else:
             self.currents_ma[:] = 0.0
         # 5. output
