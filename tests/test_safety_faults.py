@@ -48,7 +48,11 @@ def _check_fault(rig: Rig, fault: Fault | tuple[Fault, ...], words: str = "", in
         meta = json.loads(str(z["meta"]))
         rows = z["rows"]
     assert meta["fault"] == rig.ex.fault.name and rows.shape[0] > 0
-    assert rows[-1, 1] == rig.ex.fault_log[0][0] / rig.cfg.executive.period_s - 1 or rows[-1, 1] >= 0
+    # it ends at the cycle before the one that tripped (the tripping cycle's row is not yet written),
+    # with no cycle missing: column 1 is the cycle counter
+    assert meta["cycle"] == round(rig.ex.fault_log[0][0] / rig.cfg.executive.period_s), (meta, rig.ex.fault_log[0])
+    assert rows[-1, 1] == meta["cycle"] - 1, (rows[-1, 1], meta)
+    assert np.all(np.diff(rows[:, 1]) == 1) and rows.shape[0] == min(meta["cycle"], rig.ex._bb_rows)
     # latched: still FAULT after the settle, reset refused while the cause is present (checked by callers)
     assert rig.ex.state is State.FAULT
 
