@@ -83,6 +83,17 @@ class Rig:
         assert tl.min() >= g.length_min_m and tl.max() <= g.length_max_m, \
             f"a true leg left the stroke: {tl.min():.4f}..{tl.max():.4f} m"
 
+    def assert_estop_reset_needs_release(self) -> None:
+        """With the e-stop pressed reset is refused naming ESTOP; released, reset goes to IDLE."""
+        r = self.ex.request("reset")
+        self.run(0.01)
+        assert r.result[0] is False and "ESTOP" in r.result[1], r.result
+        self.driver.estop = False
+        self.run(0.01)
+        r = self.ex.request("reset")
+        self.run(0.01)
+        assert r.result == (True, "IDLE"), r.result
+
     def close(self) -> None:
         self.ex.shutdown()
 

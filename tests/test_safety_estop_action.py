@@ -38,14 +38,7 @@ def test_estop_action_disable_and_null(tmp_path, action) -> None:
     np.testing.assert_array_equal(rows[:, cur], np.broadcast_to(want, (500, 6)))
     drift = np.abs(np.array(rig.plant.truth.lengths_m) - lengths0).max()
     assert drift < DRIFT_M[action], drift   # held by the closed (or nulled) spools, leaking slowly
-    r = rig.ex.request("reset")
-    rig.run(0.01)
-    assert r.result[0] is False and "ESTOP" in r.result[1]
-    rig.driver.estop = False
-    rig.run(0.01)
-    r = rig.ex.request("reset")
-    rig.run(0.01)
-    assert r.result == (True, "IDLE")
+    rig.assert_estop_reset_needs_release()
     rig.close()
 
 

@@ -71,14 +71,7 @@ def test_estop_settles_closed_loop_and_reset_needs_release(engaged: Rig) -> None
     engaged.run(0.01)
     _check_fault(engaged, Fault.ESTOP, "e-stop")
     assert engaged.ex.settled
-    r = engaged.ex.request("reset")
-    engaged.run(0.01)
-    assert r.result[0] is False and "ESTOP" in r.result[1]
-    engaged.driver.estop = False
-    engaged.run(0.01)
-    r = engaged.ex.request("reset")
-    engaged.run(0.01)
-    assert r.result == (True, "IDLE")
+    engaged.assert_estop_reset_needs_release()
 
 
 @pytest.mark.parametrize("fault, expect, override", [
