@@ -152,13 +152,27 @@ def test_track_on_a_feasible_reference_matches_the_plain_chain() -> None:
         assert err == pytest.approx(np.max(np.abs(ll_p.x - L0)), abs=1e-12)
 
 
+CI_FAR = [0.0625, -1.0, -1.0, -1.0, -1.0, 0.125]
+
+
 @given(st.lists(st.floats(-3.0, 3.0), min_size=6, max_size=6), st.integers(0, 1))
 @settings(max_examples=40)
 # found by CI: the last-resort guard clamped a leg onto the soft stroke without flagging it, and the
 # commanded pose was left 42 µm past what the legs allow (legs != IK(pose))
-@example([0.0625, -1.0, -1.0, -1.0, -1.0, 0.125], 0)
+@example(CI_FAR, 0)
 def test_track_toward_any_far_pose_keeps_pose_and_leg_limits(far: list[float], start_moving: int) -> None:
     """The all-axes far step the README describes, from random far targets, on the kernel alone."""
+    _track_far(far, start_moving)
+
+
+def test_the_leg_guard_acts_toward_the_ci_far_pose_and_the_pose_limits_hold_around_it() -> None:
+    """The pose limits are checked on the cycles the guard left alone, so an example where it acts
+    must be among those run: this one (9 guarded cycles of 700 measured)."""
+    assert 3 <= _track_far(CI_FAR, 0) <= 90
+
+
+def _track_far(far: list[float], start_moving: int) -> int:
+    """Track toward ``far`` for 0.7 s on the kernel; check the limits; return the guarded cycles."""
     pl, ll = _limiters()
     s = _scratch()
     ref = np.zeros((3, 6))
@@ -181,15 +195,20 @@ def test_track_toward_any_far_pose_keeps_pose_and_leg_limits(far: list[float], s
     # ... and the pose keeps its own unless the guard had to act (no acceptable pose step: rare, see
     # the README), which leaves the pose where the guarded legs put it
     assert np.mean(guard) < 0.02
-    if not any(guard):
-        assert np.all(np.abs(pose) <= POSE_LIM * tol)
-        assert np.all(np.abs(v) <= POSE_V * tol)
-        assert np.all(np.abs(a) <= POSE_A * tol + 1e-6)
+    # so: position on every cycle; velocity between two cycles the guard left alone, acceleration
+    # over three (before, an example where the guard ever acted had its pose limits not checked at all)
+    free = ~np.array(guard)
+    free_v = free[1:] & free[:-1]
+    free_a = free_v[1:] & free_v[:-1]
+    assert np.all(np.abs(pose) <= POSE_LIM * tol)
+    assert np.all(np.abs(v[free_v]) <= POSE_V * tol)
+    assert np.all(np.abs(a[free_a]) <= POSE_A * tol + 1e-6)
     lv = np.diff(leg, axis=0) / DT
     assert np.abs(lv).max() <= CFG.safety.leg_velocity_max_mps * tol
     assert np.abs(np.diff(lv, axis=0) / DT).max() <= CFG.safety.leg_acceleration_max_mps2 * tol + 1e-6
     # the commanded legs are the inverse kinematics of the commanded pose
     np.testing.assert_allclose(leg[-1], PLATFORM.inverse_kinematics(pose[-1]), atol=1e-9)
+    return int(np.sum(~free))
 
 
 # ---------------------------------------------------------------- record, histograms, ring
