@@ -21,12 +21,19 @@ $(STAMP): pyproject.toml | $(PY)
 demo: $(STAMP)
 	$(VENV)/bin/rtctl run --out rtctl-run
 
-# rt-tests (cyclictest) for the jitter check, where we may install it (root with apt); without it
-# the check is skipped and says why.
+# rt-tests (cyclictest) for the jitter check and chromium + chromium-driver for the dashboard's
+# browser test, where we may install them (root with apt); without them those tests are skipped and
+# say why. (The browser is Debian's: a browser download at install time does not work offline.)
+APT_INSTALL = { [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1 && \
+	{ apt-get install -y -qq $(1) >/dev/null 2>&1 || { apt-get update -qq >/dev/null 2>&1 && \
+	apt-get install -y -qq $(1) >/dev/null 2>&1; }; }; }
+
 test: $(STAMP)
-	@command -v cyclictest >/dev/null 2>&1 || { [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1 && \
-		{ apt-get install -y -qq rt-tests >/dev/null 2>&1 || { apt-get update -qq >/dev/null 2>&1 && \
-		apt-get install -y -qq rt-tests >/dev/null 2>&1; }; }; } || echo "note: rt-tests not installed; the jitter check will be skipped"
+	@command -v cyclictest >/dev/null 2>&1 || $(call APT_INSTALL,rt-tests) || \
+		echo "note: rt-tests not installed (needs root and apt); the jitter check will be skipped"
+	@{ command -v chromium >/dev/null 2>&1 && command -v chromedriver >/dev/null 2>&1; } || \
+		$(call APT_INSTALL,chromium chromium-driver) || \
+		echo "note: chromium/chromium-driver not installed (needs root and apt); the dashboard browser test will be skipped"
 	$(PY) -m pytest -q
 
 bench: $(STAMP)

@@ -3,7 +3,8 @@
 The executive of ``rtctl run`` without its script: it waits in IDLE for ``engage`` / ``park`` /
 ``reset`` / ``estop`` / ``record`` on the control socket or ENGAGE / PARK / NEW_POSE on the host UDP
 stream, tracks the host's poses while engaged (or holds neutral without a host stream), and parks on
-SIGTERM. With no config it serves the embedded simulated rig in real time.
+SIGTERM. With no config it serves the embedded simulated rig in real time. ``--http [ADDR:]PORT`` (or
+``service.http.enabled``) adds the web dashboard (docs/dashboard.md).
 """
 
 from __future__ import annotations
@@ -30,6 +31,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--socket", metavar="PATH", help="control socket path (overrides service.socket_path)")
     p.add_argument("--host-port", type=int, metavar="PORT", help="host UDP port (overrides service.host.port and "
                    "enables the host stream)")
+    p.add_argument("--http", metavar="[ADDR:]PORT", help="serve the web dashboard on PORT (address default "
+                   "service.http.address, 127.0.0.1); overrides service.http and enables it")
     p.set_defaults(func=run)
 
 
@@ -97,6 +100,18 @@ class Recorder:
             self.writer.start_recording(current.with_name(f"{current.stem}-{self._rotations}"))
 
 
+def rig_info(cfg: Any, ex: Any) -> dict[str, Any]:
+    """What the dashboard draws: joints (m; upper in the body frame, lower in the base frame), stroke,
+    neutral and park poses (m, rad), state and fault names by code."""
+    from rtctl.executive.states import Fault, State
+
+    g = cfg.geometry
+    return {"rig_id": cfg.rig_id, "upper_joints_m": ex.A.T.tolist(), "lower_joints_m": ex.B.T.tolist(),
+            "length_min_m": g.length_min_m, "length_max_m": g.length_max_m,
+            "neutral_pose_m_rad": list(cfg.executive.neutral_pose_m_rad), "park_pose_m_rad": ex.park_pose.tolist(),
+            "states": {int(s): s.name for s in State}, "faults": {int(f): f.name for f in Fault}}
+
+
 def run(args: argparse.Namespace) -> int:
     from rtctl.cli import UsageError
     from rtctl.commands.run import build_executive
@@ -113,6 +128,14 @@ def run(args: argparse.Namespace) -> int:
         if not 0 < args.host_port < 65536:
             raise UsageError(f"--host-port must be in [1, 65535], got {args.host_port}")
         svc = dataclasses.replace(svc, host=dataclasses.replace(svc.host, port=args.host_port, enabled=True))
+    if args.http is not None:
+        from rtctl.service.web import parse_http_address
+
+        try:
+            address, port = parse_http_address(args.http, svc.http.address)
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
+        svc = dataclasses.replace(svc, http=dataclasses.replace(svc.http, address=address, port=port, enabled=True))
     svc.validate("service")  # --socket is checked like service.socket_path
     ex, plant, note = build_executive(cfg, seed=args.seed, calibration=args.calibration, log_stream=sys.stdout,
                                       script=False)
@@ -132,7 +155,8 @@ def run(args: argparse.Namespace) -> int:
         ex.writer.log.info(event, **fields)
 
     daemon = Daemon(svc, bridge, ExecutiveLoop(ex), host_source=host, reopen_hooks=[recorder.reopen], log=log,
-                    record=recorder, calibration=note, down=down)
+                    record=recorder, calibration=note, down=down, ring=ex.ring, rig=rig_info(cfg, ex),
+                    period_s=ex.period_s)
     try:
         return daemon.run()
     except (ControlSocketError, OSError) as exc:

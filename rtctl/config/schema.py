@@ -414,6 +414,42 @@ class HostStreamConfig:
 
 
 @dataclass(frozen=True)
+class HttpConfig:
+    """The web dashboard (rtctl/service/web.py, docs/dashboard.md): off unless ``enabled``."""
+
+    enabled: bool
+    address: str                               # IP to bind; on a loopback address reading needs no token
+    port: int = num(1, 65535)
+    token_file: str                            # written at start: mode 0640, group service.socket_group
+    stream_rate_hz: float = num(1.0, 100.0, unit="Hz")     # frames per second on /api/stream
+    plot_rate_hz: float = num(10.0, 1000.0, unit="Hz")     # ring rows per second in those frames
+    status_rate_hz: float = num(0.5, 50.0, unit="Hz")      # full status (timing, counters) in frames
+    max_clients: int = num(1, 64)                          # simultaneous /api/stream readers
+    send_timeout_s: float = num(0.1, 60.0, unit="s")       # a stream reader this far behind is dropped
+
+    def validate(self, prefix: str) -> None:
+        import ipaddress
+
+        try:
+            ipaddress.ip_address(self.address)
+        except ValueError:
+            raise ConfigError(_key(prefix, "address"), f"{self.address!r} is not an IP address") from None
+        if not self.token_file.startswith("/"):
+            raise ConfigError(_key(prefix, "token_file"), f"must be an absolute path, got {self.token_file!r}")
+        if self.status_rate_hz > self.stream_rate_hz:
+            raise ConfigError(_key(prefix, "status_rate_hz"),
+                              f"{self.status_rate_hz:g} Hz must not exceed stream_rate_hz ({self.stream_rate_hz:g} Hz):"
+                              " the status rides on stream frames")
+
+    @property
+    def loopback(self) -> bool:
+        """Bound to a loopback address: reading is open (commands still need the token)."""
+        import ipaddress
+
+        return ipaddress.ip_address(self.address).is_loopback
+
+
+@dataclass(frozen=True)
 class ServiceConfig:
     """The daemon's operator interfaces (rtctl/service/)."""
 
@@ -429,6 +465,7 @@ class ServiceConfig:
         doc="SIGTERM: park within this, else a fault settle and exit 3")
     status_period_s: float = num(0.01, 60.0, unit="s", doc="refresh of systemd's STATUS= and the status snapshot")
     host: HostStreamConfig
+    http: HttpConfig
 
     def validate(self, prefix: str) -> None:
         if not self.socket_path.startswith("/") or len(self.socket_path.encode()) > 107:

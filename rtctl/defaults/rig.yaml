@@ -159,6 +159,16 @@ service:                       # operator interfaces of the daemon (rtctl/servic
     interpolation_delay_s: 0.035   # render behind the newest pose; >= host period + jitter
     max_translation_m: 0.5     # coarse range check per axis; the reference limits still apply
     max_rotation_rad: 0.6
+  http:                        # web dashboard (docs/dashboard.md); rtctl serve --http [ADDR:]PORT
+    enabled: false
+    address: 127.0.0.1         # loopback: reading open to local users; any other address: token for reading too
+    port: 8080
+    token_file: /run/rtctl/http-token   # the token commands need (header X-Rtctl-Token); 0640, socket_group
+    stream_rate_hz: 30.0       # frames per second on /api/stream (the page's update rate)
+    plot_rate_hz: 50.0         # ring rows per second sent for the plots (of the loop's 1000)
+    status_rate_hz: 5.0        # the full status (timing, counters, calibration) this often in the stream
+    max_clients: 8             # simultaneous stream readers
+    send_timeout_s: 2.0        # a reader that takes longer to accept a frame is disconnected
 
 driver:                        # the rig's I/O: simulated in-process, or a hardware bridge (docs/bridge-protocol.md)
   backend: sim                 # sim | can | serial

@@ -33,7 +33,8 @@ from rtctl.config.schema import ServiceConfig
 
 from .bridge import COMMANDS, Command, QueueFull, ServiceBridge
 
-__all__ = ["ControlServer", "ControlSocketError", "REQUESTS", "RECORD_ACTIONS"]
+__all__ = ["ControlServer", "ControlSocketError", "REQUESTS", "RECORD_ACTIONS", "BadRequest", "parse_request",
+           "result_answer", "busy_answer", "timeout_answer", "group_id"]
 
 #: Requests a client may send; ``fault`` is internal (second signal) and not offered on the socket.
 REQUESTS = ("status", "engage", "park", "reset", "estop", "record")
@@ -44,6 +45,68 @@ _MAX_BAD_REQUESTS = 8  # per connection: a client that keeps sending garbage is 
 
 class ControlSocketError(OSError):
     """The control socket cannot be created (path taken, group unknown, permissions)."""
+
+
+class BadRequest(ValueError):
+    """A request that breaks the protocol (not an object, unknown cmd or field, bad record action)."""
+
+    def __init__(self, message: str, cmd: str | None = None) -> None:
+        super().__init__(message)
+        self.cmd = cmd
+
+
+def parse_request(req: Any) -> tuple[str, dict[str, Any]]:
+    """One decoded request checked against the protocol: ``(cmd, args for the loop)``.
+
+    The rules every client of the loop goes through (the control socket and the web dashboard):
+    raises :class:`BadRequest` naming what is wrong. Whether the loop accepts the command in its
+    current state is the loop's own answer (:class:`~rtctl.service.bridge.Command`).
+    """
+    if not isinstance(req, dict):
+        raise BadRequest(f"expected a JSON object like {{\"cmd\": \"status\"}}, got {type(req).__name__}")
+    cmd = req.get("cmd")
+    if cmd not in REQUESTS:
+        raise BadRequest(f"unknown cmd {cmd!r}; known: {', '.join(REQUESTS)}")
+    if cmd == "status":
+        return cmd, {}
+    args: dict[str, Any] = {}
+    if cmd == "record":
+        action = req.get("action")
+        if action not in RECORD_ACTIONS:
+            raise BadRequest(f"record: action must be one of {', '.join(RECORD_ACTIONS)}, got {action!r}", cmd)
+        path = req.get("path")
+        if path is not None and not isinstance(path, str):
+            raise BadRequest(f"record: path must be a string, got {type(path).__name__}", cmd)
+        args = {"action": action, "path": path}
+    unknown = sorted(set(req) - {"cmd", "action", "path"})
+    if unknown:
+        raise BadRequest(f"{cmd}: unknown field {unknown[0]!r}", cmd)
+    assert cmd in COMMANDS
+    return cmd, args
+
+
+def result_answer(name: str, result: tuple[bool, str]) -> dict[str, Any]:
+    """The answer line for the loop's answer to command ``name``: accepted, or refused with the reason."""
+    ok, text = result
+    return {"ok": True, "cmd": name, "detail": text} if ok else {"ok": False, "cmd": name, "error": text}
+
+
+def busy_answer(name: str, exc: QueueFull) -> dict[str, Any]:
+    return {"ok": False, "cmd": name, "error": f"busy: {exc}"}
+
+
+def timeout_answer(name: str, timeout_s: float) -> dict[str, Any]:
+    return {"ok": False, "cmd": name, "error": f"the control loop did not answer within {timeout_s:g} s"}
+
+
+def group_id(group: str | None) -> int:
+    """The gid of ``service.socket_group`` (-1: none given, keep our own group)."""
+    if group is None:
+        return -1
+    try:
+        return grp.getgrnam(group).gr_gid
+    except KeyError:
+        raise ControlSocketError(errno.EINVAL, f"service.socket_group: no group named {group!r}") from None
 
 
 class _Client:
@@ -63,12 +126,7 @@ class _Client:
 
 def _bind_unix(path: str, mode: int, group: str | None) -> socket.socket:
     """Create the listening socket with ``mode`` and ``group``, replacing only a stale socket file."""
-    gid = -1
-    if group is not None:
-        try:
-            gid = grp.getgrnam(group).gr_gid
-        except KeyError:
-            raise ControlSocketError(errno.EINVAL, f"service.socket_group: no group named {group!r}") from None
+    gid = group_id(group)
     if os.path.lexists(path):
         st = os.lstat(path)
         if not stat.S_ISSOCK(st.st_mode):
@@ -298,38 +356,23 @@ class ControlServer:
             req = json.loads(line)
         except (ValueError, UnicodeDecodeError) as exc:
             return self._bad(c, f"not a JSON object: {exc}")
-        if not isinstance(req, dict):
-            return self._bad(c, f"expected a JSON object like {{\"cmd\": \"status\"}}, got {type(req).__name__}")
-        cmd = req.get("cmd")
-        if cmd not in REQUESTS:
-            return self._bad(c, f"unknown cmd {cmd!r}; known: {', '.join(REQUESTS)}")
+        try:
+            cmd, args = parse_request(req)
+        except BadRequest as exc:
+            return self._bad(c, str(exc), exc.cmd)
         if cmd == "status":
             return self._send(c, self.status_answer())
-        args: dict[str, Any] = {}
-        if cmd == "record":
-            action = req.get("action")
-            if action not in RECORD_ACTIONS:
-                return self._bad(c, f"record: action must be one of {', '.join(RECORD_ACTIONS)}, got {action!r}", cmd)
-            path = req.get("path")
-            if path is not None and not isinstance(path, str):
-                return self._bad(c, f"record: path must be a string, got {type(path).__name__}", cmd)
-            args = {"action": action, "path": path}
-        unknown = sorted(set(req) - {"cmd", "action", "path"})
-        if unknown:
-            return self._bad(c, f"{cmd}: unknown field {unknown[0]!r}", cmd)
-        assert cmd in COMMANDS
         if cmd == "record" and self.record is not None:
             try:
                 ok, text = self.record(args["action"], args["path"])
             except Exception as exc:  # a failing file system must not kill the server thread
                 ok, text = False, f"record {args['action']} failed: {exc}"
-            return self._send(c, {"ok": True, "cmd": cmd, "detail": text} if ok
-                              else {"ok": False, "cmd": cmd, "error": text})
+            return self._send(c, result_answer(cmd, (ok, text)))
         try:
             c.pending = self.bridge.submit(cmd, args, source="socket")
         except QueueFull as exc:
             self.counters["busy"] += 1
-            return self._send(c, {"ok": False, "cmd": cmd, "error": f"busy: {exc}"})
+            return self._send(c, busy_answer(cmd, exc))
 
     def _bad(self, c: _Client, message: str, cmd: str | None = None) -> None:
         self.counters["bad_requests"] += 1
@@ -358,19 +401,16 @@ class ControlServer:
             if c.pending is not None:
                 res = c.pending.result
                 if res is not None:
-                    ok, text = res
                     name = c.pending.name
                     c.pending = None
-                    self._send(c, {"ok": True, "cmd": name, "detail": text} if ok
-                               else {"ok": False, "cmd": name, "error": text})
+                    self._send(c, result_answer(name, res))
                     c.last_s = now
                     self._process_lines(c)
                 elif now - c.pending.submitted_s > self.cfg.command_timeout_s:
                     self.counters["loop_timeouts"] += 1
                     name = c.pending.name
                     c.pending = None
-                    self._send(c, {"ok": False, "cmd": name, "error":
-                                   f"the control loop did not answer within {self.cfg.command_timeout_s:g} s"})
+                    self._send(c, timeout_answer(name, self.cfg.command_timeout_s))
                     self._process_lines(c)
             if self._clients.get(c.fd) is not c:
                 continue

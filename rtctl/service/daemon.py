@@ -1,7 +1,7 @@
 """The daemon's life cycle around the control loop: start the service threads, tell systemd, handle
 signals, shut down by parking.
 
-* start: control socket, host stream (when enabled), the loop; ``READY=1`` once the loop has published
+* start: control socket, host stream and web dashboard (each when enabled), the loop; ``READY=1`` once the loop has published
   its first status (it runs), then the watchdog pinger at half of ``$WATCHDOG_USEC``.
 * SIGTERM / SIGINT: PARK, wait until the platform is down (IDLE, or FAULT and settled), exit 0.
 * a second SIGTERM / SIGINT, or no park within ``service.shutdown_timeout_s``: the ``fault`` command
@@ -26,6 +26,7 @@ from .bridge import QueueFull, ServiceBridge, StatusSnapshot
 from .control import ControlServer
 from .hoststream import HostPoseSource, HostStreamReceiver
 from .sdnotify import Notifier, WatchdogPinger, watchdog_interval_s
+from .web import Dashboard
 
 __all__ = ["Daemon", "Loop", "EXIT_OK", "EXIT_ABORTED", "EXIT_START_FAILED", "EXIT_LOOP_DIED", "status_line"]
 
@@ -79,7 +80,8 @@ class Daemon:
                  log: Callable[[str, dict[str, Any]], None] | None = None,
                  start_timeout_s: float = 30.0,
                  record: Callable[[str, str | None], tuple[bool, str]] | None = None,
-                 calibration: str = "", down: Callable[[], bool] | None = None) -> None:
+                 calibration: str = "", down: Callable[[], bool] | None = None,
+                 ring: Any = None, rig: Mapping[str, Any] | None = None, period_s: float = 0.001) -> None:
         self.cfg = cfg
         self.bridge = bridge
         self.loop = loop
@@ -99,6 +101,13 @@ class Daemon:
         # snapshot (IDLE / POWER_UP, or FAULT and settled); the executive can tell it better.
         self.is_down = down or (lambda: _down(self.bridge.snapshot()))
         self.server = ControlServer(cfg, bridge, extra_status=self._extra_status, record=record)
+        # the web dashboard (service.http.enabled): status from the server's own answer, commands
+        # through the same bridge and request rules, plot rows from the telemetry ring
+        self.dashboard: Dashboard | None = None
+        if cfg.http.enabled:
+            self.dashboard = Dashboard(cfg.http, bridge, self.server.status_answer, ring=ring, rig=rig,
+                                       period_s=period_s, command_timeout_s=cfg.command_timeout_s,
+                                       socket_group=cfg.socket_group, max_body_bytes=cfg.max_line_bytes)
         self.pinger: WatchdogPinger | None = None
         self._signals = 0
         self._hup = 0
@@ -112,6 +121,8 @@ class Daemon:
             out["daemon"]["calibration"] = self.calibration
         if self.receiver is not None:
             out["host_stream"] = dict(self.receiver.counters)
+        if self.dashboard is not None:
+            out["http"] = dict(self.dashboard.counters)
         if self.pinger is not None:
             out["daemon"].update(watchdog_pings=self.pinger.pings, watchdog_skipped=self.pinger.skipped)
         return out
@@ -135,23 +146,31 @@ class Daemon:
     # ---- main -------------------------------------------------------------------------------------
     def run(self) -> int:
         self.server.open()  # ControlSocketError (path taken, unknown group) before anything moves
-        if self.receiver is not None:
+        opened: list[Callable[[], None]] = [self.server.stop]
+        for part in (self.receiver, self.dashboard):
+            if part is None:
+                continue
             try:
-                self.receiver.open()
+                part.open()
             except OSError:
-                self.server.stop()
+                for stop in reversed(opened):
+                    stop()
                 raise
+            opened.append(part.stop)
         old = self._install_signals()
         try:
             self.server.start()
             if self.receiver is not None:
                 self.receiver.start()
+            if self.dashboard is not None:
+                self.dashboard.start()
             self.loop.start()
             if not self._wait(lambda: self.bridge.snapshot() is not None, self.start_timeout_s):
                 self.log("loop_start_failed", {"timeout_s": self.start_timeout_s})
                 return EXIT_START_FAILED
             self.notifier.ready(status_line(self.bridge.snapshot()))
-            self.log("ready", {"socket": self.cfg.socket_path, "watchdog_interval_s": self._wd_interval})
+            self.log("ready", {"socket": self.cfg.socket_path, "watchdog_interval_s": self._wd_interval,
+                               "http": self.dashboard.url if self.dashboard is not None else None})
             if self._wd_interval is not None:
                 alive = getattr(self.loop, "alive", None)
                 self.pinger = WatchdogPinger(self.notifier, self._wd_interval, lambda: self.bridge.heartbeat,
@@ -162,7 +181,8 @@ class Daemon:
             if self.pinger is not None:  # no ping after STOPPING=1
                 self.pinger.stop()
             self.notifier.stopping(status_line(self.bridge.snapshot()))
-            for stop in (self.loop.stop, self.server.stop, self.receiver.stop if self.receiver else None):
+            for stop in (self.loop.stop, self.server.stop, self.receiver.stop if self.receiver else None,
+                         self.dashboard.stop if self.dashboard else None):
                 if stop is not None:
                     try:
                         stop()
