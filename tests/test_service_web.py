@@ -292,3 +292,14 @@ def test_parse_http_address() -> None:
     for bad, words in (("http", "not a number"), ("70000", "[1, 65535]"), ("rig.local:80", "not an IP address")):
         with pytest.raises(ValueError, match=words.replace("[", r"\[").replace("]", r"\]")):
             parse_http_address(bad, "127.0.0.1")
+
+
+def test_serve_rejects_a_bad_http_address_with_exit_code_2(tmp_path) -> None:
+    import subprocess
+    import sys
+
+    for bad, words in (("8o80", "not a number"), ("0", "[1, 65535]"), ("rig:8080", "not an IP address")):
+        p = subprocess.run([sys.executable, "-m", "rtctl.cli", "serve", "--http", bad], cwd=tmp_path,
+                           capture_output=True, text=True, timeout=120)
+        assert p.returncode == 2, (bad, p.returncode, p.stderr)
+        assert "--http" in p.stderr and words in p.stderr and "Traceback" not in p.stderr, p.stderr

@@ -37,8 +37,8 @@ const COLORS = ["#2563eb", "#dc2626", "#16a34a", "#9333ea", "#ea580c", "#0891b2"
 
 class Strip {
   // series: [{label, color, dash}]; push(t, values) appends one sample of every series.
-  constructor(canvas, series, cap) {
-    this.c = canvas; this.g = canvas.getContext("2d"); this.series = series;
+  constructor(canvas, series, cap, minSpan) {
+    this.c = canvas; this.g = canvas.getContext("2d"); this.series = series; this.minSpan = minSpan;
     this.cap = cap; this.n = 0; this.head = 0;
     this.t = new Float64Array(cap);
     this.v = series.map(() => new Float64Array(cap));
@@ -68,8 +68,8 @@ class Strip {
       }
     }
     if (!Number.isFinite(lo)) return;
-    if (hi - lo < 1e-9) { lo -= 0.5; hi += 0.5; }
-    const pad = 0.08 * (hi - lo); lo -= pad; hi += pad;
+    if (hi - lo < this.minSpan) { const m = (hi + lo) / 2; lo = m - this.minSpan / 2; hi = m + this.minSpan / 2; }
+    else { const pad = 0.08 * (hi - lo); lo -= pad; hi += pad; }
     const X = (t) => L + (t - tStart) / WINDOW_S * (W - L - R);
     const Y = (y) => T + (hi - y) / (hi - lo) * (H - T - B);
     // grid and axes
@@ -86,10 +86,12 @@ class Strip {
       g.beginPath(); g.moveTo(px, T); g.lineTo(px, H - B); g.stroke();
       g.fillText(s.toFixed(0) + " s", px, H - B + 3);
     }
-    // lines
-    for (let k = 0; k < this.v.length; k++) {
+    // lines: a reference (``dash``) as a broad pale band under the measured line of its colour
+    // (cheaper to draw than a dashed line)
+    for (let pass = 0; pass < 2; pass++) for (let k = 0; k < this.v.length; k++) {
       const s = this.series[k], v = this.v[k];
-      g.strokeStyle = s.color; g.lineWidth = 1.4; g.setLineDash(s.dash ? [5, 4] : []);
+      if (!!s.dash !== (pass === 0)) continue;
+      g.strokeStyle = s.color; g.lineWidth = s.dash ? 4 : 1.3; g.globalAlpha = s.dash ? 0.3 : 1;
       g.beginPath();
       let pen = false;
       for (let j = 0; j < this.n; j++) {
@@ -100,7 +102,7 @@ class Strip {
       }
       g.stroke();
     }
-    g.setLineDash([]);
+    g.globalAlpha = 1;
     // legend: solid series only (a dashed one is the reference of the solid one of the same colour)
     g.textAlign = "left"; g.textBaseline = "middle"; g.font = "11px sans-serif";
     let row = 0;
@@ -190,11 +192,12 @@ function setupPlots() {
   const cap = Math.ceil(WINDOW_S / rig.row_period_s) + 16;
   const six = (labels, dash) => labels.map((l, i) => ({ label: l, color: COLORS[i % 6], dash }));
   const ref3 = (labels) => six(labels, false).concat(six(labels, true));
-  plots.trans = new Strip($("plot-trans"), ref3(["x", "y", "z"]), cap);
-  plots.rot = new Strip($("plot-rot"), ref3(["roll", "pitch", "yaw"]), cap);
-  plots.len = new Strip($("plot-len"), six(["0", "1", "2", "3", "4", "5"]), cap);
-  plots.prs = new Strip($("plot-prs"), six(["0", "1", "2", "3", "4", "5"]), cap);
-  plots.cur = new Strip($("plot-cur"), six(["0", "1", "2", "3", "4", "5"]), cap);
+  // the least span of each y axis (mm, deg, mm, bar, mA): sensor noise is not drawn as motion
+  plots.trans = new Strip($("plot-trans"), ref3(["x", "y", "z"]), cap, 10);
+  plots.rot = new Strip($("plot-rot"), ref3(["roll", "pitch", "yaw"]), cap, 0.5);
+  plots.len = new Strip($("plot-len"), six(["0", "1", "2", "3", "4", "5"]), cap, 10);
+  plots.prs = new Strip($("plot-prs"), six(["0", "1", "2", "3", "4", "5"]), cap, 5);
+  plots.cur = new Strip($("plot-cur"), six(["0", "1", "2", "3", "4", "5"]), cap, 2);
   let k = 0;
   for (const [name, width] of rig.columns) { col[name] = k; k += width; }
 }
@@ -271,7 +274,9 @@ function showStatus(answer) {
   const s = {};
   for (const [name, counters] of Object.entries(svc)) {
     if (name === "host_stream" || typeof counters !== "object") continue;
-    for (const [k, v] of Object.entries(counters)) if (typeof v !== "object") s[name + " " + k] = v;
+    for (const [k, v] of Object.entries(counters)) {  // non-zero counters only, and the stream's own
+      if (typeof v === "number" && (v !== 0 || k === "stream_clients_now")) s[name.replace("control_socket", "socket") + " " + k] = v;
+    }
   }
   kvTable($("service"), s);
   $("calibration").textContent = st.calibration || (svc.daemon && svc.daemon.calibration) || "none";
@@ -286,25 +291,38 @@ function showState(f) {
   $("fault-cause").textContent = f.fault_cause || "none";
 }
 
+// A frame only stores its data; drawing is a task queued behind the frames already received, so a
+// browser that falls behind draws the newest data once rather than every frame it missed (not
+// requestAnimationFrame: a busy compositor would hold the drawing back to its own rate).
 const frameTimes = [];
+let pending = null, pendingStatus = null, dirty = false;
 function onFrame(f) {
   const now = performance.now();
   stats.frames++; stats.lastFrameMs = now;
   frameTimes.push(now);
   while (frameTimes.length && frameTimes[0] < now - 2000) frameTimes.shift();
   stats.rateHz = frameTimes.length > 1 ? 1000 * (frameTimes.length - 1) / (now - frameTimes[0]) : 0;
-  $("rate").textContent = stats.rateHz.toFixed(1);
-  $("frames").textContent = String(stats.frames);
-  if (f.state) showState(f);
-  if (f.status) showStatus(f.status);
   const rows = f.rows || [];
   for (const r of rows) addRow(r);
   stats.rows += rows.length;
   if (rows.length) latest = rows[rows.length - 1];
+  pending = f;
+  if (f.status) pendingStatus = f.status;
+  if (!dirty && !document.hidden) { dirty = true; setTimeout(render, 0); }
+}
+
+function render() {
+  dirty = false;
+  const f = pending;
+  $("rate").textContent = stats.rateHz.toFixed(1);
+  $("frames").textContent = String(stats.frames);
+  $("conn").textContent = "live";
+  if (f && f.state) showState(f);
+  if (pendingStatus) { showStatus(pendingStatus); pendingStatus = null; }
   if (latest) {
     showNumbers(latest);
     drawRig(latest.slice(col.pose, col.pose + 6), latest.slice(col.meas_lengths_m, col.meas_lengths_m + 6));
-  } else if (f.pose) {
+  } else if (f && f.pose) {
     drawRig(f.pose, [0, 0, 0, 0, 0, 0]);
   }
   for (const p of Object.values(plots)) p.draw();
