@@ -116,10 +116,11 @@ def test_a_command_needs_the_right_token_and_without_it_changes_nothing(served) 
     assert served.dash.counters["forbidden"] == 8 and served.dash.counters["commands"] == 0
     code, answer = served.post("engage", served.token)
     assert code == 200 and answer == {"ok": True, "cmd": "engage", "detail": "ENGAGING"}
-    assert served.loop.transitions == [("IDLE", "ENGAGING")]
+    assert served.loop.transitions[0] == ("IDLE", "ENGAGING")  # (ENGAGED follows 50 ms later)
     # a cookie is no token
     code, _ = http(f"{served.base}/api/command/park", "POST", {"Cookie": f"{TOKEN_HEADER}={served.token}"})
-    assert code == 403 and served.loop.transitions == [("IDLE", "ENGAGING")]
+    time.sleep(0.1)
+    assert code == 403 and not any(new == "PARKING" for _, new in served.loop.transitions), served.loop.transitions
 
 
 def test_refusals_are_the_control_sockets_answers(served) -> None:
