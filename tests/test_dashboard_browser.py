@@ -141,19 +141,22 @@ class StallProbe:
         self._t.join()
 
 
-def _page_rate(driver, probe: StallProbe, window_s: float = 3.0) -> tuple[float, list[str]]:
+def _page_rate(driver, probe: StallProbe, base: str, window_s: float = 3.0) -> tuple[float, list[str]]:
     """Frames per second the page took in over ``window_s``. Measured again (at most twice more) only
     when it is below 20/s and the probe saw this process kept off the CPU for more than 50 ms
     meanwhile (the shared machine starved the browser); the attempts are returned for the report."""
     attempts: list[str] = []
     for _ in range(3):
         probe.take()
+        sent0, t0 = _get(base + "/api/status")["service"]["http"]["frames"], time.monotonic()
         f0, ms0 = driver.execute_script(_COUNT)
         time.sleep(window_s)
         f1, ms1 = driver.execute_script(_COUNT)
+        sent1, t1 = _get(base + "/api/status")["service"]["http"]["frames"], time.monotonic()
         rate = (f1 - f0) / ((ms1 - ms0) / 1000)
-        stall = probe.take()
-        attempts.append(f"{rate:.1f}/s (worst stall {stall * 1e3:.0f} ms)")
+        stall = probe.take()  # the daemon's own rate tells whether it or the browser fell short
+        attempts.append(f"{rate:.1f}/s (daemon sent {(sent1 - sent0) / (t1 - t0):.1f}/s; worst stall "
+                        f"{stall * 1e3:.0f} ms)")
         if rate >= 20.0 or stall <= 0.050:
             break
     return rate, attempts
@@ -198,7 +201,7 @@ def test_dashboard_in_chromium_engage_live_pose_and_plots(tmp_path) -> None:
         f1, _ = driver.execute_script(_COUNT)
         z_after = driver.find_element("id", "pose-2").text
         after = {c: _digest(driver, c) for c in plots}
-        rate_hz, attempts = _page_rate(driver, probe)
+        rate_hz, attempts = _page_rate(driver, probe, d.base)
         print(f"dashboard: page DOMContentLoaded {nav[0]:.0f} ms, load {nav[1]:.0f} ms; frames {f0} -> {f1} "
               f"over the engage; stream rate seen by the page: {', '.join(attempts)}; drawn "
               f"{driver.execute_script('return window.rtctl.drawn')}; z {z_before} -> {z_after} mm")
