@@ -414,6 +414,44 @@ class HostStreamConfig:
 
 
 @dataclass(frozen=True)
+class HttpConfig:
+    """The web dashboard (rtctl/service/web.py, docs/dashboard.md): off unless ``enabled``."""
+
+    enabled: bool = opt("serve the dashboard (also: rtctl serve --http [ADDR:]PORT)")
+    address: str = opt("IP to bind; on a loopback address reading needs no token, on any other it does")
+    port: int = num(1, 65535, doc="TCP port of the dashboard")
+    token_file: str = opt("absolute path of the token commands need (header X-Rtctl-Token), written at "
+                          "start with mode 0640 and group service.socket_group")
+    stream_rate_hz: float = num(1.0, 100.0, unit="Hz", doc="frames per second on /api/stream (the page's update rate)")
+    plot_rate_hz: float = num(10.0, 1000.0, unit="Hz", doc="ring rows per second sent in those frames for the plots")
+    status_rate_hz: float = num(0.5, 50.0, unit="Hz",
+                                doc="the full status (timing, counters, calibration) this often in the stream")
+    max_clients: int = num(1, 64, doc="simultaneous /api/stream readers")
+    send_timeout_s: float = num(0.1, 60.0, unit="s", doc="a stream reader that takes longer to accept a frame is dropped")
+
+    def validate(self, prefix: str) -> None:
+        import ipaddress
+
+        try:
+            ipaddress.ip_address(self.address)
+        except ValueError:
+            raise ConfigError(_key(prefix, "address"), f"{self.address!r} is not an IP address") from None
+        if not self.token_file.startswith("/"):
+            raise ConfigError(_key(prefix, "token_file"), f"must be an absolute path, got {self.token_file!r}")
+        if self.status_rate_hz > self.stream_rate_hz:
+            raise ConfigError(_key(prefix, "status_rate_hz"),
+                              f"{self.status_rate_hz:g} Hz must not exceed stream_rate_hz ({self.stream_rate_hz:g} Hz):"
+                              " the status rides on stream frames")
+
+    @property
+    def loopback(self) -> bool:
+        """Bound to a loopback address: reading is open (commands still need the token)."""
+        import ipaddress
+
+        return ipaddress.ip_address(self.address).is_loopback
+
+
+@dataclass(frozen=True)
 class ServiceConfig:
     """The daemon's operator interfaces (rtctl/service/)."""
 
@@ -429,6 +467,7 @@ class ServiceConfig:
         doc="SIGTERM: park within this, else a fault settle and exit 3")
     status_period_s: float = num(0.01, 60.0, unit="s", doc="refresh of systemd's STATUS= and the status snapshot")
     host: HostStreamConfig
+    http: HttpConfig
 
     def validate(self, prefix: str) -> None:
         if not self.socket_path.startswith("/") or len(self.socket_path.encode()) > 107:

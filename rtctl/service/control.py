@@ -37,7 +37,8 @@ from rtctl.config.schema import ServiceConfig
 from .bridge import COMMANDS, Command, QueueFull, ServiceBridge
 from .paths import ClientPathError, check_client_name
 
-__all__ = ["ControlServer", "ControlSocketError", "BadRequest", "parse_request", "REQUESTS", "RECORD_ACTIONS"]
+__all__ = ["ControlServer", "ControlSocketError", "BadRequest", "parse_request", "check_request", "REQUESTS",
+           "RECORD_ACTIONS", "result_answer", "busy_answer", "timeout_answer", "group_id"]
 
 #: Requests a client may send; ``fault`` is internal (second signal) and not offered on the socket.
 REQUESTS = ("status", "engage", "park", "reset", "estop", "record")
@@ -63,18 +64,26 @@ _FIELDS: dict[str, frozenset[str]] = {"record": frozenset({"action", "path"})}
 
 
 def parse_request(line: bytes) -> tuple[str, dict[str, Any]]:
-    """One request line -> ``(cmd, args)``; :class:`BadRequest` says what is wrong (pure: no I/O).
-
-    ``record`` gives ``args = {"action": "start"|"stop", "path": name or None}``; a path must be a
-    plain name by :func:`rtctl.service.paths.check_client_name` (start only). Every other request
-    takes no field but ``cmd``.
-    """
+    """One request line of the control socket -> ``(cmd, args)``: decoded, then :func:`check_request`."""
     try:
         req = json.loads(line)
     except (ValueError, UnicodeDecodeError) as exc:
         raise BadRequest(f"not a JSON object: {exc}") from None
     except RecursionError:
         raise BadRequest("not a JSON object: nested too deeply") from None
+    return check_request(req)
+
+
+def check_request(req: Any) -> tuple[str, dict[str, Any]]:
+    """One decoded request checked against the protocol -> ``(cmd, args for the loop)``; raises
+    :class:`BadRequest` naming what is wrong (pure: no I/O). The rules every client of the loop goes
+    through (the control socket and the web dashboard); whether the loop accepts the command in its
+    current state is the loop's own answer.
+
+    ``record`` gives ``args = {"action": "start"|"stop", "path": name or None}``; a path must be a
+    plain name by :func:`rtctl.service.paths.check_client_name` (start only). Every other request
+    takes no field but ``cmd``.
+    """
     if not isinstance(req, dict):
         raise BadRequest(f"expected a JSON object like {{\"cmd\": \"status\"}}, got {type(req).__name__}")
     cmd = req.get("cmd")
@@ -99,6 +108,30 @@ def parse_request(line: bytes) -> tuple[str, dict[str, Any]]:
     return cmd, {"action": action, "path": path}
 
 
+def result_answer(name: str, result: tuple[bool, str]) -> dict[str, Any]:
+    """The answer line for the loop's answer to command ``name``: accepted, or refused with the reason."""
+    ok, text = result
+    return {"ok": True, "cmd": name, "detail": text} if ok else {"ok": False, "cmd": name, "error": text}
+
+
+def busy_answer(name: str, exc: QueueFull) -> dict[str, Any]:
+    return {"ok": False, "cmd": name, "error": f"busy: {exc}"}
+
+
+def timeout_answer(name: str, timeout_s: float) -> dict[str, Any]:
+    return {"ok": False, "cmd": name, "error": f"the control loop did not answer within {timeout_s:g} s"}
+
+
+def group_id(group: str | None) -> int:
+    """The gid of ``service.socket_group`` (-1: none given, keep our own group)."""
+    if group is None:
+        return -1
+    try:
+        return grp.getgrnam(group).gr_gid
+    except KeyError:
+        raise ControlSocketError(errno.EINVAL, f"service.socket_group: no group named {group!r}") from None
+
+
 class _Client:
     __slots__ = ("sock", "fd", "inbuf", "outbuf", "last_s", "pending", "closing", "errors", "events")
 
@@ -116,12 +149,7 @@ class _Client:
 
 def _bind_unix(path: str, mode: int, group: str | None) -> socket.socket:
     """Create the listening socket with ``mode`` and ``group``, replacing only a stale socket file."""
-    gid = -1
-    if group is not None:
-        try:
-            gid = grp.getgrnam(group).gr_gid
-        except KeyError:
-            raise ControlSocketError(errno.EINVAL, f"service.socket_group: no group named {group!r}") from None
+    gid = group_id(group)
     if os.path.lexists(path):
         st = os.lstat(path)
         if not stat.S_ISSOCK(st.st_mode):
@@ -359,13 +387,12 @@ class ControlServer:
                 ok, text = self.record(args["action"], args["path"])
             except Exception as exc:  # a failing file system must not kill the server thread
                 ok, text = False, f"record {args['action']} failed: {exc}"
-            return self._send(c, {"ok": True, "cmd": cmd, "detail": text} if ok
-                              else {"ok": False, "cmd": cmd, "error": text})
+            return self._send(c, result_answer(cmd, (ok, text)))
         try:
             c.pending = self.bridge.submit(cmd, args, source="socket")
         except QueueFull as exc:
             self.counters["busy"] += 1
-            return self._send(c, {"ok": False, "cmd": cmd, "error": f"busy: {exc}"})
+            return self._send(c, busy_answer(cmd, exc))
 
     def _bad(self, c: _Client, message: str, cmd: str | None = None) -> None:
         self.counters["bad_requests"] += 1
@@ -394,19 +421,16 @@ class ControlServer:
             if c.pending is not None:
                 res = c.pending.result
                 if res is not None:
-                    ok, text = res
                     name = c.pending.name
                     c.pending = None
-                    self._send(c, {"ok": True, "cmd": name, "detail": text} if ok
-                               else {"ok": False, "cmd": name, "error": text})
+                    self._send(c, result_answer(name, res))
                     c.last_s = now
                     self._process_lines(c)
                 elif now - c.pending.submitted_s > self.cfg.command_timeout_s:
                     self.counters["loop_timeouts"] += 1
                     name = c.pending.name
                     c.pending = None
-                    self._send(c, {"ok": False, "cmd": name, "error":
-                                   f"the control loop did not answer within {self.cfg.command_timeout_s:g} s"})
+                    self._send(c, timeout_answer(name, self.cfg.command_timeout_s))
                     self._process_lines(c)
             if self._clients.get(c.fd) is not c:
                 continue
