@@ -12,12 +12,18 @@ Exchange (docs/bridge-protocol.md): each ``write()`` sends one command with a ne
 the bridge answers it with one feedback set of the same sequence number; the next ``read()`` waits
 (at most the read budget) for that answer. Without writes (INACTIVE, or a loop that does not write
 while its valves are off) each read repeats the last command (null and disabled before the first
-write) as a poll, and sends the next poll as soon as it has its answer, so that the answer is
-waiting when the next read comes.
+write) as a poll, and sends the next poll as soon as it has its answer, or gives up on it, so
+that the answer is waiting when the next read comes (only a read with nothing outstanding, the
+first, must get a whole round trip within the budget).
+
+Start-up (``configure``): the config handshake, then a link probe (``driver.link_probe_exchanges``
+round trips, one per period) whose figures are in ``link`` and against which the read budget is
+checked (:meth:`BridgeDriver._probe_link`).
 """
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 
@@ -50,6 +56,12 @@ class BridgeDriver(Driver):
         self.scaling = Scaling.from_config(config)
         self.watchdog_ms = dc.hardware_watchdog_ms
         self.reply_timeout_s = dc.reply_timeout_ms * 1e-3
+        self.configured_budget_s = self.read_budget_s
+        self.probe_exchanges = dc.link_probe_exchanges
+        self.budget_policy = dc.read_budget_policy
+        self.period_s = config.executive.period_s
+        self.link: dict[str, float | int | str] = {}   # the start-up probe's figures (see _probe_link)
+        self.warnings: list[str] = []
         self._cmd = Command(0, False, [self.scaling.null_code] * 6)
         self._enable = False
         self._seq = 0
@@ -117,6 +129,8 @@ class BridgeDriver(Driver):
             st = self.bridge_status
             if self.status_time_s >= 0 and st.watchdog_ms_x10 == want and st.version == PROTOCOL_VERSION:
                 self._exchange_null()    # and the first command round trip, off the cyclic path
+                if self.probe_exchanges > 0:
+                    self._probe_link()
                 return
             if self.clock() >= t_end:
                 seen = ("no heartbeat" if self.status_time_s < 0 else
@@ -124,6 +138,57 @@ class BridgeDriver(Driver):
                 raise DriverInitError(f"{self.transport} bridge did not confirm the config (watchdog "
                                       f"{want / 10:g} ms, version {PROTOCOL_VERSION}) within "
                                       f"{self.reply_timeout_s * 1e3:g} ms: {seen}")
+
+    def _probe_link(self) -> None:
+        """Measure the link's round trip at start-up and check the read budget against it.
+
+        ``driver.link_probe_exchanges`` null, disabled commands go out one per period (as the loop
+        sends them), after a tenth as many that are not counted (the link, the bridge and this
+        process settle: first-call costs, caches, wake-ups). The budget must cover the 99th
+        percentile round trip, the worst case of a read that sends its own poll. If it does not:
+        ``driver.read_budget_policy`` ``refuse`` raises :class:`DriverInitError`; ``raise`` raises
+        the budget to 1.25 x that percentile (0.01 ms steps), at most 90 % of the period (a budget
+        already above that is kept), with a
+        warning (``warnings``). The figures are in ``link`` (µs; budgets in ms).
+        """
+        n, warm = self.probe_exchanges, max(1, self.probe_exchanges // 10)
+        rtt = np.empty(n)
+        t_next = self.clock()
+        for i in range(warm + n):
+            self._send_cmd()
+            if not self._wait_answer(self.reply_timeout_s):
+                raise DriverInitError(f"{self.transport} bridge did not answer command {i + 1} of the link probe "
+                                      f"within {self.reply_timeout_s * 1e3:g} ms (driver.reply_timeout_ms)")
+            if i >= warm:
+                rtt[i - warm] = self.rtt_s
+            t_next += self.period_s
+            self._pause(t_next - self.clock())
+        p50, p99 = (float(x) for x in np.percentile(rtt, [50.0, 99.0]))
+        budget, cap = self.read_budget_s, 0.9 * self.period_s
+        self.link = {"exchanges": n, "rtt_p50_us": round(p50 * 1e6, 1), "rtt_p99_us": round(p99 * 1e6, 1),
+                     "rtt_max_us": round(float(rtt.max()) * 1e6, 1),
+                     "over_budget_fraction": round(float(np.mean(rtt > budget)), 4),
+                     "configured_budget_ms": round(budget * 1e3, 3), "read_budget_ms": round(budget * 1e3, 3),
+                     "budget_policy": self.budget_policy}
+        if p99 <= budget:
+            return
+        seen = (f"the {self.transport} link's measured round trip is p50 {p50 * 1e6:.0f} µs, p99 {p99 * 1e6:.0f} µs, "
+                f"max {rtt.max() * 1e6:.0f} µs over {n} exchanges")
+        if self.budget_policy == "refuse":
+            raise DriverInitError(f"driver.read_budget_ms: {budget * 1e3:g} ms is below what the link needs: {seen}; "
+                                  "raise the budget, fix the link, or set driver.read_budget_policy: raise")
+        raised = max(budget, min(math.ceil(round(1.25 * p99 * 1e5, 6)) / 1e5, cap))
+        self.read_budget_s = raised
+        self.link["read_budget_ms"] = round(raised * 1e3, 3)
+        short = "" if p99 <= raised else (f"; even that is below the p99 round trip: "
+                                          f"{np.mean(rtt > raised) * 100:.1f} % of the probe's answers took longer")
+        self.warnings.append(f"driver.read_budget_ms raised from {budget * 1e3:g} to {raised * 1e3:g} ms "
+                             f"(driver.read_budget_policy: raise; at most 90 % of the period): {seen}{short}")
+
+    def _pause(self, dt_s: float) -> None:
+        """Sleep ``dt_s`` (start-up pacing only; a test on a virtual clock replaces it)."""
+        if dt_s > 0.0:
+            time.sleep(dt_s)
 
     def _do_activate(self) -> None:
         self._exchange_null()
@@ -154,7 +219,12 @@ class BridgeDriver(Driver):
             self._send_cmd()
         if not self._wait_answer(timeout_s):
             self._timed_out = self._awaiting
-            self._awaiting = -1     # given up: without a write, the next read polls afresh
+            self._awaiting = -1     # given up: a write, or the poll below, sends the next command
+            if self._polling:
+                # the next poll goes out now, a period ahead of the next read, as after an answer: a
+                # poll sent only at the next read would leave its answer just the read budget, and a
+                # link whose round trip is near the budget would then stay late once it was late
+                self._send_cmd()
             return False
         if self._polling:
             self._send_cmd()        # no writes: the next poll goes out now, its answer waits for the next read
@@ -232,6 +302,7 @@ class BridgeDriver(Driver):
         age = self.clock() - self.status_time_s if self.status_time_s >= 0 else -1.0
         return {**self.health.as_dict(), "foreign_frames": self.foreign_frames, "duplicates": self.duplicates,
                 "stale_replies": self.stale_replies, "rtt_us": round(self.rtt_s * 1e6, 1),
+                "read_budget_ms": round(self.read_budget_s * 1e3, 3),
                 "bridge_commands_received": st.commands_received, "bridge_frame_errors": st.frame_errors,
                 "bridge_watchdog_trips": st.watchdog_trips, "bridge_flags": st.flags,
                 "heartbeat_age_s": round(age, 4), "last_error": self.last_error}

@@ -46,7 +46,7 @@ def linear_plant(config) -> LinearPlant:
 
 
 # Timing on the shared 2-core CI machine: generous watchdog and budgets where timing is not the point
-RELAXED = {"driver": {"hardware_watchdog_ms": 200.0, "read_budget_ms": 3.0, "error_limit": 40}}
+RELAXED = {"driver": {"hardware_watchdog_ms": 200.0, "read_budget_ms": 3.0, "link_probe_exchanges": 0, "error_limit": 40}}
 
 
 def need_multicast() -> None:

@@ -361,6 +361,10 @@ class DriverConfig:
     reply_timeout_ms: float = num(1.0, 5000.0, unit="ms")     # bridge must answer at start-up within this
     hardware_watchdog_ms: float = num(1.5, 1000.0, unit="ms")  # bridge nulls valves after this long without commands
     error_limit: int = num(2, 1000)                           # leaky bucket: +2 per error, -1 per good frame
+    # bridges: round trips measured at start-up (configure) and checked against read_budget_ms; 0: none
+    link_probe_exchanges: int = num(0, 10000)
+    # a budget below the probe's p99 round trip: refuse to start, or raise it (at most 90 % of the period)
+    read_budget_policy: str = choice("refuse", "raise")
     can: DriverCanConfig
     serial: DriverSerialConfig
     scaling: DriverScalingConfig

@@ -166,6 +166,8 @@ driver:                        # the rig's I/O: simulated in-process, or a hardw
   reply_timeout_ms: 500.0      # the bridge must answer the first command within this at start-up
   hardware_watchdog_ms: 5.0    # the bridge nulls and disables the valves after this long without a command
   error_limit: 10              # leaky bucket: +2 per wire error, -1 per good frame; fault at this level
+  link_probe_exchanges: 200    # bridges: round trips measured at start-up, one per period (0: none)
+  read_budget_policy: raise    # their p99 above read_budget_ms: raise the budget, with a warning | refuse to start
   can:
     interface: socketcan       # any python-can interface; udp_multicast for the emulator
     channel: can0              # for udp_multicast: the multicast group, e.g. 239.74.163.2
