@@ -170,6 +170,12 @@ def summarize(ex: Any, recording: Path, calibration_note: str) -> dict[str, Any]
     return {"outcome": ex.script.outcome if ex.script else "", "final_state": ex.state.name,
             "duration_s": float(d["t_s"][-1]) if d["t_s"].size else 0.0, "timing": ex.timing_summary(),
             "tracking_engaged": tracking, "faults": [f"{t:.3f} s {f}: {c}" for t, f, c in ex.fault_log],
+            # loop time 0 on CLOCK_MONOTONIC (shared by every process of the host): to line the faults
+            # up with what other processes measured (an emulator's stalls, a stall watcher)
+            "t0_monotonic_s": ex.t0_monotonic_s,
+            "fault_events": [{"t_s": t, "t_monotonic_s": ex.t0_monotonic_s + t, "fault": f, "cause": c}
+                             for t, f, c in ex.fault_log],
+            "link": dict(getattr(ex.driver, "link", {})),
             "warnings": list(ex.warnings), "driver_health": ex.driver.health.as_dict(),
             "events_dropped": ex.events.dropped, "records_lost": ex.writer.records_lost,
             "blackboxes": [str(p) for p in ex.writer.blackboxes], "calibration": calibration_note,

@@ -420,6 +420,10 @@ class ExecutiveConfig:
     spin_margin_s: float = num(0.0, 0.01, unit="s")        # sleep to this before the deadline, then spin
     overrun_fault_count: int = num(1, 100000)              # consecutive overruns that fault the loop
     rt_priority: int = num(0, 99)                          # SCHED_FIFO priority; 0: do not ask
+    # SCHED_FIFO priority of the process's other threads while the loop runs, on the loop's CPUs if it
+    # is pinned (0: leave them): a thread holding the GIL must not wait behind other processes while
+    # the loop waits for the GIL (a priority inversion of tens of ms on a loaded machine)
+    helper_rt_priority: int = num(0, 98)
     cpu_affinity: Optional[tuple[int, ...]] = num(0, 4095) # CPUs of the loop thread; null: leave
     lock_memory: bool                                      # mlockall(MCL_CURRENT | MCL_FUTURE)
     freeze_gc: bool                                        # gc.freeze() + gc.disable() while the loop runs
@@ -436,6 +440,9 @@ class ExecutiveConfig:
     estop_action: str = choice("settle", "disable", "null")
 
     def validate(self, prefix: str) -> None:
+        if self.helper_rt_priority and self.helper_rt_priority >= self.rt_priority:
+            raise ConfigError(_key(prefix, "helper_rt_priority"),
+                              f"must be below rt_priority ({self.rt_priority}) so that it never preempts the loop")
         if self.spin_margin_s >= self.period_s:
             raise ConfigError(_key(prefix, "spin_margin_s"), f"must be below period_s ({self.period_s:g} s)")
 

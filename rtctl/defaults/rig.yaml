@@ -188,6 +188,8 @@ executive:                     # the real-time loop (rtctl/executive/)
   spin_margin_s: 2.0e-4        # sleep to this before each deadline, then spin; 0: pure sleep
   overrun_fault_count: 5       # consecutive overruns (cycle ends past the next deadline) -> FAULT
   rt_priority: 80              # SCHED_FIFO priority of the loop thread; 0: do not ask
+  helper_rt_priority: 0        # SCHED_FIFO priority of the other threads while the loop runs (below
+                               # rt_priority; on the loop's CPUs if pinned): no GIL priority inversion; 0: leave
   cpu_affinity: null           # e.g. [1]: pin the loop thread; null: leave as is
   lock_memory: true            # mlockall; a failure is a warning, not a crash
   freeze_gc: true              # gc.freeze() and gc.disable() while the loop runs

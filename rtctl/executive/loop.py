@@ -30,7 +30,7 @@ from .limits import Limiter, stop_distance
 from .safety import SensorChecks, open_loop_settle_current_ma
 from .states import SENSOR_FAULTS, TRANSITIONS, Fault, State
 from .telemetry import EventLog, Ring, TelemetryWriter
-from .timing import Histogram, PeriodTimer, RtSetup, restore_realtime, setup_realtime_for
+from .timing import Histogram, PeriodTimer, RtSetup, realtime_section, restore_realtime, setup_realtime_for
 
 __all__ = ["Executive", "Request"]
 
@@ -232,6 +232,7 @@ class Executive:
         self.writer = TelemetryWriter(self.ring, self.events, blackbox_dir or tel.blackbox_dir,
                                       json_output=tel.log_json, stream=log_stream)
         self.rt: RtSetup | None = None
+        self.t0_monotonic_s = float("nan")   # time.monotonic() at loop time 0 (set by run)
         self._shut = False
         self._started = False
 
@@ -250,11 +251,16 @@ class Executive:
         if self._started:
             return
         self.writer.start()
+        # the kernels first: a bridge's frames (heartbeats) would queue up while they compile, and the
+        # loop's first reads would wade through them late
+        self._warm_up()
         self.driver.open()
-        self.driver.configure()
+        ex = self.config.executive
+        with realtime_section(ex.rt_priority, ex.cpu_affinity):   # a link probe measures what the loop will see
+            self.driver.configure()
         self.driver.activate()
         self.driver.enable_valves(False)
-        self._warm_up()
+        self.warnings.extend(getattr(self.driver, "warnings", ()))   # e.g. a read budget the link could not meet
         self._started = True
         self._event("ready", cycle=0, warnings=list(self.warnings))
 
@@ -810,6 +816,7 @@ class Executive:
                 "pose": self.pose.tolist(), "cycle": self.cycle, "timing": self.timing_summary(),
                 "health": {**self.driver.health.as_dict(), "events_dropped": self.events.dropped,
                            "records_lost": self.writer.records_lost},
+                "link": dict(getattr(self.driver, "link", {})),
                 "warnings": list(self.warnings), "handler_errors": list(self.handler_errors)}
 
     def _publish(self) -> None:
@@ -839,6 +846,7 @@ class Executive:
         self._event("realtime", applied=list(self.rt.applied))
         timer = PeriodTimer(self.period_s, ex.spin_margin_s, clock=self.clock, sleep=self.sleep)
         t0 = self.clock()
+        self.t0_monotonic_s = time.monotonic()   # loop time 0 on CLOCK_MONOTONIC, shared by processes (reports)
         timer.start(t0)
         try:
             while not self.stop_requested.is_set():

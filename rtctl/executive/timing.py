@@ -6,13 +6,14 @@ Only the executive knows time; everything here takes its clock as an argument fo
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import ctypes.util
 import gc
 import os
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -20,7 +21,7 @@ import numpy as np
 from numba import njit
 
 __all__ = ["Histogram", "hist_add", "PeriodTimer", "RtSetup", "setup_realtime", "setup_realtime_for",
-           "restore_realtime"]
+           "restore_realtime", "realtime_section", "setup_helper_threads"]
 
 
 @njit(cache=True)
@@ -145,6 +146,7 @@ class RtSetup:
     gc_was_enabled: bool = True
     switch_interval_s: float = 0.005
     qos_fd: int | None = None  # the open PM QoS request (/dev/cpu_dma_latency); closing it ends the request
+    helpers: list[tuple[Any, ...]] = field(default_factory=list)  # (tid, policy, param, CPUs) to restore
 
 
 _PR_SET_TIMERSLACK = 29
@@ -237,16 +239,77 @@ def setup_realtime(priority: int, cpus: tuple[int, ...] | None, lock_memory: boo
     return res
 
 
+@contextlib.contextmanager
+def realtime_section(priority: int, cpus: tuple[int, ...] | None) -> Iterator[list[str]]:
+    """SCHED_FIFO ``priority`` (0: leave) and CPU affinity ``cpus`` (None: leave) for the calling
+    thread inside the block, as the loop will have them, and the previous ones restored after it:
+    for start-up work whose timing must be the loop's (a driver's link probe). Never raises for
+    what is refused; the yielded list says what was."""
+    refused: list[str] = []
+    policy, param, mask = os.sched_getscheduler(0), os.sched_getparam(0), os.sched_getaffinity(0)
+    if priority > 0:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        except (OSError, AttributeError) as exc:
+            refused.append(f"SCHED_FIFO priority {priority} ({exc})")
+    if cpus:
+        try:
+            os.sched_setaffinity(0, set(cpus))
+        except (OSError, ValueError) as exc:
+            refused.append(f"CPU affinity {sorted(cpus)} ({exc})")
+    try:
+        yield refused
+    finally:
+        with contextlib.suppress(OSError):
+            os.sched_setaffinity(0, mask)
+            os.sched_setscheduler(0, policy, param)
+
+
+def setup_helper_threads(res: RtSetup, priority: int, cpus: tuple[int, ...] | None) -> None:
+    """SCHED_FIFO ``priority`` (below the loop's) and the loop's ``cpus`` for every other thread of
+    this process now alive (the telemetry writer, service threads). The loop waits for the GIL
+    after each sleep; a helper holding it that other processes can preempt makes that wait as long
+    as they run (measured on the shared 2-core machine: the loop woke 22 ms late while a watcher at
+    a higher priority on its CPU saw that CPU stall at most 3.9 ms). At a real-time priority on the
+    loop's CPU a helper runs whenever the loop waits, and gives the GIL back within a switch
+    interval. Each failure is a warning; :func:`restore_realtime` puts them back."""
+    import threading
+
+    me = threading.get_native_id()
+    for th in threading.enumerate():
+        tid = th.native_id
+        if tid is None or tid == me or not th.is_alive():
+            continue
+        try:
+            before = os.sched_getscheduler(tid), os.sched_getparam(tid), os.sched_getaffinity(tid)
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+            if cpus:
+                os.sched_setaffinity(tid, set(cpus))
+        except (OSError, ValueError) as exc:
+            res.warnings.append(f"thread {th.name}: SCHED_FIFO {priority} refused ({exc})")
+            continue
+        res.helpers.append((tid, *before))
+        res.applied.append(f"thread {th.name} SCHED_FIFO {priority}")
+
+
 def setup_realtime_for(executive_config: Any) -> RtSetup:
     """:func:`setup_realtime` with the settings of ``config.executive``."""
     ex = executive_config
-    return setup_realtime(ex.rt_priority, ex.cpu_affinity, ex.lock_memory, ex.freeze_gc, ex.timer_slack_ns,
-                          ex.switch_interval_s, ex.cpu_latency_us)
+    res = setup_realtime(ex.rt_priority, ex.cpu_affinity, ex.lock_memory, ex.freeze_gc, ex.timer_slack_ns,
+                         ex.switch_interval_s, ex.cpu_latency_us)
+    if ex.helper_rt_priority > 0:
+        setup_helper_threads(res, ex.helper_rt_priority, ex.cpu_affinity)
+    return res
 
 
 def restore_realtime(res: RtSetup) -> None:
     """Undo what affects the whole process (gc, switch interval, PM QoS) when the loop stops."""
     sys.setswitchinterval(res.switch_interval_s)
+    for tid, policy, param, mask in res.helpers:
+        with contextlib.suppress(OSError, ValueError):   # the thread may have ended
+            os.sched_setaffinity(tid, mask)
+            os.sched_setscheduler(tid, policy, param)
+    res.helpers.clear()
     if res.qos_fd is not None:
         fd, res.qos_fd = res.qos_fd, None
         os.close(fd)
