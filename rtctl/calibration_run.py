@@ -62,6 +62,7 @@ class SessionResult:
     calibration: Calibration | None = None
     calibration_time_s: float = 0.0   # time spent in the calibrate phase (driver time)
     total_time_s: float = 0.0         # the whole session, driver time
+    failed_monotonic_s: float | None = None   # time.monotonic() at the abort, if it aborted (for reports)
     events: list[str] = field(default_factory=list)
 
 
@@ -197,6 +198,7 @@ class CalibrationSession:
         try:
             from rtctl.driver import DriverState
 
+            self._warm_up()
             if d.state is DriverState.CLOSED:
                 d.open()
             if d.state is DriverState.UNCONFIGURED:
@@ -230,6 +232,7 @@ class CalibrationSession:
             res.ok = True
             return res
         except (_Abort, DriverError, NullCalibrationError) as exc:
+            res.failed_monotonic_s = time.monotonic()
             res.reason = str(exc)
             self._log(f"abort: {exc}")
             self.calibrator.abort(str(exc))
@@ -242,6 +245,18 @@ class CalibrationSession:
                 d.close()
             except DriverError as exc:  # closing is best effort; the bridge watchdog nulls the valves
                 self._log(f"close failed: {exc}")
+
+    def _warm_up(self) -> None:
+        """Run the loop's compiled code (the controller's kernels, FK, the trajectory sampling) once
+        before the driver starts: numba compiles it or loads its cache at the first call, which
+        would otherwise stall the first cycles of the engage while the rig runs on. The
+        controller is reset afterwards (``run`` resets it again at the start pose)."""
+        hold = self.calibrator.hold_pose
+        lengths = self.platform.inverse_kinematics(hold)
+        self.platform.forward_kinematics(lengths)
+        self.controller.update(0.0, lengths, Reference(hold.copy(), np.zeros(6), np.zeros(6)), np.zeros(6))
+        self.controller.reset(hold)
+        SCurveMove(hold, hold, move_s=1.0, hold_after_s=0.1).sample_many(np.array([0.0, 0.5]))
 
     def _zero(self) -> SensorZero:
         """Average the transducers over ``sensor_zero_s`` at the start, valves disabled: the

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 
 import numpy as np
@@ -43,6 +44,7 @@ __all__ = ["BridgeEmulator", "STATUS_PERIOD_S"]
 STATUS_PERIOD_S = 0.010
 STALL_EVENT_S = 0.005    # a poll overslept by more than this is logged
 STALL_DISCOUNT_S = 0.001  # a poll overslept by more than this: the rig's clock skips the excess
+STALL_LOG_SIZE = 4096     # the newest stalls kept with their times
 
 
 class BridgeEmulator:
@@ -71,6 +73,9 @@ class BridgeEmulator:
         self.stall_discount = stall_discount
         self.stalls = 0                     # polls overslept by more than STALL_DISCOUNT_S
         self.stalled_s = 0.0                # their total excess: rig time skipped
+        # (start on ``clock``, length s) of the newest of them: with the default clock, CLOCK_MONOTONIC,
+        # which other processes share, so that a test can ask whether a stall overlapped a host's fault
+        self.stall_log: deque[tuple[float, float]] = deque(maxlen=STALL_LOG_SIZE)
         self.stop_event = threading.Event()
         self._armed = False
         self._last_cmd_t = 0.0
@@ -112,6 +117,7 @@ class BridgeEmulator:
         if overshoot > STALL_DISCOUNT_S:
             self.stalls += 1
             self.stalled_s += overshoot
+            self.stall_log.append((t0 + timeout_s, overshoot))
             if self.stall_discount:
                 self._skip(overshoot)
         if overshoot > STALL_EVENT_S:

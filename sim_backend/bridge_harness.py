@@ -26,7 +26,7 @@ from .bridge_emulator import BridgeCrash, BridgeEmulator
 from .bridge_faults import WireFault
 from .bridge_links import CanBridgeLink, SerialBridgeLink
 
-__all__ = ["EmulatedBridge", "hil_override", "realtime_priority"]
+__all__ = ["EmulatedBridge", "hil_override", "pin_cpus", "realtime_priority", "spare_cpus"]
 
 GROUP = "239.74.163.2"
 
@@ -61,8 +61,29 @@ def realtime_priority(priority: int = 40) -> str | None:
         return f"SCHED_FIFO not permitted: {exc}"
 
 
-def _child(config, transport: str, plant_factory: Callable[[Any], Any], master_fd: int, conn) -> None:
+def pin_cpus(cpus: set[int] | None) -> str | None:
+    """Pin this process to ``cpus`` (None: leave); None on success, else why not."""
+    if not cpus:
+        return None
+    try:
+        os.sched_setaffinity(0, cpus)
+        return None
+    except (OSError, ValueError) as exc:
+        return f"CPU affinity {sorted(cpus)} refused: {exc}"
+
+
+def spare_cpus(config) -> set[int] | None:
+    """The CPUs the config's executive loop is not pinned to (``executive.cpu_affinity``), for the
+    emulator, so that the two never wait for each other's CPU; None if it is not pinned or uses all."""
+    loop = set(config.executive.cpu_affinity or ())
+    rest = os.sched_getaffinity(0) - loop
+    return rest if loop and rest else None
+
+
+def _child(config, transport: str, plant_factory: Callable[[Any], Any], master_fd: int, conn,
+           cpus: set[int] | None = None) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    pin_cpus(cpus)
     realtime_priority()
     gc.freeze()      # the forked heap is the parent's: never walk it
     gc.disable()     # the loop makes no reference cycles; refcounting frees everything
@@ -87,7 +108,7 @@ def _child(config, transport: str, plant_factory: Callable[[Any], Any], master_f
                 conn.send({"enabled": emu.enabled, "tripped": emu.tripped, "currents_ma": list(emu.currents_ma),
                            "commands": emu.commands, "watchdog_trips": emu.watchdog_trips,
                            "events": list(emu.events), "frames_sent": link.sent, "frame_errors": link.frame_errors,
-                           "max_stall_s": emu.max_stall_s})
+                           "max_stall_s": emu.max_stall_s, "stall_log": list(emu.stall_log)})
             if link.fault.mode == "crash" and link.fault.active(emu.clock() - link.t0):
                 raise BridgeCrash("injected crash")
             emu.poll(emu.next_timeout(emu.clock(), cap_s=0.002))
@@ -95,12 +116,14 @@ def _child(config, transport: str, plant_factory: Callable[[Any], Any], master_f
         os._exit(70)
     finally:
         link.close()
-    conn.send({"stopped": True, "events": list(emu.events)})
+    conn.send({"stopped": True, "events": list(emu.events), "stall_log": list(emu.stall_log)})
 
 
 class EmulatedBridge:
     def __init__(self, config_override: dict[str, Any] | None, transport: str,
-                 plant_factory: Callable[[Any], Any], *, fd: bool = False, port: int | None = None) -> None:
+                 plant_factory: Callable[[Any], Any], *, fd: bool = False, port: int | None = None,
+                 cpus: set[int] | None = None) -> None:
+        """``cpus``: pin the emulator there (default: the CPUs ``executive.cpu_affinity`` leaves free)."""
         if transport not in ("can", "serial"):
             raise ValueError(f"transport must be can or serial, not {transport!r}")
         self.transport = transport
@@ -108,6 +131,7 @@ class EmulatedBridge:
         self._plant_factory = plant_factory
         self._fd = fd
         self._port = port or random.randrange(20000, 60000)
+        self._cpus = cpus
         self.proc: mp.Process | None = None
 
     def __enter__(self) -> "EmulatedBridge":
@@ -123,8 +147,9 @@ class EmulatedBridge:
         self._slave = slave     # kept open so that the pty survives between host opens
         ctx = mp.get_context("fork")
         self._conn, child_conn = ctx.Pipe()
+        cpus = self._cpus if self._cpus is not None else spare_cpus(self.config)
         self.proc = ctx.Process(target=_child, args=(self.config, self.transport, self._plant_factory, master,
-                                                     child_conn), daemon=True)
+                                                     child_conn, cpus), daemon=True)
         self.proc.start()
         if master >= 0:
             os.close(master)

@@ -12,7 +12,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from test_bridge_e2e import ROOT, RTCTL, _rtctl, _wait_line, run_against_bridge
+from sim_backend.stall_watch import StallWatch
+from test_bridge_e2e import ROOT, RTCTL, _rtctl, _wait_line, explaining_stall, run_against_bridge
 
 
 def _cli(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
@@ -54,7 +55,8 @@ def test_rtctl_run_without_a_bridge_exits_2_with_one_line(transport: str, tmp_pa
 
         need_multicast()
         hil["driver"]["can"]["udp_port"] = 20000 + (os.getpid() + 7) % 40000    # a bus nobody serves
-        want = "driver.can: CAN bridge did not confirm the config (watchdog 250 ms, version 1) within"
+        want = (f"driver.can: CAN bridge did not confirm the config (watchdog {hil['driver']['hardware_watchdog_ms']:g} "
+                "ms, version 1) within")
     else:
         hil["driver"]["serial"]["port"] = str(tmp_path / "nobody.pty")
         want = f"driver.serial: cannot open serial port '{tmp_path / 'nobody.pty'}'"
@@ -91,25 +93,41 @@ def test_injected_crash_exits_70_after_the_first_command(tmp_path: Path) -> None
 
 
 def test_wire_fault_under_rtctl_run_ends_in_fault_with_valves_off(tmp_path: Path) -> None:
+    """Every frame of the bridge corrupted from 2.5 s after the daemon's first command: the daemon's
+    first fault comes after the wire fault began (by the emulator's clock, CLOCK_MONOTONIC like the
+    daemon's) and within 0.5 s of it, and CRC errors caused it: DRIVER (the error bucket full), or
+    OVERRUN, which the HIL limits let come first (each read waits its whole budget for an answer
+    that arrives garbled: 40 consecutive overruns before 80 CRC errors fill the bucket)."""
     hil = yaml.safe_load((ROOT / "deploy" / "examples" / "hil-serial.yaml").read_text())
     hil["driver"]["serial"]["port"] = str(tmp_path / "bridge.pty")
     cfg = tmp_path / "hil.yaml"
     cfg.write_text(yaml.safe_dump(hil))
-    summary, code, out, err, b_out, _ = run_against_bridge(cfg, "serial", 8.0, tmp_path / "run", "--fault", "corrupt",
-                                                           "--fault-start", "2.5")
-    assert code == 1 and summary["final_state"] == "FAULT" and summary["faults"], summary["faults"]
-    first_fault_s = float(summary["faults"][0].split(" s ")[0])
-    if first_fault_s < 2.0:
-        late_ms = summary["timing"]["lateness_us"]["max"] / 1e3
-        pytest.skip(f"the run faulted before the wire fault began ({summary['faults'][0]}; loop stalled "
-                    f"up to {late_ms:.0f} ms on this machine)")
+    attempts: list[str] = []
+    for attempt in range(3):      # again only for a fault before the wire fault that a measured stall explains
+        with StallWatch(cpu=hil["executive"]["cpu_affinity"][0]) as watch:
+            summary, code, out, err, b_out, _ = run_against_bridge(cfg, "serial", 8.0, tmp_path / f"run{attempt}",
+                                                                   "--fault", "corrupt", "--fault-start", "2.5")
+        stopped = [json.loads(x) for x in b_out.splitlines() if '"stopped"' in x][0]
+        assert code == 1 and summary["final_state"] == "FAULT" and summary["fault_events"], summary["faults"]
+        first = summary["fault_events"][0]
+        wire_fault_s = stopped["fault_t0_monotonic_s"] + 2.5
+        if first["t_monotonic_s"] >= wire_fault_s:
+            break
+        why = explaining_stall(first, hil, [(t, ms * 1e-3) for t, ms in stopped["stall_log"]], watch.stalls)
+        attempts.append(f"attempt {attempt + 1}: {summary['faults'][0]}, "
+                        f"{wire_fault_s - first['t_monotonic_s']:.3f} s before the wire fault; {why or 'no stall explains it'}")
+        assert why is not None, attempts
+    print(f"\nwire fault: {len(attempts) + 1} attempt(s) {attempts}; first fault {summary['faults'][0]}, "
+          f"{first['t_monotonic_s'] - wire_fault_s:.3f} s after the wire fault began")
+    assert first["fault"] in ("DRIVER", "OVERRUN"), summary["faults"]
+    assert 0.0 <= first["t_monotonic_s"] - wire_fault_s <= 0.5, (first, wire_fault_s)
+    health = summary["driver_health"]
+    # a corrupted answer at every cycle since the wire fault began (none before: the fault comes from it)
+    assert health["crc_errors"] >= hil["executive"]["overrun_fault_count"], health
     assert "Traceback" not in err
     # the log names the fault; a black box was written before anything else
     events = [json.loads(x) for x in out.splitlines() if x.startswith("{") and '"logger"' in x]
     fault_events = [e for e in events if e.get("event") == "fault"]
-    assert fault_events and fault_events[0]["cause"]
+    assert fault_events and fault_events[0]["cause"] == first["cause"]
     assert summary["blackboxes"] and all(Path(p).exists() for p in summary["blackboxes"])
-    if any("DRIVER" in f for f in summary["faults"]):
-        assert summary["driver_health"]["crc_errors"] >= 2
-    stopped = [json.loads(x) for x in b_out.splitlines() if '"stopped"' in x][0]
     assert not stopped["valves_enabled"] and stopped["currents_ma"] == [0.0] * 6

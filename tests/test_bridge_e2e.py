@@ -17,13 +17,14 @@ import pytest
 import yaml
 
 from bridge_rig import need_multicast, need_pty
+from sim_backend.stall_watch import StallWatch, overlapping
 
 ROOT = Path(__file__).resolve().parents[1]
-# steady-state bounds: the paper's PDGC results (0.41 mm, 0.04°) with slack for the transport
-LINEAR_BOUND_M = 1.0e-3
+# steady-state bounds on the emulated rig's true pose: measured over the emulated CAN and serial
+# bridges (deploy/examples/hil-*.yaml, seeded valve null biases, no calibration) at most
+# 0.16 mm and 0.009° (docs/hil.md); the bounds are about 10x that
+LINEAR_BOUND_M = 1.5e-3
 ANGULAR_BOUND_RAD = np.radians(0.1)
-#: A process frozen longer than this (ms) by the machine: the run may be repeated (see the test).
-_FREEZE_MS = 50.0
 
 
 # not `python -m rtctl.cli`: run as __main__, the module's UsageError would be a second class
@@ -63,15 +64,8 @@ def run_against_bridge(cfg: Path, transport: str, duration_s: float, out_dir: Pa
     return summary, run.returncode, out, err, b_out, b_err
 
 
-def _steady_state_errors(recording: str) -> np.ndarray:
-    """Max |reference − FK pose| per axis over the ENGAGED cycles where the reference has stood still
-    for at least 0.3 s (the ends of the step holds)."""
-    from rtctl.executive.states import State
-    from rtctl.executive.telemetry import load_recording
-
-    d = load_recording(Path(recording))
-    t, ref, pose = d["t_s"], d["ref_pose"], d["pose"]
-    engaged = d["state"] == State.ENGAGED
+def _still(t: np.ndarray, ref: np.ndarray, engaged: np.ndarray) -> np.ndarray:
+    """The ENGAGED cycles where the reference has stood still for at least 0.3 s (the step holds)."""
     still = np.zeros(len(t), dtype=bool)
     since = None
     for i in range(1, len(t)):
@@ -80,8 +74,53 @@ def _steady_state_errors(recording: str) -> np.ndarray:
             still[i] = t[i] - since >= 0.3
         else:
             since = None
+    return still
+
+
+def steady_state_errors(summary: dict, truth_file: Path) -> np.ndarray:
+    """Max |reference − the emulated rig's true pose| per axis over the step holds. The truth is
+    the emulator's plant state every 10 ms on CLOCK_MONOTONIC, lined up with the daemon's loop time
+    by the summary's ``t0_monotonic_s`` (a hold stands still: a few ms of offset do not matter)."""
+    from rtctl.executive.states import State
+    from rtctl.executive.telemetry import load_recording
+
+    d = load_recording(Path(summary["recording"]))
+    tr = np.load(truth_file)
+    t_mono = d["t_s"] + summary["t0_monotonic_s"]
+    still = _still(d["t_s"], d["ref_pose"], d["state"] == State.ENGAGED)
+    still &= (t_mono >= tr["t_monotonic_s"][0]) & (t_mono <= tr["t_monotonic_s"][-1])
     assert still.sum() > 500, "the sequence has no steady holds to measure"
-    return np.max(np.abs(ref[still] - pose[still]), axis=0)
+    true_pose = np.column_stack([np.interp(t_mono[still], tr["t_monotonic_s"], tr["pose_m_rad"][:, k])
+                                 for k in range(6)])
+    return np.max(np.abs(d["ref_pose"][still] - true_pose), axis=0)
+
+
+def explaining_stall(fault: dict, cfg: dict, emulator_stalls: list, loop_cpu_stalls: list) -> str | None:
+    """Why a faulted HIL run may be run again, or None: only a named fault that a stall measured
+    outside the daemon explains by itself, overlapping the 100 ms before the fault.
+
+    - DRIVER (error bucket), STALE_FRAMES, OVERRUN (consecutive reads out of budget): the emulator
+      did not answer, by its own stall log, for at least the periods the limit allows (each missed
+      answer costs the bucket 4: +2 for the read out of budget, +2 for the answer arriving late).
+    - BRIDGE (the bridge's watchdog nulled the valves): the loop's CPU was given to nobody, by the
+      stall watcher pinned there above the loop's priority, for at least the watchdog time.
+    Any other fault, or one without such a stall, is the software's and fails the test at once."""
+    period = 1e-3
+    dr, ex, sf = cfg["driver"], cfg.get("executive", {}), cfg.get("safety", {})
+    need = {"DRIVER": ("emulator", dr["error_limit"] / 4 * period),
+            "STALE_FRAMES": ("emulator", sf.get("stale_frames_max", 10) * period),
+            "OVERRUN": ("emulator", ex.get("overrun_fault_count", 5) * period),
+            "BRIDGE": ("loop CPU", dr["hardware_watchdog_ms"] * 1e-3)}.get(fault["fault"])
+    if need is None:
+        return None
+    who, min_s = need
+    stalls = emulator_stalls if who == "emulator" else loop_cpu_stalls
+    t = fault["t_monotonic_s"]
+    hits = overlapping(stalls, t - 0.1, t, min_s)
+    if not hits:
+        return None
+    return (f"{fault['fault']} at {fault['t_s']:.3f} s: the {who} stalled {max(d for _, d in hits) * 1e3:.1f} ms "
+            f"there (>= {min_s * 1e3:g} ms explains it)")
 
 
 @pytest.mark.parametrize("transport", ["can", "serial"])
@@ -94,36 +133,37 @@ def test_ten_second_step_sequence_over_the_emulated_bridge(transport: str, tmp_p
         hil["driver"]["serial"]["port"] = str(tmp_path / "bridge.pty")
     cfg = tmp_path / f"hil-{transport}.yaml"
     cfg.write_text(yaml.safe_dump(hil))
-    # The VM's host freezes a process for up to ~130 ms now and then (README, Timing); over the
-    # emulated bridge the rig runs on meanwhile, so a long freeze of the daemon is a following error
-    # or the bridge's watchdog, as it would be on a real rig. Such a run says nothing about the
-    # software: it is run again (at most twice more), and only then; any other fault fails at once.
-    attempts = []
+    loop_cpu = hil["executive"]["cpu_affinity"][0]   # the emulator runs on the others (bridge-sim)
+    # A retry only for a fault that a stall measured outside the daemon explains (explaining_stall)
+    attempts: list[str] = []
     for attempt in range(3):
-        summary, code, out, err, b_out, b_err = run_against_bridge(cfg, transport, 10.0, tmp_path / f"run{attempt}")
+        truth = tmp_path / f"truth{attempt}.npz"
+        with StallWatch(cpu=loop_cpu) as watch:
+            summary, code, out, err, b_out, b_err = run_against_bridge(cfg, transport, 10.0, tmp_path / f"run{attempt}",
+                                                                       "--truth", str(truth))
         stopped = [json.loads(line) for line in b_out.splitlines() if '"stopped"' in line]
         assert stopped, f"bridge-sim did not stop cleanly: {b_err[-2000:]}"
-        faults = summary["faults"]
-        # how much this (virtual) machine froze the two processes: the emulator does not count its
-        # own stalls as rig time, and deploy/examples/hil-*.yaml tolerate shorter freezes
+        emu_stalls = [(t, ms * 1e-3) for t, ms in stopped[0]["stall_log"]]
         timing = summary["timing"]
-        freeze_ms = max(timing["lateness_us"]["max"] / 1e3, timing["compute_us"]["max"] / 1e3,
-                        float(stopped[0]["max_stall_ms"]))
-        machine = (f"emulator stalled {stopped[0]['stalls']} times, {stopped[0]['stalled_ms']} ms in all, longest "
-                   f"{stopped[0]['max_stall_ms']} ms; loop woke up to {timing['lateness_us']['max'] / 1e3:.1f} ms "
-                   f"late, its longest cycle took {timing['compute_us']['max'] / 1e3:.1f} ms, "
+        machine = (f"link {summary['link']}; emulator stalled {stopped[0]['stalls']} times, longest "
+                   f"{stopped[0]['max_stall_ms']} ms; loop CPU {loop_cpu} stalled {len(watch.stalls)} times, longest "
+                   f"{watch.max_gap_s * 1e3:.1f} ms; loop woke up to {timing['lateness_us']['max'] / 1e3:.1f} ms late, "
                    f"{timing['overruns']} overruns")
-        attempts.append((faults, machine))
-        if not faults or freeze_ms <= _FREEZE_MS:
+        faults = summary["fault_events"]
+        if not faults:
+            attempts.append(f"attempt {attempt + 1}: no fault")
             break
-    machine = f"{machine} (attempts: {attempts})" if len(attempts) > 1 else machine
-    assert not faults, (faults, machine, err[-2000:])
+        why = explaining_stall(faults[0], hil, emu_stalls, watch.stalls)
+        attempts.append(f"attempt {attempt + 1}: {summary['faults'][0]}; {why or 'no stall explains it'}")
+        assert why is not None, (summary["faults"], machine, attempts, err[-2000:])
+    print(f"\ne2e over {transport}: {len(attempts)} attempt(s): {attempts}")
+    assert not faults, (summary["faults"], machine, attempts)
     assert code == 0 and summary["outcome"] == "parked" and summary["final_state"] == "IDLE", (summary["outcome"], machine)
     assert summary["duration_s"] >= 10.0
     health = summary["driver_health"]
     assert not health["faulted"] and health["good_frames"] > 9000, (health, machine)
-    ss = _steady_state_errors(summary["recording"])
-    print(f"\ne2e over {transport}: steady-state max |ref - FK| {np.round(ss[:3] * 1e3, 3)} mm, "
+    ss = steady_state_errors(summary, truth)
+    print(f"e2e over {transport}: steady-state max |ref - true pose| {np.round(ss[:3] * 1e3, 3)} mm, "
           f"{np.round(np.degrees(ss[3:]), 4)} deg; {health['good_frames']} good frames, "
           f"{health['late_frames']} late; {machine}")
     assert np.all(ss[:3] <= LINEAR_BOUND_M), f"steady-state error {ss[:3] * 1e3} mm"

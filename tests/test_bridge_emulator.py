@@ -186,8 +186,12 @@ def test_own_stall_is_not_rig_time_but_a_silent_host_still_trips(discount: bool)
     e.poll(0.0)
     t_cmd = plant.t
     link.stall_s = 0.040                  # asked to wait 2 ms, came back after 42 ms
+    t_poll = clock.t
     e.poll(0.002)
     assert e.stalls == 1 and e.stalled_s == pytest.approx(0.040) and e.max_stall_s == pytest.approx(0.040)
+    # logged with its start (when the poll should have returned) on the emulator's clock, for tests
+    # that line it up with a host's fault
+    assert [(pytest.approx(t), pytest.approx(d)) for t, d in e.stall_log] == [(t_poll + 0.002, 0.040)]
     if not discount:                      # the plant ran the 42 ms at 10 mA and the watchdog counted them
         assert e.tripped and plant.t - t_cmd == pytest.approx(0.042)
         return

@@ -7,6 +7,7 @@ import os
 import threading
 import time
 
+import numpy as np
 import pytest
 
 from rtctl import config
@@ -138,3 +139,36 @@ def test_the_executive_compiles_its_kernels_before_it_opens_the_driver() -> None
                        cwd=root)
     assert r.returncode == 0, r.stderr[-2000:]
     assert r.stdout.strip() == "cold at open:", r.stdout
+
+
+def _every_fifth_read(rig, spoil) -> None:
+    real = rig.driver.read
+    n = [0]
+
+    def read():
+        m = real()
+        n[0] += 1
+        if n[0] % 5 == 0:
+            spoil(m)
+        return m
+
+    rig.driver.read = read
+
+
+def test_power_up_counts_plausible_frames_through_late_reads(tmp_path) -> None:
+    """POWER_UP needs ``executive.powerup_frames`` (20 here) plausible frames in a row: a read that
+    brought no frame (a late answer: every fifth read here) neither counts nor breaks the run,
+    an implausible frame starts it again."""
+    from executive_rig import Rig
+
+    from rtctl.executive.states import State
+
+    rig = Rig(tmp_path)
+    _every_fifth_read(rig, lambda m: setattr(m, "fresh", False))
+    rig.run(0.2, until=lambda ex: ex.state is not State.POWER_UP)
+    assert rig.ex.state is State.IDLE and rig.k == 24, (rig.k, rig.ex.status()["faults"])   # 20 frames, 4 late
+
+    rig = Rig(tmp_path)
+    _every_fifth_read(rig, lambda m: m.lengths_m.fill(np.nan))                # fresh, but no length
+    rig.run(0.2, until=lambda ex: ex.state is not State.POWER_UP)
+    assert rig.ex.state is State.POWER_UP and rig.ex.good_frames < 5

@@ -6,18 +6,26 @@
 # On the rig: interface socketcan, channel can0, and the default 5 ms watchdog.
 driver:
   backend: can
-  hardware_watchdog_ms: 250.0  # daemon and emulator share a virtual machine that the host freezes for
-  error_limit: 400             # 10-200 ms now and then (on the rig: 5 ms and 10; see README, bridge)
-  read_budget_ms: 0.5          # leave the executive half the period when an answer is late
+  # The rig's values, except where the emulator's host makes it impossible, each measured on a
+  # shared 2-core VM (docs/hil.md). The daemon and the emulator run at SCHED_FIFO on CPUs of their
+  # own (executive.cpu_affinity; bridge-sim takes the others), but the VM still freezes a CPU now
+  # and then (kernel sections of other processes, the VM host): over 14 runs the emulator stalled
+  # up to 20-400 ms, the daemon's CPU up to 17 ms. A freeze of the emulator is no rig time (it
+  # skips it), but the daemon sees it as missing answers, so the limits ride out 40 ms of it;
+  # the e2e test runs again only a fault that a longer measured stall explains.
+  hardware_watchdog_ms: 50.0   # rig 5: the daemon's CPU froze up to 17 ms (a stall watcher above it)
+  error_limit: 160             # rig 10: 40 ms without answers (+2 per read out of budget, +2 per late answer)
+  read_budget_ms: 0.8          # the rig's; measured p99 round trip at start-up above it: raised (driver.link)
   can:
     interface: udp_multicast
     channel: 239.74.163.2
     udp_port: 43113
     fd: false
 executive:
+  cpu_affinity: [0]            # the loop's CPU; bridge-sim pins the emulator to the others
+  helper_rt_priority: 1        # the telemetry thread at SCHED_FIFO 1 on CPU 0: without it the loop woke
+                               # 22-25 ms late (GIL held by a preempted thread), with it 2.8-3.0 ms
   spin_margin_s: 0.0           # no spinning: on a VM the host charges it and freezes us sooner
-  overrun_fault_count: 200     # a freeze of the VM is a run of late cycles (rig default: 5)
+  overrun_fault_count: 40      # rig 5: a stalled emulator makes each read use its whole budget, 40 ms
 safety:
-  stale_frames_max: 200        # and of reads the frozen emulator did not answer (rig default: 10)
-sim:
-  valve_null_bias_ma: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]   # the emulated rig's valves are nulled (no calibration file needed)
+  stale_frames_max: 40         # rig 10: 40 ms of a stalled emulator

@@ -41,6 +41,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="seconds after the host's first command when the fault begins (default 0)")
     p.add_argument("--fault-duration", type=float, default=float("inf"), help="seconds the fault lasts (default: for ever)")
     p.add_argument("--fault-delay-ms", type=float, default=3.0, help="delay of the 'delay' fault, ms (default 3)")
+    p.add_argument("--cpus", help="pin the emulator to these CPUs, e.g. 1 or 2,3 (default: those the config's "
+                   "executive.cpu_affinity leaves free, if it pins the loop; else no pinning)")
+    p.add_argument("--truth", help="write the emulated rig's true pose every 10 ms to this .npz at the end "
+                   "(t_monotonic_s, pose_m_rad): for tests and reports")
     p.set_defaults(func=run)
 
 
@@ -72,11 +76,22 @@ def _serial_link(cfg: Any) -> tuple[Any, Path]:
     return link, link_path
 
 
+def _cpus(text: str) -> set[int]:
+    try:
+        cpus = {int(c) for c in text.split(",")}
+    except ValueError:
+        raise UsageError(f"--cpus must be CPU numbers separated by commas, e.g. 1 or 2,3, got {text!r}") from None
+    have = os.sched_getaffinity(0)
+    if not cpus <= have:
+        raise UsageError(f"--cpus {text}: CPUs {sorted(cpus - have)} are not available (have {sorted(have)})")
+    return cpus
+
+
 def run(args: argparse.Namespace) -> int:
     from drivers.can_bridge import open_bus
     from sim_backend.bridge_emulator import BridgeCrash, BridgeEmulator
     from sim_backend.bridge_faults import WireFault
-    from sim_backend.bridge_harness import realtime_priority
+    from sim_backend.bridge_harness import pin_cpus, realtime_priority, spare_cpus
     from sim_backend.bridge_links import CanBridgeLink
     from sim_backend.bridge_net import ensure_loopback_multicast
 
@@ -88,6 +103,7 @@ def run(args: argparse.Namespace) -> int:
                           delay_s=args.fault_delay_ms * 1e-3, seed=args.seed)
     except ValueError as exc:
         raise UsageError(str(exc)) from exc
+    cpus = _cpus(args.cpus) if args.cpus else spare_cpus(cfg)
     link_path = None
     if args.transport == "can":
         cc = cfg.driver.can
@@ -122,12 +138,18 @@ def run(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
-    rt = realtime_priority()
+    pinned = pin_cpus(cpus)
+    if pinned is not None:
+        raise UsageError(f"--cpus: {pinned}")
+    rt = realtime_priority(80)   # as the loop: a real bridge has its own CPU, nothing else preempts it
+    truth_t: list[float] = []
+    truth_pose: list[Any] = []
+    next_truth = 0.0
     gc.collect()
     gc.freeze()
     gc.disable()     # the serving loop makes no reference cycles; refcounting frees all it allocates
     _emit(event="ready", transport=args.transport, **where, watchdog_ms=emu.watchdog_s * 1e3, seed=args.seed,
-          fault=args.fault, realtime=rt or "SCHED_FIFO")
+          fault=args.fault, realtime=rt or "SCHED_FIFO", cpus=sorted(cpus) if cpus else None)
     t_end = None if args.duration is None else time.monotonic() + args.duration
     code = 0
     try:
@@ -135,6 +157,10 @@ def run(args: argparse.Namespace) -> int:
             if fault.mode == "crash" and fault.active(emu.clock() - link.t0):
                 raise BridgeCrash("injected crash")
             emu.poll(emu.next_timeout(emu.clock(), cap_s=0.01))
+            if args.truth and emu.commands and emu.clock() >= next_truth:
+                next_truth = emu.clock() + 0.01
+                truth_t.append(emu.clock())
+                truth_pose.append(plant.truth.pose)
             while printed < len(emu.events):
                 t, what = emu.events[printed]
                 printed += 1
@@ -146,9 +172,16 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if link_path is not None and link_path.is_symlink():
             link_path.unlink()
+    if args.truth:
+        import numpy as np
+
+        np.savez(args.truth, t_monotonic_s=np.array(truth_t), pose_m_rad=np.array(truth_pose).reshape(-1, 6))
     _emit(event="stopped", commands=emu.commands, watchdog_trips=emu.watchdog_trips, frames_sent=link.sent,
           frame_errors=link.frame_errors, max_stall_ms=round(emu.max_stall_s * 1e3, 2), stalls=emu.stalls,
           stalled_ms=round(emu.stalled_s * 1e3, 1),
+          # each stall over 1 ms: [start on CLOCK_MONOTONIC s, length ms] (the newest 4096)
+          stall_log=[[round(t, 6), round(d * 1e3, 3)] for t, d in emu.stall_log],
+          fault_t0_monotonic_s=link.t0 if link.t0 != float("inf") else None,
           valves_enabled=emu.enabled, currents_ma=[round(float(c), 4) for c in emu.currents_ma])
     link.close()
     return code

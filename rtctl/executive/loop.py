@@ -645,7 +645,13 @@ class Executive:
         # 4. state logic and reference
         st = self.state
         if st is _S_POWER_UP:
-            self.good_frames = self.good_frames + 1 if self.sensors_trusted else 0
+            # a plausible frame counts; a read that brought no frame (late) neither counts nor breaks
+            # the run (more than safety.stale_frames_max of them in a row is a frame fault); a frame
+            # fault starts it again: a link that is sometimes late must not keep a good rig here
+            if self.sensors_trusted:
+                self.good_frames += 1
+            elif fresh or frame_fault is not _F_NONE:
+                self.good_frames = 0
             if self.good_frames >= self.config.executive.powerup_frames:
                 self._goto(_S_IDLE, f"{self.good_frames} plausible frames")
             elif t_s > self.config.executive.powerup_timeout_s:
