@@ -553,6 +553,13 @@ class DriverConfig:
     error_limit: int = num(
         2, 1000,
         doc="leaky bucket of wire errors (+2 per error, -1 per good frame): fault at this level")
+    link_probe_exchanges: int = num(
+        0, 10000,
+        doc="bridges: round trips measured at start-up (configure) and checked against read_budget_ms; 0: none")
+    read_budget_policy: str = choice(
+        "refuse", "raise",
+        doc="a read budget below the start-up probe's p99 round trip: refuse to start, or raise it "
+            "(to 1.25 x p99, at most 90 % of the period) with a warning")
     can: DriverCanConfig
     serial: DriverSerialConfig
     scaling: DriverScalingConfig
@@ -631,6 +638,11 @@ class ExecutiveConfig:
         1, 100000,
         doc="consecutive overruns (a cycle ending past the next deadline) that fault the loop")
     rt_priority: int = num(0, 99, doc="SCHED_FIFO priority of the loop thread; 0: do not ask")
+    helper_rt_priority: int = num(
+        0, 98,
+        doc="SCHED_FIFO priority of the process's other threads while the loop runs, on the loop's CPUs if it "
+            "is pinned; 0: leave them (a thread holding the GIL must not wait behind other processes while "
+            "the loop waits for the GIL)")
     cpu_affinity: Optional[tuple[int, ...]] = num(
         0, 4095,
         doc="CPUs to pin the loop thread to, e.g. [1]; null: leave as is")
@@ -666,6 +678,9 @@ class ExecutiveConfig:
         doc="on e-stop: settle (controlled descent), disable (amplifiers off) or null (0 mA, enabled)")
 
     def validate(self, prefix: str) -> None:
+        if self.helper_rt_priority and self.helper_rt_priority >= self.rt_priority:
+            raise ConfigError(_key(prefix, "helper_rt_priority"),
+                              f"must be below rt_priority ({self.rt_priority}) so that it never preempts the loop")
         if self.spin_margin_s >= self.period_s:
             raise ConfigError(_key(prefix, "spin_margin_s"), f"must be below period_s ({self.period_s:g} s)")
 

@@ -176,6 +176,8 @@ driver:                        # the rig's I/O: simulated in-process, or a hardw
   reply_timeout_ms: 500.0      # the bridge must answer the first command within this at start-up
   hardware_watchdog_ms: 5.0    # the bridge nulls and disables the valves after this long without a command
   error_limit: 10              # leaky bucket: +2 per wire error, -1 per good frame; fault at this level
+  link_probe_exchanges: 200    # bridges: round trips measured at start-up, one per period (0: none)
+  read_budget_policy: raise    # their p99 above read_budget_ms: raise the budget, with a warning | refuse to start
   can:
     interface: socketcan       # any python-can interface; udp_multicast for the emulator
     channel: can0              # for udp_multicast: the multicast group, e.g. 239.74.163.2
@@ -196,6 +198,8 @@ executive:                     # the real-time loop (rtctl/executive/)
   spin_margin_s: 2.0e-4        # sleep to this before each deadline, then spin; 0: pure sleep
   overrun_fault_count: 5       # consecutive overruns (cycle ends past the next deadline) -> FAULT
   rt_priority: 80              # SCHED_FIFO priority of the loop thread; 0: do not ask
+  helper_rt_priority: 0        # SCHED_FIFO priority of the other threads while the loop runs (below
+                               # rt_priority; on the loop's CPUs if pinned): no GIL priority inversion; 0: leave
   cpu_affinity: null           # e.g. [1]: pin the loop thread; null: leave as is
   lock_memory: true            # mlockall; a failure is a warning, not a crash
   freeze_gc: true              # gc.freeze() and gc.disable() while the loop runs
