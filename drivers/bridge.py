@@ -27,7 +27,7 @@ from rtctl.driver import Driver, DriverInitError, DriverOperationError, ErrorKin
 
 from .messages import FLAG_ESTOP, PROTOCOL_VERSION, STATUS_FLAG_MASK, Command, ConfigMessage, Feedback, StatusReport
 from .scaling import Scaling
-from .wire import ProtocolError
+from .wire import FrameDecodeError
 
 __all__ = ["BridgeDriver", "ERROR_KINDS"]
 
@@ -91,7 +91,7 @@ class BridgeDriver(Driver):
         self.last_error = message
         self._count_error(ERROR_KINDS.get(kind, ErrorKind.BUS))
 
-    def _on_protocol_error(self, exc: ProtocolError) -> None:
+    def _on_protocol_error(self, exc: FrameDecodeError) -> None:
         self._on_frame_error(exc.kind, str(exc))
 
     def _on_status(self, status: StatusReport) -> None:

@@ -24,7 +24,7 @@ from rtctl.driver import DriverInitError, DriverOperationError
 from . import can_protocol as cp
 from .bridge import BridgeDriver
 from .messages import Command, ConfigMessage, Feedback
-from .wire import ProtocolError
+from .wire import FrameDecodeError
 
 __all__ = ["CanBridgeDriver", "open_bus", "check_socketcan", "socketcan_link", "NETWORK_FILE"]
 
@@ -151,7 +151,7 @@ class CanBridgeDriver(BridgeDriver):
             else:
                 try:
                     done = asm.feed(can_id, msg.data)
-                except ProtocolError as exc:
+                except FrameDecodeError as exc:
                     self._on_protocol_error(exc)
                     done = False
                 if asm.duplicates != self._dups_seen:          # a repeated closing frame: harmless

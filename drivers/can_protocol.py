@@ -22,7 +22,7 @@ sends an error frame); python-can delivers it as an error frame, which the drive
 from __future__ import annotations
 
 from .messages import PROTOCOL_VERSION, Command, ConfigMessage, Feedback, StatusReport
-from .wire import ProtocolError
+from .wire import FrameDecodeError
 
 __all__ = [
     "CONFIG_ID", "CMD_V345_ID", "CMD_V012_ID", "CMD_FD_ID", "FB_P012_ID", "FB_P345_ID", "FB_L345_ID",
@@ -59,12 +59,12 @@ def pressure_group(seq: int) -> int:
 
 
 def check_frame(can_id: int, data: bytes | bytearray, direction: frozenset[int]) -> None:
-    """ProtocolError unless ``can_id`` is one of ``direction``'s and the length is right."""
+    """FrameDecodeError unless ``can_id`` is one of ``direction``'s and the length is right."""
     n = FRAME_LENGTHS.get(can_id)
     if n is None or can_id not in direction:
-        raise ProtocolError("id", f"unexpected CAN id 0x{can_id:03X}")
+        raise FrameDecodeError("id", f"unexpected CAN id 0x{can_id:03X}")
     if len(data) != n:
-        raise ProtocolError("length", f"CAN id 0x{can_id:03X}: {len(data)} data bytes, expected {n}")
+        raise FrameDecodeError("length", f"CAN id 0x{can_id:03X}: {len(data)} data bytes, expected {n}")
 
 
 def _pack3(seq: int, mid: int, codes: list[int], base: int, width: int, shift0: int) -> int:
@@ -135,7 +135,7 @@ def decode_config(data: bytes | bytearray) -> ConfigMessage:
     check_frame(CONFIG_ID, data, HOST_IDS)
     v = int.from_bytes(data, "little")
     if v >> 24:
-        raise ProtocolError("value", f"CAN id 0x{CONFIG_ID:03X}: reserved byte is {v >> 24}, expected 0")
+        raise FrameDecodeError("value", f"CAN id 0x{CONFIG_ID:03X}: reserved byte is {v >> 24}, expected 0")
     return ConfigMessage(v & M16, (v >> 16) & 0xFF)
 
 
@@ -190,13 +190,13 @@ class CommandAssembler(_SetAssembler):
         seq = v & 0xFF
         if can_id == CMD_FD_ID:
             if (v >> 9) & 0x7F or v >> 88:
-                raise ProtocolError("value", f"CAN id 0x{can_id:03X}: reserved bits set")
+                raise FrameDecodeError("value", f"CAN id 0x{can_id:03X}: reserved bits set")
             for k in range(6):
                 self.cmd.codes[k] = (v >> (16 + 12 * k)) & M12
             self.cmd.seq, self.cmd.enable = seq, bool((v >> 8) & 1)
             return True
         if (v >> 9) & 0x7 or (can_id == CMD_V345_ID and (v >> 8) & 1):
-            raise ProtocolError("value", f"CAN id 0x{can_id:03X}: reserved bits set")
+            raise FrameDecodeError("value", f"CAN id 0x{can_id:03X}: reserved bits set")
         if can_id == CMD_V345_ID:
             self._open(seq)
             _unpack3(v, self._part, 3, 12, 12)
@@ -233,7 +233,7 @@ class FeedbackAssembler(_SetAssembler):
         fb = self.fb
         if can_id == FB_FD_ID:
             if v >> 208:
-                raise ProtocolError("value", f"CAN id 0x{can_id:03X}: padding bytes are not zero")
+                raise FrameDecodeError("value", f"CAN id 0x{can_id:03X}: padding bytes are not zero")
             for k in range(6):
                 fb.length_codes[k] = (v >> (16 + 16 * k)) & M16
                 fb.pressure_codes[k] = (v >> (112 + 16 * k)) & M16
@@ -242,7 +242,7 @@ class FeedbackAssembler(_SetAssembler):
         if can_id == FB_P012_ID or can_id == FB_P345_ID:
             g = 0 if can_id == FB_P012_ID else 1
             if pressure_group(seq) != g:
-                raise ProtocolError("value", f"CAN id 0x{can_id:03X}: pressure group {g} is not sent with seq {seq}")
+                raise FrameDecodeError("value", f"CAN id 0x{can_id:03X}: pressure group {g} is not sent with seq {seq}")
             _unpack3(v, fb.pressure_codes, 3 * g, 16, 8)
             fb.pressures_seq = seq
             return False

@@ -9,7 +9,7 @@ from __future__ import annotations
 import struct
 
 from .messages import Command, ConfigMessage, Feedback, StatusReport  # noqa: F401 (re-exported)
-from .wire import ProtocolError, cobs_decode, cobs_encode, crc16
+from .wire import FrameDecodeError, cobs_decode, cobs_encode, crc16
 
 __all__ = ["T_COMMAND", "T_FEEDBACK", "T_STATUS", "T_CONFIG", "MAX_FRAME", "encode_message", "decode_message",
            "Deframer"]
@@ -38,7 +38,7 @@ def encode_message(msg: Command | Feedback | StatusReport | ConfigMessage) -> by
         codes = msg.codes
         for k, c in enumerate(codes):
             if not 0 <= c <= 0xFFF:
-                raise ProtocolError("value", f"valve {k}: D/A code {c} is outside 0..4095")
+                raise FrameDecodeError("value", f"valve {k}: D/A code {c} is outside 0..4095")
         return _seal(_CMD.pack(T_COMMAND, msg.seq & 0xFFFF, 1 if msg.enable else 0, *codes))
     if isinstance(msg, Feedback):
         return _seal(_FB.pack(T_FEEDBACK, msg.seq & 0xFFFF, msg.flags & 0xFF, *msg.length_codes, *msg.pressure_codes))
@@ -52,27 +52,27 @@ def encode_message(msg: Command | Feedback | StatusReport | ConfigMessage) -> by
 
 
 def decode_message(frame: bytes | bytearray | memoryview) -> Command | Feedback | StatusReport | ConfigMessage:
-    """One COBS frame (without its delimiter) → message. Raises ProtocolError only."""
+    """One COBS frame (without its delimiter) → message. Raises FrameDecodeError only."""
     if len(frame) > MAX_FRAME:
-        raise ProtocolError("framing", f"serial frame of {len(frame)} bytes is longer than {MAX_FRAME}")
+        raise FrameDecodeError("framing", f"serial frame of {len(frame)} bytes is longer than {MAX_FRAME}")
     raw = cobs_decode(frame)
     if len(raw) < 3:
-        raise ProtocolError("length", f"serial frame of {len(raw)} bytes is too short for type and CRC")
+        raise FrameDecodeError("length", f"serial frame of {len(raw)} bytes is too short for type and CRC")
     body = raw[:-2]
     if crc16(body) != int.from_bytes(raw[-2:], "big"):
-        raise ProtocolError("crc", f"serial frame type 0x{raw[0]:02X}: CRC mismatch")
+        raise FrameDecodeError("crc", f"serial frame type 0x{raw[0]:02X}: CRC mismatch")
     layout = _LAYOUTS.get(body[0])
     if layout is None:
-        raise ProtocolError("id", f"unknown serial message type 0x{body[0]:02X}")
+        raise FrameDecodeError("id", f"unknown serial message type 0x{body[0]:02X}")
     if len(body) != layout.size:
-        raise ProtocolError("length", f"serial {_NAMES[body[0]]} message of {len(body)} bytes, expected {layout.size}")
+        raise FrameDecodeError("length", f"serial {_NAMES[body[0]]} message of {len(body)} bytes, expected {layout.size}")
     f = layout.unpack(body)
     t = f[0]
     if t == T_COMMAND:
         if f[2] & 0xFE:
-            raise ProtocolError("value", f"serial command seq {f[1]}: reserved flag bits 0x{f[2]:02X}")
+            raise FrameDecodeError("value", f"serial command seq {f[1]}: reserved flag bits 0x{f[2]:02X}")
         if any(c > 0xFFF for c in f[3:9]):
-            raise ProtocolError("value", f"serial command seq {f[1]}: a D/A code exceeds 12 bits")
+            raise FrameDecodeError("value", f"serial command seq {f[1]}: a D/A code exceeds 12 bits")
         return Command(f[1], bool(f[2] & 1), list(f[3:9]))
     if t == T_FEEDBACK:
         return Feedback(f[1], f[2], list(f[3:9]), list(f[9:15]), f[1])
@@ -105,7 +105,7 @@ class Deframer:
             if not self._skipping:
                 buf += data[start:end]
                 if len(buf) > MAX_FRAME:
-                    self._error(ProtocolError("framing", f"no delimiter within {MAX_FRAME} bytes"))
+                    self._error(FrameDecodeError("framing", f"no delimiter within {MAX_FRAME} bytes"))
                     buf.clear()
                     self._skipping = True
             if z < 0:
@@ -115,12 +115,12 @@ class Deframer:
             elif buf:
                 try:
                     out.append(decode_message(buf))
-                except ProtocolError as exc:
+                except FrameDecodeError as exc:
                     self._error(exc)
                 buf.clear()
             start = z + 1
         return out
 
-    def _error(self, exc: ProtocolError) -> None:
+    def _error(self, exc: FrameDecodeError) -> None:
         self.errors[exc.kind] += 1
         self.last_error = str(exc)

@@ -9,10 +9,10 @@ import binascii
 
 from rtctl.driver import DriverOperationError
 
-__all__ = ["ProtocolError", "crc16", "cobs_encode", "cobs_decode"]
+__all__ = ["FrameDecodeError", "crc16", "cobs_encode", "cobs_decode"]
 
 
-class ProtocolError(DriverOperationError):
+class FrameDecodeError(DriverOperationError):
     """A frame that cannot be decoded: bad framing, CRC, length, type or identifier.
 
     ``kind`` is one of ``"crc"``, ``"framing"``, ``"length"``, ``"id"``, ``"value"``: what the
@@ -58,22 +58,22 @@ def cobs_encode(data: bytes | bytearray) -> bytes:
 
 
 def cobs_decode(data: bytes | bytearray | memoryview) -> bytes:
-    """Inverse of :func:`cobs_encode` (without the delimiter). Raises ProtocolError('framing')."""
+    """Inverse of :func:`cobs_encode` (without the delimiter). Raises FrameDecodeError('framing')."""
     out = bytearray()
     idx = 0
     n = len(data)
     if n == 0:
-        raise ProtocolError("framing", "empty COBS frame")
+        raise FrameDecodeError("framing", "empty COBS frame")
     while idx < n:
         code = data[idx]
         if code == 0:
-            raise ProtocolError("framing", f"zero byte inside a COBS frame at offset {idx}")
+            raise FrameDecodeError("framing", f"zero byte inside a COBS frame at offset {idx}")
         end = idx + code
         if end > n:
-            raise ProtocolError("framing", f"COBS block at offset {idx} runs past the frame end ({code} > {n - idx})")
+            raise FrameDecodeError("framing", f"COBS block at offset {idx} runs past the frame end ({code} > {n - idx})")
         block = data[idx + 1:end]
         if 0 in block:
-            raise ProtocolError("framing", "zero byte inside a COBS frame")
+            raise FrameDecodeError("framing", "zero byte inside a COBS frame")
         out += block
         idx = end
         if code != 0xFF and idx < n:

@@ -14,7 +14,7 @@ import can
 from drivers import can_protocol as cp
 from drivers import serial_protocol as sp
 from drivers.messages import Command, ConfigMessage, Feedback, StatusReport
-from drivers.wire import ProtocolError
+from drivers.wire import FrameDecodeError
 
 from .bridge_faults import WireFault
 
@@ -114,7 +114,7 @@ class CanBridgeLink(BridgeLink):
                 elif self._asm.feed(msg.arbitration_id, msg.data):
                     a = self._asm.cmd
                     out.append(Command(a.seq, a.enable, a.codes))
-            except ProtocolError:
+            except FrameDecodeError:
                 self.frame_errors += 1
 
     def _send_raw(self, frame: tuple[int, bytes]) -> None:

@@ -22,7 +22,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from rtctl.driver import Driver, DriverInitError, Measurement, Status
+from rtctl.driver import Driver, Measurement, Status
 
 __all__ = ["SimDriver", "PlantLike"]
 
@@ -38,9 +38,11 @@ class PlantLike(Protocol):
 class SimDriver(Driver):
     """The simulated rig behind the driver contract.
 
-    ``plant``: a plant object, or None to build ``HydraulicPlant(config, seed)``.
-    ``period_s``: the step of a non-real-time read; ``max_step_s`` caps a real-time step (after a
-    pause of the caller, the plant is not asked to integrate seconds in one call).
+    Like every backend it reads its settings from the rig ``config``: the read budget
+    (``driver.read_budget_ms``), the error bucket (``driver.error_limit``) and the step of a
+    non-real-time read (``executive.period_s``). ``plant``: a plant object, or None to build
+    ``HydraulicPlant(config, seed)`` (at rest at its settled pose). ``max_step_s`` caps a real-time
+    step (after a pause of the caller, the plant is not asked to integrate seconds in one call).
     ``last_step_s`` (the base class's): wall time the plant itself took in the last read (its step
     and its sampling of the A/D channels, work a real rig's hardware does), so that it counts
     neither as a late frame nor as control compute.
@@ -49,15 +51,18 @@ class SimDriver(Driver):
     # a real-time read advances the plant by at most max_step_s, however long the process slept
     RIG_PAUSES_WITH_PROCESS = True
 
-    def __init__(self, config: Any, plant: PlantLike | None = None, *, seed: int = 0,
-                 period_s: float = 1e-3, realtime: bool = False, max_step_s: float = 0.02,
-                 read_budget_s: float = 0.8e-3, error_limit: int = 10,
-                 clock: Callable[[], float] = time.monotonic) -> None:
-        super().__init__(read_budget_s=read_budget_s, error_limit=error_limit, clock=clock)
+    def __init__(self, config: Any, plant: PlantLike | None = None, *, seed: int = 0, realtime: bool = False,
+                 max_step_s: float = 0.02, clock: Callable[[], float] = time.monotonic) -> None:
+        dc = config.driver
+        super().__init__(read_budget_s=dc.read_budget_ms * 1e-3, error_limit=dc.error_limit, clock=clock)
         self.config = config
+        if plant is None:
+            from sim_backend.plant import HydraulicPlant
+
+            plant = HydraulicPlant(config, seed=seed)
         self.plant = plant
         self.seed = seed
-        self.period_s = float(period_s)
+        self.period_s = float(config.executive.period_s)
         self.realtime = realtime
         self.max_step_s = float(max_step_s)
         self.estop = False
@@ -85,14 +90,6 @@ class SimDriver(Driver):
         self._stale = int(n)
 
     # ---- hooks ------------------------------------------------------------------------------
-    def _do_open(self) -> None:
-        if self.plant is None:
-            try:
-                from sim_backend.plant import HydraulicPlant
-            except ImportError as exc:  # the plant module is part of this package
-                raise DriverInitError(f"simulated plant unavailable: {exc}") from exc
-            self.plant = HydraulicPlant(self.config, seed=self.seed)
-
     def _do_configure(self) -> None:
         self._command[:] = 0.0
         self._last_read = None

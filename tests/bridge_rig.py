@@ -11,7 +11,7 @@ import types
 import numpy as np
 import pytest
 
-from drivers import create_driver
+from rtctl.backends import create_driver
 from sim_backend.bridge_harness import EmulatedBridge, realtime_priority
 from sim_backend.bridge_net import ensure_loopback_multicast
 

@@ -41,7 +41,7 @@ class Rig:
         self.plant.reset()
         null = self.plant.truth.valve_null_bias_ma  # stands in for the calibration file
         self.controller = controller or make_controller(self.cfg, platform=self.platform, valve_null_ma=null)
-        self.driver = SimDriver(self.cfg, self.plant, period_s=self.cfg.executive.period_s)
+        self.driver = SimDriver(self.cfg, self.plant)
         self.log = io.StringIO()
         self.bb_dir = tmp_path / "bb"
         self.ex = Executive(self.cfg, self.driver, self.controller, self.platform, source=source,

@@ -12,7 +12,7 @@ import sys
 sys.path.insert(0, __file__.rsplit("/", 1)[0])
 
 from rtctl import config  # noqa: E402
-from rtctl.service.bridge import ServiceBridge  # noqa: E402
+from rtctl.service.loop_link import LoopLink  # noqa: E402
 from rtctl.service.daemon import Daemon  # noqa: E402
 
 from service_fakes import FakeLoop  # noqa: E402
@@ -22,14 +22,14 @@ def main() -> int:
     path, ramp = sys.argv[1], float(sys.argv[2])
     cfg = config.load_dict({"service": {"socket_path": path, "shutdown_timeout_s": 5.0,
                                         "status_period_s": 0.02}}).service
-    bridge = ServiceBridge()
-    loop = FakeLoop(bridge, ramp_s=ramp)
+    link = LoopLink()
+    loop = FakeLoop(link, ramp_s=ramp)
 
     class Loop:
         def start(self) -> None:
             loop.start()
             if len(sys.argv) > 3:
-                bridge.submit("engage", source="test")
+                link.submit("engage", source="test")
 
         def stop(self) -> None:
             loop.stop()
@@ -41,7 +41,7 @@ def main() -> int:
     def reopen() -> None:
         print(json.dumps({"event": "hook_reopen"}), flush=True)
 
-    return Daemon(cfg, bridge, Loop(), reopen_hooks=[reopen], log=log).run()
+    return Daemon(cfg, link, Loop(), reopen_hooks=[reopen], log=log).run()
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """A stand-in control loop for the service tests: the executive's command rules on a 1 kHz thread.
 
-It uses the ServiceBridge exactly as the executive does (poll once per cycle, answer each command,
+It uses the LoopLink exactly as the executive does (poll once per cycle, answer each command,
 beat, publish a snapshot every 10 cycles) so the service side can be tested on its own.
 """
 
@@ -12,7 +12,7 @@ import sys
 import threading
 import time
 
-from rtctl.service.bridge import ServiceBridge, StatusSnapshot
+from rtctl.service.loop_link import LoopLink, StatusSnapshot
 
 RAMP_S = 0.05  # ENGAGING -> ENGAGED and PARKING -> IDLE take this long
 
@@ -31,9 +31,9 @@ def executive_switch_interval():
 
 
 class FakeLoop:
-    def __init__(self, bridge: ServiceBridge, state: str = "IDLE", period_s: float = 1e-3,
+    def __init__(self, link: LoopLink, state: str = "IDLE", period_s: float = 1e-3,
                  ramp_s: float = RAMP_S, source=None, pose=(0.0,) * 6, rt_priority: int = 0) -> None:
-        self.bridge = bridge
+        self.link = link
         self.rt_priority = rt_priority  # SCHED_FIFO for the loop thread, as the executive asks for
         self.source = source  # a setpoint source sampled every cycle, like the executive's
         self.pose = tuple(pose)
@@ -106,7 +106,7 @@ class FakeLoop:
                 nxt += k * self.period_s
             if self.source is not None:
                 self.source.sample(now, out)
-            for cmd in self.bridge.poll_commands():
+            for cmd in self.link.poll_commands():
                 reason = self.refusal(cmd.name, cmd.args)
                 if reason is None:
                     self.apply(cmd.name, cmd.args, now)
@@ -115,11 +115,11 @@ class FakeLoop:
                     cmd.refuse(reason)
             if self.state in ("ENGAGING", "PARKING") and now - self._since > self.ramp_s:
                 self._go("ENGAGED" if self.state == "ENGAGING" else "IDLE", now)
-            self.bridge.beat()
+            self.link.beat()
             self.cycles += 1
             if self.cycles % 10 == 1:
                 settled = self.state == "IDLE" or (self.state == "FAULT" and now - self._since > self.ramp_s)
-                self.bridge.publish_status(StatusSnapshot(settled=settled,
+                self.link.publish_status(StatusSnapshot(settled=settled,
                     state=self.state, faults=self.faults, cycle=self.cycles, pose=self.pose,
                     setpoint_source="HostSetpointSource" if self.source is not None else "",
                     timing={"lateness_us": {"p50": 3.0, "p99": 40.0, "p99.9": 90.0, "max": 300.0}, "overruns": 0},
@@ -158,7 +158,7 @@ class FakeLoop:
     def wait_state(self, state: str, timeout_s: float = 2.0) -> bool:
         end = time.monotonic() + timeout_s
         while time.monotonic() < end:
-            snap = self.bridge.snapshot()
+            snap = self.link.snapshot()
             if snap is not None and snap.state == state:
                 return True
             time.sleep(0.005)

@@ -67,7 +67,7 @@ def test_rtctl_run_without_a_bridge_exits_2_with_one_line(transport: str, tmp_pa
 
 
 def test_injected_crash_exits_70_after_the_first_command(tmp_path: Path) -> None:
-    from drivers import create_driver
+    from rtctl.backends import create_driver
     from rtctl.config import load
 
     link = tmp_path / "bridge.pty"

@@ -76,7 +76,7 @@ def test_duplicates_and_sparse_losses_are_absorbed(rt_host, transport: str) -> N
 
 
 def _host_process(config, ready) -> None:
-    from drivers import create_driver
+    from rtctl.backends import create_driver
 
     drv = create_driver(config)
     _up(drv)

@@ -1,5 +1,5 @@
 """Decoder fuzzing: at least 10 000 random frames per transport; the decoders raise nothing but the
-driver's own error type (ProtocolError, a DriverOperationError)."""
+driver's own error type (FrameDecodeError, a DriverOperationError)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from drivers import can_protocol as cp
 from drivers import serial_protocol as sp
 from drivers.messages import Command, Feedback
-from drivers.wire import ProtocolError
+from drivers.wire import FrameDecodeError
 from rtctl.driver import DriverError
 
 N_EXAMPLES = 250
@@ -46,7 +46,7 @@ def test_can_decoders_raise_only_protocol_errors(random_frames, real_frames, fli
                     asm = host if feed == host.feed else bridge
                     codes = asm.fb.length_codes if asm is host else asm.cmd.codes
                     assert all(0 <= c <= 0xFFFF for c in codes)
-            except ProtocolError as exc:
+            except FrameDecodeError as exc:
                 assert isinstance(exc, DriverError) and exc.kind in {"id", "length", "value"}
         counts["can"] += 1
 
@@ -62,7 +62,7 @@ def test_serial_decoders_raise_only_protocol_errors(frames) -> None:
     for f in frames:
         try:
             sp.decode_message(f)
-        except ProtocolError as exc:
+        except FrameDecodeError as exc:
             assert isinstance(exc, DriverError) and exc.kind in d.errors
         for m in d.feed(f + b"\x00"):   # the stream decoder never raises
             assert isinstance(m, (sp.Command, sp.Feedback, sp.StatusReport, sp.ConfigMessage))

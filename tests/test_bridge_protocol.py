@@ -12,7 +12,7 @@ from drivers import can_protocol as cp
 from drivers import serial_protocol as sp
 from drivers.messages import Command, ConfigMessage, Feedback, StatusReport
 from drivers.scaling import Scaling
-from drivers.wire import ProtocolError, cobs_decode, cobs_encode, crc16
+from drivers.wire import FrameDecodeError, cobs_decode, cobs_encode, crc16
 from rtctl.config import ConfigError, load_dict
 
 codes12 = st.lists(st.integers(0, 4095), min_size=6, max_size=6)
@@ -160,13 +160,13 @@ def test_can_broken_sets_are_counted_not_assembled() -> None:
     (cp.FB_P345_ID, bytes(7), "value", "pressure group 1 is not sent with seq 0"),
 ])
 def test_can_host_decoder_rejects(can_id: int, data: bytes, kind: str, text: str) -> None:
-    with pytest.raises(ProtocolError, match=text) as exc:
+    with pytest.raises(FrameDecodeError, match=text) as exc:
         cp.FeedbackAssembler().feed(can_id, data)
     assert exc.value.kind == kind
 
 
 def test_can_bridge_decoder_rejects_reserved_bits_and_status_config_round_trip() -> None:
-    with pytest.raises(ProtocolError, match="reserved bits"):
+    with pytest.raises(FrameDecodeError, match="reserved bits"):
         cp.CommandAssembler().feed(cp.CMD_V012_ID, bytes([0, 0x02, 0, 0, 0, 0]))
     st_ = StatusReport(7, 0x83, 200, 3, 1, 99, 50)
     i, d = cp.encode_status(st_)
@@ -219,15 +219,15 @@ def test_serial_decoder_names_the_problem() -> None:
     good = sp.encode_message(Command(3, True, [2048] * 6))[:-1]
     raw = cobs_decode(good)
     bad_len = cobs_encode(raw[:-3] + crc16(raw[:-3]).to_bytes(2, "big"))
-    with pytest.raises(ProtocolError, match="serial command message of 15 bytes, expected 16"):
+    with pytest.raises(FrameDecodeError, match="serial command message of 15 bytes, expected 16"):
         sp.decode_message(bad_len)
     body = b"\x09" + raw[1:-2]
-    with pytest.raises(ProtocolError, match="unknown serial message type 0x09"):
+    with pytest.raises(FrameDecodeError, match="unknown serial message type 0x09"):
         sp.decode_message(cobs_encode(body + crc16(body).to_bytes(2, "big")))
-    with pytest.raises(ProtocolError, match="CRC mismatch") as exc:
+    with pytest.raises(FrameDecodeError, match="CRC mismatch") as exc:
         sp.decode_message(cobs_encode(raw[:-1] + bytes([raw[-1] ^ 1])))
     assert exc.value.kind == "crc"
-    with pytest.raises(ProtocolError, match="valve 0: D/A code 4096"):
+    with pytest.raises(FrameDecodeError, match="valve 0: D/A code 4096"):
         sp.encode_message(Command(1, True, [4096] + [0] * 5))
     d = sp.Deframer()
     assert d.feed(b"\x01" * 200 + b"\x00" + good + b"\x00") == [Command(3, True, [2048] * 6)]

@@ -85,7 +85,7 @@ def test_calibrate_over_emulated_bridge(transport) -> None:
         why = ensure_loopback_multicast()
         if why is not None:
             pytest.skip(f"emulated CAN needs loopback multicast: {why}")
-    from drivers import create_driver
+    from rtctl.backends import create_driver
 
     # Over the emulated bridge the rig runs on while this process is frozen, so a long freeze can
     # take a leg out of the calibration window, as on a real rig. Such a session says nothing about

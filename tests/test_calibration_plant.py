@@ -184,7 +184,7 @@ def test_calibration_as_a_mode_of_the_executive(cfg, tmp_path) -> None:
     plant = HydraulicPlant(cfg, seed=13)
     plant.reset()
     log = io.StringIO()
-    res = calibrate_in_executive(cfg, SimDriver(cfg, plant, period_s=cfg.executive.period_s), log_stream=log,
+    res = calibrate_in_executive(cfg, SimDriver(cfg, plant), log_stream=log,
                                  blackbox_dir=str(tmp_path / "bb"))
     assert res.ok, (res.reason, res.events)
     err = res.calibration.valve_null_ma - plant.truth.valve_null_bias_ma

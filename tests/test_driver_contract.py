@@ -1,5 +1,8 @@
-"""One contract suite, run against every backend: the in-process simulated driver, the CAN bridge
-and the serial bridge against the emulated bridge (as python-can runs its tests per interface)."""
+"""One contract suite, run against every backend of the registry (rtctl.backends.BACKENDS): the
+in-process simulated driver, the CAN bridge and the serial bridge against the emulated bridge (as
+python-can runs its tests per interface), plus the CAN bridge in CAN FD mode. Every driver is built
+by the registry's ``create_driver`` from a config; a backend added to the map is run here as soon as
+``_RIGS`` says how to stand a rig behind it (a test fails until it does)."""
 
 from __future__ import annotations
 
@@ -9,14 +12,27 @@ import time
 import numpy as np
 import pytest
 
-from bridge_rig import K_MPS_PER_MA, LinearPlant, emulated, host_driver, rt_host, run_cycles  # noqa: F401
+from bridge_rig import RELAXED, K_MPS_PER_MA, LinearPlant, emulated, host_driver, rt_host, run_cycles  # noqa: F401
+from rtctl.backends import BACKENDS, create_driver
 from rtctl.config import load_dict
 from rtctl.driver import (DriverError, DriverInitError, DriverOperationError, DriverState, Measurement,
                           Status)
 from sim_backend.bridge_faults import WireFault
-from sim_backend.driver import SimDriver
 
-BACKENDS = ["sim", "can", "serial", "can-fd"]
+
+def _sim_rig(backend: str):
+    plant = LinearPlant()
+    # the relaxed read budget (3 ms) and error bucket (40) reach the driver through the config
+    return create_driver(load_dict(RELAXED), plant=plant, realtime=True), None, plant
+
+
+#: How each backend's rig is stood up for the suite: () -> (driver, emulated bridge or None, plant).
+_RIGS = {"sim": _sim_rig, "can": None, "serial": None}   # None: the emulated bridge of that transport
+RUNS = [*BACKENDS, "can-fd"]
+
+
+def test_every_registered_backend_has_a_rig_in_the_suite() -> None:
+    assert set(BACKENDS) <= set(_RIGS), f"no contract-suite rig for {sorted(set(BACKENDS) - set(_RIGS))}"
 
 
 class Rig:
@@ -43,12 +59,15 @@ class Rig:
         return np.array(self.bridge.state()["currents_ma"])
 
 
-@pytest.fixture(params=BACKENDS)
+@pytest.fixture(params=RUNS)
 def rig(request, rt_host):
     backend = request.param
-    if backend == "sim":
-        plant = LinearPlant()
-        drv = SimDriver(None, plant, realtime=True, read_budget_s=3e-3, error_limit=40)
+    name = backend.split("-")[0]
+    if name not in _RIGS:
+        pytest.fail(f"backend {name!r} is registered in rtctl.backends.BACKENDS but has no rig in _RIGS")
+    make = _RIGS[name]
+    if make is not None:
+        drv, _, plant = make(backend)
         yield Rig(backend, drv, plant=plant)
         drv.close()
         return
@@ -203,8 +222,6 @@ def test_every_error_is_a_driver_error(rig) -> None:
     ({"driver": {"backend": "can", "can": {"interface": "no_such_interface"}}}, "cannot open CAN interface 'no_such_interface'"),
 ])
 def test_open_failures_are_init_errors(override, match) -> None:
-    from drivers import create_driver
-
     drv = create_driver(load_dict(override))
     with pytest.raises(DriverInitError, match=match):
         drv.open()
@@ -212,7 +229,6 @@ def test_open_failures_are_init_errors(override, match) -> None:
 
 @pytest.mark.parametrize("transport", ["can", "serial"])
 def test_configure_fails_clearly_without_a_bridge(transport) -> None:
-    from drivers import create_driver
     from sim_backend.bridge_harness import hil_override
 
     with contextlib.ExitStack() as stack:

@@ -7,6 +7,7 @@ import types
 import numpy as np
 import pytest
 
+from rtctl import config
 from rtctl.driver import (Driver, DriverError, DriverInitError, DriverOperationError, DriverState,
                           DriverTimeoutError, ErrorKind, Measurement, Status)
 from sim_backend.driver import SimDriver
@@ -164,7 +165,7 @@ class LinearPlant:
 
 def test_sim_driver_steps_plant_with_last_command() -> None:
     plant = LinearPlant()
-    drv = _active(SimDriver(None, plant, period_s=1e-3))
+    drv = _active(SimDriver(config.load(), plant))
     drv.write(np.full(6, 10.0))
     drv.read()
     assert np.allclose(plant.l, 1.5)  # valves not enabled: the plant saw 0 mA
@@ -184,7 +185,7 @@ def test_sim_driver_steps_plant_with_last_command() -> None:
 def test_sim_driver_realtime_step_is_elapsed_time_capped() -> None:
     t = [0.0]
     plant = LinearPlant()
-    drv = _active(SimDriver(None, plant, realtime=True, max_step_s=0.01, clock=lambda: t[0]))
+    drv = _active(SimDriver(config.load(), plant, realtime=True, max_step_s=0.01, clock=lambda: t[0]))
     drv.read()
     t[0] = 0.003
     drv.read()

@@ -32,7 +32,7 @@ from rtctl import config
 from rtctl.config.loader import ConfigError, _key_text, build
 from rtctl.config.schema import RigConfig
 from rtctl.service import hostproto as hp
-from rtctl.service.bridge import ServiceBridge
+from rtctl.service.loop_link import LoopLink
 from rtctl.service.control import RECORD_ACTIONS, REQUESTS, BadRequest, parse_request
 from rtctl.service.hoststream import DROP_REASONS, HostPoseSource, HostStreamReceiver
 
@@ -123,8 +123,8 @@ def test_host_datagram_parser_fuzz() -> None:
     fed = {"n": 0, "accepted": 0}
     reasons: dict[str, int] = {}
     cfg = config.load_dict().service.host
-    bridge = ServiceBridge()
-    rx = HostStreamReceiver(cfg, bridge, HostPoseSource(0.0))
+    link = LoopLink()
+    rx = HostStreamReceiver(cfg, link, HostPoseSource(0.0))
 
     @_settings(HOST_INPUTS)
     @given(datagram, st.binary(min_size=PER_EXAMPLE * WORD, max_size=PER_EXAMPLE * WORD))
@@ -135,7 +135,7 @@ def test_host_datagram_parser_fuzz() -> None:
             fed["n"] += 1
             try:
                 msg = hp.decode_command(data)
-            except hp.ProtocolError as exc:
+            except hp.DatagramError as exc:
                 assert exc.reason in DROP_REASONS and str(exc), (m, exc)
                 assert want in (None, exc.reason), (m, exc.reason, str(exc))
                 reasons[exc.reason] = reasons.get(exc.reason, 0) + 1
@@ -151,7 +151,7 @@ def test_host_datagram_parser_fuzz() -> None:
     try:
         check()
     finally:
-        bridge.close()
+        link.close()
     assert fed["n"] >= HOST_INPUTS, fed
     # every rule was exercised, and most inputs got past the size check
     assert {"malformed", "bad_crc", "non_finite"} <= set(reasons), reasons
@@ -162,7 +162,7 @@ def test_host_datagram_parser_fuzz() -> None:
 def test_host_datagram_regressions() -> None:
     good = hp.encode_command(hp.CMD_NEW_POSE, 7, 1000, (0.1, 0, 0, 0, 0, 0))
     flagged = _with_crc(good[:6] + b"\x00\x01" + good[8:-4])  # found by the fuzz: was accepted silently
-    with pytest.raises(hp.ProtocolError, match="flags 0x0001: reserved, must be 0") as exc:
+    with pytest.raises(hp.DatagramError, match="flags 0x0001: reserved, must be 0") as exc:
         hp.decode_command(flagged)
     assert exc.value.reason == "malformed"
     assert hp.decode_command(good).sequence == 7

@@ -10,7 +10,7 @@ import pytest
 
 from rtctl import config
 from rtctl.cli import main
-from rtctl.service.bridge import ServiceBridge
+from rtctl.service.loop_link import LoopLink
 from rtctl.service.control import ControlServer
 from rtctl.service.hoststream import HostPoseSource, HostStreamReceiver
 
@@ -20,15 +20,15 @@ from service_fakes import FakeLoop
 @pytest.fixture
 def daemon(tmp_path):
     cfg = config.load_dict({"service": {"socket_path": str(tmp_path / "ctl.sock")}}).service
-    bridge = ServiceBridge()
-    loop = FakeLoop(bridge).start()
-    server = ControlServer(cfg, bridge, extra_status=lambda: {"daemon": {"calibration": "cal.yaml (2026-12-01)"}})
+    link = LoopLink()
+    loop = FakeLoop(link).start()
+    server = ControlServer(cfg, link, extra_status=lambda: {"daemon": {"calibration": "cal.yaml (2026-12-01)"}})
     server.start()
     assert loop.wait_state("IDLE")
     yield cfg.socket_path, loop
     server.stop()
     loop.stop()
-    bridge.close()
+    link.close()
 
 
 def test_status_text_and_json(daemon, capsys) -> None:
@@ -69,7 +69,7 @@ def test_unreachable_daemon_and_bad_input(tmp_path, capsys) -> None:
 
 def _receiver(**host):
     cfg = config.load_dict({"service": {"host": {"enabled": True, "port": _free_port(), **host}}}).service.host
-    rx = HostStreamReceiver(cfg, ServiceBridge(), HostPoseSource(cfg.interpolation_delay_s))
+    rx = HostStreamReceiver(cfg, LoopLink(), HostPoseSource(cfg.interpolation_delay_s))
     return rx, rx.start()
 
 
@@ -93,10 +93,10 @@ def test_host_send_sine_and_csv(tmp_path, capsys) -> None:
         assert main(["host-send", "--csv", str(csv), "--rate", "50", "--to", f"{addr}:{port}", "--park"]) == 0
         capsys.readouterr()
         assert rx.counters["accepted"] > n_sine and rx.dropped == 0
-        assert [c.name for c in rx.bridge.poll_commands()] == ["park"]
+        assert [c.name for c in rx.link.poll_commands()] == ["park"]
     finally:
         rx.stop()
-        rx.bridge.close()
+        rx.link.close()
 
 
 @pytest.mark.parametrize("argv, words", [

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from rtctl import config
-from rtctl.service.bridge import ServiceBridge
+from rtctl.service.loop_link import LoopLink
 from rtctl.service.client import ControlClientError, request
 from rtctl.service.control import ControlServer, ControlSocketError
 
@@ -29,15 +29,15 @@ def _cfg(tmp_path, **kw):
 @pytest.fixture
 def rig(tmp_path):
     cfg = _cfg(tmp_path, client_timeout_s=0.5, command_timeout_s=0.3, max_clients=4, max_line_bytes=256)
-    bridge = ServiceBridge()
-    loop = FakeLoop(bridge).start()
-    server = ControlServer(cfg, bridge, extra_status=lambda: {"host_stream": {"accepted": 0}})
+    link = LoopLink()
+    loop = FakeLoop(link).start()
+    server = ControlServer(cfg, link, extra_status=lambda: {"host_stream": {"accepted": 0}})
     server.start()
     assert loop.wait_state("IDLE")
     yield cfg.socket_path, loop, server
     server.stop()
     loop.stop()
-    bridge.close()
+    link.close()
 
 
 # (command, state) -> accepted?; the refusal names the state
@@ -133,7 +133,7 @@ def test_garbage_gets_errors_and_the_connection_still_works(rig) -> None:
     assert "unknown cmd 'fly'" in answers[2]["error"] and "unknown cmd 'fault'" in answers[3]["error"]
     assert "unknown field 'x'" in answers[4]["error"]
     assert server.counters["bad_requests"] == 8 and server.counters["garbage_clients"] == 1
-    assert loop.bridge.snapshot().state == "IDLE"
+    assert loop.link.snapshot().state == "IDLE"
 
 
 def test_huge_line_is_refused_and_disconnected(rig) -> None:
@@ -217,25 +217,25 @@ def test_socket_mode_group_and_stale_socket(tmp_path) -> None:
     dead = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
     dead.bind(cfg.socket_path)
     dead.close()
-    bridge = ServiceBridge()
-    server = ControlServer(cfg, bridge)
+    link = LoopLink()
+    server = ControlServer(cfg, link)
     server.start()
     try:
         st = os.stat(cfg.socket_path)
         assert stat.S_ISSOCK(st.st_mode) and stat.S_IMODE(st.st_mode) == 0o660 and st.st_gid == os.getgid()
         with pytest.raises(ControlSocketError, match="another rtctl daemon"):
-            ControlServer(cfg, ServiceBridge()).open()
+            ControlServer(cfg, LoopLink()).open()
         a = request(cfg.socket_path, {"cmd": "status"})
         assert not a["ok"] and "not published a status yet" in a["error"]
     finally:
         server.stop()
-        bridge.close()
+        link.close()
     assert not os.path.exists(cfg.socket_path)
     (tmp_path / "ctl.sock").write_text("not a socket")
     with pytest.raises(ControlSocketError, match="not a socket"):
-        ControlServer(cfg, ServiceBridge()).open()
+        ControlServer(cfg, LoopLink()).open()
     with pytest.raises(ControlSocketError, match="no group named"):
-        ControlServer(_cfg(tmp_path, socket_group="no-such-group-xyz"), ServiceBridge()).open()
+        ControlServer(_cfg(tmp_path, socket_group="no-such-group-xyz"), LoopLink()).open()
 
 
 def test_client_errors_name_the_problem(tmp_path) -> None:
@@ -263,8 +263,8 @@ def test_record_handler_answers_on_the_service_thread(tmp_path) -> None:
         return (True, f"recording to {path}") if action == "start" else (False, "not recording")
 
     cfg = _cfg(tmp_path)
-    bridge = ServiceBridge()
-    server = ControlServer(cfg, bridge, record=record)
+    link = LoopLink()
+    server = ControlServer(cfg, link, record=record)
     server.start()
     try:
         a = request(cfg.socket_path, {"cmd": "record", "action": "start", "path": "r1"})
@@ -273,10 +273,10 @@ def test_record_handler_answers_on_the_service_thread(tmp_path) -> None:
         assert a == {"ok": False, "cmd": "record", "error": "not recording"}
         a = request(cfg.socket_path, {"cmd": "record", "action": "start", "path": "nope"})
         assert not a["ok"] and "read-only file system" in a["error"]
-        assert bridge.pending() == 0  # nothing went to the loop
+        assert link.pending() == 0  # nothing went to the loop
     finally:
         server.stop()
-        bridge.close()
+        link.close()
     assert calls == [("start", "r1"), ("stop", None), ("start", "nope")]
 
 
@@ -286,7 +286,7 @@ def test_status_with_computed_mappings_and_numpy_values(tmp_path) -> None:
 
     import numpy as np
 
-    from rtctl.service.bridge import StatusSnapshot
+    from rtctl.service.loop_link import StatusSnapshot
 
     class LazyTiming(collections.abc.Mapping):  # like the executive's: computed when read, holds a lock
         lock = threading.Lock()
@@ -301,31 +301,31 @@ def test_status_with_computed_mappings_and_numpy_values(tmp_path) -> None:
             return 2
 
     cfg = _cfg(tmp_path, command_timeout_s=0.2)
-    bridge = ServiceBridge()
-    bridge.publish_status(StatusSnapshot(state="IDLE", timing=LazyTiming(), pose=tuple(np.zeros(6))))
-    server = ControlServer(cfg, bridge)
+    link = LoopLink()
+    link.publish_status(StatusSnapshot(state="IDLE", timing=LazyTiming(), pose=tuple(np.zeros(6))))
+    server = ControlServer(cfg, link)
     server.start()
     try:
         a = request(cfg.socket_path, {"cmd": "status"})
         assert a["ok"] and a["status"]["timing"] == {"lateness_us": {"p50": 2.5, "max": 7}, "overruns": 3}
-        bridge.publish_status(StatusSnapshot(state="IDLE", pose=(float("nan"),) * 6))
+        link.publish_status(StatusSnapshot(state="IDLE", pose=(float("nan"),) * 6))
         a = request(cfg.socket_path, {"cmd": "status"})
         assert not a["ok"] and "non-finite" in a["error"]
         assert request(cfg.socket_path, {"cmd": "engage"})["cmd"] == "engage"  # the server thread lives on
     finally:
         server.stop()
-        bridge.close()
+        link.close()
 
 
 def test_garbage_flood_from_many_clients_does_not_disturb_the_loop(rig) -> None:
     path, _, server = rig
-    loop = FakeLoop(ServiceBridge(), rt_priority=10).start()  # measured like the executive: SCHED_FIFO
+    loop = FakeLoop(LoopLink(), rt_priority=10).start()  # measured like the executive: SCHED_FIFO
     try:
         with executive_switch_interval():
             _flood(path, loop, server)
     finally:
         loop.stop()
-        loop.bridge.close()
+        loop.link.close()
 
 
 def _flood(path, loop, server) -> None:

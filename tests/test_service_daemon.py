@@ -161,7 +161,7 @@ def test_sigterm_when_idle_exits_at_once_and_sighup_reopens(tmp_path) -> None:
 
 
 def test_status_line_gives_state_faults_timing_and_health() -> None:
-    from rtctl.service.bridge import StatusSnapshot
+    from rtctl.service.loop_link import StatusSnapshot
     from rtctl.service.daemon import status_line
 
     assert status_line(None) == "starting"

@@ -10,40 +10,40 @@ import pytest
 
 from rtctl import config
 from rtctl.executive.states import State
-from rtctl.service.bridge import ServiceBridge
+from rtctl.service.loop_link import LoopLink
 from rtctl.service.client import request
 from rtctl.service.control import ControlServer
 from tests.executive_rig import Rig
 
 
 class Socketed:
-    """The executive rig with a bridge and a control socket; the test thread steps the loop."""
+    """The executive rig with a link and a control socket; the test thread steps the loop."""
 
     def __init__(self, tmp_path) -> None:
         tmp_path.mkdir(parents=True, exist_ok=True)
         self.rig = Rig(tmp_path)
-        self.bridge = ServiceBridge()
-        self.rig.ex.bridge = self.bridge
+        self.link = LoopLink()
+        self.rig.ex.link = self.link
         cfg = config.load_dict({"service": {"socket_path": str(tmp_path / "ctl.sock"),
                                             "command_timeout_s": 30.0}}).service
-        self.server = ControlServer(cfg, self.bridge)
+        self.server = ControlServer(cfg, self.link)
         self.server.start()
         self.path = cfg.socket_path
 
     def ask(self, req: dict) -> dict:
-        """Send ``req`` from a client thread; step the loop only once the command waits in the bridge
+        """Send ``req`` from a client thread; step the loop only once the command waits in the link
         (so that it lands in the state under test), until the answer is back."""
         out: dict = {}
         t = threading.Thread(target=lambda: out.update(request(self.path, req, timeout_s=30.0)))
         t.start()
         if req["cmd"] != "status":  # status is answered from the snapshot, without the loop
             deadline = time.monotonic() + 20.0
-            while self.bridge.pending() == 0 and t.is_alive() and time.monotonic() < deadline:
+            while self.link.pending() == 0 and t.is_alive() and time.monotonic() < deadline:
                 time.sleep(0.0005)
             for _ in range(10000):  # at most 20 s of loop time
                 if not t.is_alive():
                     break
-                self.rig.run(0.002 if self.bridge.pending() == 0 else 0.001)
+                self.rig.run(0.002 if self.link.pending() == 0 else 0.001)
                 t.join(0.0001)
         t.join(30.0)
         return out
@@ -74,7 +74,7 @@ class Socketed:
     def close(self) -> None:
         self.server.stop()
         self.rig.close()
-        self.bridge.close()
+        self.link.close()
 
 
 # accepted?  ENGAGE only from IDLE with the platform settled; PARK while rising or engaged; RESET only

@@ -10,7 +10,7 @@ import numpy as np
 from rtctl import config
 from rtctl.executive.states import State
 from rtctl.service import hostproto as hp
-from rtctl.service.bridge import ServiceBridge
+from rtctl.service.loop_link import LoopLink
 from rtctl.service.hoststream import HostPoseSource, HostSetpointSource, HostStreamReceiver
 from tests.executive_rig import Rig
 
@@ -23,9 +23,9 @@ def test_host_stream_tracks_then_holds_then_parks(tmp_path) -> None:
                                                  "interpolation_delay_s": 0.035}}}).service
     poses = HostPoseSource(svc.host.interpolation_delay_s)
     rig = Rig(tmp_path, source=HostSetpointSource(poses, clock=lambda: clock[0]))
-    bridge = ServiceBridge()
-    rig.ex.bridge = bridge
-    rx = HostStreamReceiver(svc.host, bridge, poses, clock=lambda: clock[0])
+    link = LoopLink()
+    rig.ex.link = link
+    rx = HostStreamReceiver(svc.host, link, poses, clock=lambda: clock[0])
     dt = rig.cfg.executive.period_s
     amp, f_hz, rate = 0.02, 0.5, 60.0
 
@@ -88,4 +88,4 @@ def test_host_stream_tracks_then_holds_then_parks(tmp_path) -> None:
         assert not rig.ex.fault_log
     finally:
         rig.close()
-        bridge.close()
+        link.close()

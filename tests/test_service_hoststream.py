@@ -15,7 +15,7 @@ import pytest
 
 from rtctl import config
 from rtctl.service import hostproto as hp
-from rtctl.service.bridge import ServiceBridge, StatusSnapshot
+from rtctl.service.loop_link import LoopLink, StatusSnapshot
 from rtctl.service.hoststream import DROP_REASONS, HostPoseSource, HostStreamReceiver
 
 from service_fakes import FakeLoop, executive_switch_interval
@@ -28,10 +28,10 @@ def _cfg(**host):
 
 
 def _rx(**host):
-    bridge = ServiceBridge()
+    link = LoopLink()
     cfg = _cfg(**host)
     src = HostPoseSource(cfg.interpolation_delay_s)
-    return HostStreamReceiver(cfg, bridge, src), bridge, src
+    return HostStreamReceiver(cfg, link, src), link, src
 
 
 HOST = ("127.0.0.1", 40000)
@@ -45,7 +45,7 @@ def test_command_round_trip_and_every_single_bit_flip_is_caught() -> None:
     for bit in range(len(data) * 8):
         bad = bytearray(data)
         bad[bit // 8] ^= 1 << (bit % 8)
-        with pytest.raises(hp.ProtocolError):
+        with pytest.raises(hp.DatagramError):
             hp.decode_command(bytes(bad))
 
 
@@ -62,7 +62,7 @@ def _with_crc(body: bytes) -> bytes:
 
 
 def test_each_kind_of_bad_datagram_is_dropped_and_counted() -> None:
-    rx, bridge, src = _rx()
+    rx, link, src = _rx()
     good = hp.encode_command(hp.CMD_NEW_POSE, 10, 1_000_000, POSE)
     assert rx.handle(good, HOST, 1.0) == "accepted"
     nan_body = struct.pack("!4sBBHIQ6d", b"RTCH", 1, 3, 0, 11, 1_001_000, 0, 0, math.nan, 0, 0, 0)
@@ -88,21 +88,21 @@ def test_each_kind_of_bad_datagram_is_dropped_and_counted() -> None:
         "duplicate": 1, "out_of_order": 1}
     assert rx.counters["accepted"] == 1 and rx.dropped == 10
     assert rx.handle(hp.encode_command(hp.CMD_NEW_POSE, 11, 1_004_000, POSE), HOST, 1.003) == "accepted"
-    assert bridge.pending() == 0  # poses are not commands
+    assert link.pending() == 0  # poses are not commands
 
 
 def test_sequence_wraps_and_engage_park_words_become_commands() -> None:
-    rx, bridge, _ = _rx()
+    rx, link, _ = _rx()
     assert rx.handle(hp.encode_command(hp.CMD_ENGAGE, 0xFFFFFFFF, 10, POSE), HOST, 0.0) == "accepted"
     assert rx.handle(hp.encode_command(hp.CMD_PARK, 0, 20, POSE), HOST, 0.01) == "accepted"
-    cmds = bridge.poll_commands()
+    cmds = link.poll_commands()
     assert [(c.name, c.source) for c in cmds] == [("engage", "host"), ("park", "host")]
 
 
 def test_interpolation_follows_the_line_through_the_host_samples() -> None:
     delay = 0.035
     src = HostPoseSource(delay)
-    rx = HostStreamReceiver(_cfg(interpolation_delay_s=delay), ServiceBridge(), src)
+    rx = HostStreamReceiver(_cfg(interpolation_delay_s=delay), LoopLink(), src)
     rate = 60.0
     slope = (0.02, -0.01, 0.03, 0.004, -0.002, 0.006)  # per s
     t0_host = 5.0  # host clock; local clock = host + 100 s + network delay 0..3 ms
@@ -141,18 +141,18 @@ def test_past_the_newest_pose_the_source_holds_it() -> None:
 
 
 def test_stream_that_stops_holds_then_parks_once() -> None:
-    rx, bridge, src = _rx(stream_timeout_s=0.2)
-    bridge.publish_status(StatusSnapshot(state="ENGAGED", setpoint_source="host"))
+    rx, link, src = _rx(stream_timeout_s=0.2)
+    link.publish_status(StatusSnapshot(state="ENGAGED", setpoint_source="host"))
     for k in range(10):
         rx.handle(hp.encode_command(hp.CMD_NEW_POSE, k, k * 20_000, POSE), HOST, k * 0.02)
     out = [0.0] * 6
     t_last = 9 * 0.02
     assert not rx.check_timeout(t_last + 0.15)
-    assert bridge.pending() == 0
+    assert link.pending() == 0
     src.sample(t_last + 0.15, out)
     assert src.holding and out == list(POSE)  # hold
     assert rx.check_timeout(t_last + 0.21)  # then park
-    (cmd,) = bridge.poll_commands()
+    (cmd,) = link.poll_commands()
     assert cmd.name == "park" and "silent" in cmd.args["cause"]
     assert not rx.check_timeout(t_last + 1.0)  # once
     assert rx.counters["stream_timeouts"] == 1 and rx.counters["park_requests"] == 1
@@ -161,11 +161,11 @@ def test_stream_that_stops_holds_then_parks_once() -> None:
 
 
 def test_silence_while_idle_does_not_park() -> None:
-    rx, bridge, _ = _rx(stream_timeout_s=0.1)
-    bridge.publish_status(StatusSnapshot(state="IDLE", settled=True))
+    rx, link, _ = _rx(stream_timeout_s=0.1)
+    link.publish_status(StatusSnapshot(state="IDLE", settled=True))
     rx.handle(hp.encode_command(hp.CMD_NEW_POSE, 1, 0, POSE), HOST, 0.0)
     assert rx.check_timeout(0.5)
-    assert bridge.pending() == 0
+    assert link.pending() == 0
 
 
 def _free_udp_port() -> int:
@@ -176,10 +176,10 @@ def _free_udp_port() -> int:
 
 def test_over_loopback_flood_of_garbage_is_counted_and_the_loop_keeps_its_period() -> None:
     cfg = _cfg(port=_free_udp_port())
-    bridge = ServiceBridge()
+    link = LoopLink()
     src = HostPoseSource(cfg.interpolation_delay_s)
-    loop = FakeLoop(bridge, state="ENGAGED", source=src, pose=POSE, rt_priority=10).start()  # 1 kHz stand-in
-    rx = HostStreamReceiver(cfg, bridge, src)
+    loop = FakeLoop(link, state="ENGAGED", source=src, pose=POSE, rt_priority=10).start()  # 1 kHz stand-in
+    rx = HostStreamReceiver(cfg, link, src)
     addr = rx.start()
     try:  # the host and a foreign sender in another process, as on a real rig
         with executive_switch_interval():

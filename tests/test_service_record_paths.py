@@ -12,7 +12,7 @@ import pytest
 from rtctl import config
 from rtctl.commands.serve import Recorder, record_directory
 from rtctl.executive.telemetry import EventLog, Ring, TelemetryWriter
-from rtctl.service.bridge import ServiceBridge
+from rtctl.service.loop_link import LoopLink
 from rtctl.service.client import request
 from rtctl.service.control import BadRequest, ControlServer, parse_request
 from rtctl.service.paths import NAME_RULE, ClientPathError, check_client_name, resolve_client_path
@@ -158,8 +158,8 @@ def test_parse_request_refuses_paths_and_stray_fields() -> None:
 def test_over_the_socket_the_refusal_names_the_rule_and_nothing_is_written(recorder, tmp_path) -> None:
     rec, writer, rec_dir = recorder
     cfg = config.load_dict({"service": {"socket_path": str(tmp_path / "ctl.sock")}}).service
-    bridge = ServiceBridge()
-    server = ControlServer(cfg, bridge, record=rec)
+    link = LoopLink()
+    server = ControlServer(cfg, link, record=rec)
     server.start()
     try:
         for path in ("/etc/x", "../x", str(tmp_path / "x")):
@@ -172,5 +172,5 @@ def test_over_the_socket_the_refusal_names_the_rule_and_nothing_is_written(recor
         assert a["ok"] is False and "never overwritten" in a["error"]
     finally:
         server.stop()
-        bridge.close()
+        link.close()
     assert _files(tmp_path) == ["state/recordings/run1.bin", "state/recordings/run1.json"]

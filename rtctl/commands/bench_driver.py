@@ -38,7 +38,7 @@ def _pct(samples_s: list[float]) -> dict[str, float]:
 
 
 def bench_driver(transport: str, cycles: int, fd: bool = False) -> dict[str, Any]:
-    from drivers import create_driver
+    from rtctl.backends import create_driver
     from drivers.can_busload import bus_load
     from sim_backend.bridge_harness import EmulatedBridge, realtime_priority
     from sim_backend.bridge_net import ensure_loopback_multicast

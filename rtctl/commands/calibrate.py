@@ -46,14 +46,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _open_driver(cfg: rtconfig.RigConfig, seed: int):
     """(driver, realtime) for ``driver.backend``."""
-    backend = cfg.driver.backend
-    if backend == "sim":
-        from sim_backend.driver import SimDriver
+    from rtctl.backends import SIMULATED, create_rig_driver
 
-        return SimDriver(cfg, seed=seed, period_s=cfg.executive.period_s), False
-    from drivers import create_driver
-
-    return create_driver(cfg), True
+    realtime = cfg.driver.backend != SIMULATED  # the in-process rig runs in virtual time
+    return create_rig_driver(cfg, seed=seed, realtime=False), realtime
 
 
 def _previous(path: Path | None, cfg: rtconfig.RigConfig, quiet: bool) -> Calibration | None:

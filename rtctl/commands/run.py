@@ -40,26 +40,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def make_driver(cfg: Any, *, seed: int = 0, realtime: bool = True) -> tuple[Any, Any]:
-    """The driver the config names, and the in-process plant (None for hardware backends)."""
-    backend = cfg.driver.backend
-    budget = cfg.driver.read_budget_ms * 1e-3
-    if backend == "sim":
-        from sim_backend.driver import SimDriver
-        from sim_backend.plant import HydraulicPlant
+    """The driver the config names (from the backend registry), and the in-process plant (None
+    for hardware backends)."""
+    from rtctl.backends import SIMULATED, create_rig_driver
 
-        plant = HydraulicPlant(cfg, seed=seed)
-        plant.reset()
-        return SimDriver(cfg, plant, period_s=cfg.executive.period_s, realtime=realtime, read_budget_s=budget,
-                         error_limit=cfg.driver.error_limit), plant
-    if backend == "can":
-        from drivers.can_bridge import CanBridgeDriver
-
-        return CanBridgeDriver(cfg), None
-    if backend == "serial":
-        from drivers.serial_bridge import SerialBridgeDriver
-
-        return SerialBridgeDriver(cfg), None
-    raise UsageError(f"driver.backend {backend!r} is not supported by rtctl run")
+    driver = create_rig_driver(cfg, seed=seed, realtime=realtime)
+    return driver, driver.plant if cfg.driver.backend == SIMULATED else None
 
 
 def _valve_null(cfg: Any, plant: Any, path: str | None,

@@ -150,7 +150,7 @@ class Recorder:
 def run(args: argparse.Namespace) -> int:
     from rtctl.cli import UsageError
     from rtctl.commands.run import build_executive
-    from rtctl.service.bridge import ServiceBridge
+    from rtctl.service.loop_link import LoopLink
     from rtctl.service.control import ControlSocketError
     from rtctl.service.daemon import Daemon
     from rtctl.service.hoststream import HostPoseSource, HostSetpointSource
@@ -166,10 +166,10 @@ def run(args: argparse.Namespace) -> int:
     svc.validate("service")  # --socket is checked like service.socket_path
     ex, plant, note = build_executive(cfg, seed=args.seed, calibration=args.calibration, log_stream=sys.stdout,
                                       script=False)
-    bridge = ServiceBridge()
+    link = LoopLink()
     host = HostPoseSource(svc.host.interpolation_delay_s) if svc.host.enabled else None
     ex.source = HostSetpointSource(host) if host is not None else None
-    ex.bridge = bridge
+    ex.link = link
     recorder = Recorder(ex.writer, record_directory(cfg.telemetry.record_dir))
 
     from rtctl.executive.states import State
@@ -181,7 +181,7 @@ def run(args: argparse.Namespace) -> int:
     def log(event: str, fields: dict[str, Any]) -> None:
         ex.writer.log.info(event, **fields)
 
-    daemon = Daemon(svc, bridge, ExecutiveLoop(ex), host_source=host, reopen_hooks=[recorder.reopen], log=log,
+    daemon = Daemon(svc, link, ExecutiveLoop(ex), host_source=host, reopen_hooks=[recorder.reopen], log=log,
                     record=recorder, calibration=note, down=down)
     try:
         return daemon.run()
@@ -189,4 +189,4 @@ def run(args: argparse.Namespace) -> int:
         print(f"rtctl serve: {exc}", file=sys.stderr)
         return EXIT_SOCKET_FAILED
     finally:
-        bridge.close()
+        link.close()

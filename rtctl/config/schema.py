@@ -14,6 +14,8 @@ from typing import Optional
 
 import numpy as np
 
+from rtctl.backends import BACKENDS
+
 from .loader import ConfigError, choice, num, opt
 
 Vec3 = tuple[float, float, float]
@@ -500,7 +502,7 @@ class DriverConfig:
     """Which backend drives the rig, and the hardware bridge's timing and error policy."""
 
     backend: str = choice(
-        "sim", "can", "serial",
+        *BACKENDS,   # the names of rtctl/backends.py
         doc="the rig's I/O: sim (in-process simulated rig), can or serial (a hardware bridge)")
     read_budget_ms: float = num(
         0.05, 100.0, unit="ms",

@@ -52,7 +52,7 @@ _BAD_STATUS = int(Status.BRIDGE_WATCHDOG | Status.BRIDGE_FAULT | Status.SUPPLY_L
 
 
 class Request:
-    """An in-process command for the loop (same shape as the service bridge's ``Command``)."""
+    """An in-process command for the loop (same shape as the service loop link's ``Command``)."""
 
     __slots__ = ("name", "args", "source", "result")
 
@@ -95,7 +95,7 @@ class Executive:
     (``pose_m_rad``: this cycle's FK of the lengths, or None; its ``valve_null_ma`` and ``terms`` are
     used when present). ``source``: a setpoint source with
     ``sample(t_s, out_pose) -> bool`` and ``done(t_s) -> bool`` (time from the start of ENGAGED).
-    ``bridge``: the service bridge (``poll_commands``, ``beat``, ``publish_status``) or None.
+    ``link``: the service's loop link (``poll_commands``, ``beat``, ``publish_status``) or None.
     ``clock``: monotonic seconds, and ``sleep``, used by ``run`` only (tests inject virtual ones);
     ``step`` receives its time. ``fast_path``: with a :class:`~rtctl.control.pdgc.PDGC` controller,
     run each ordinary ENGAGED cycle (fresh plausible frame, no e-stop or bridge fault) as one compiled
@@ -103,7 +103,7 @@ class Executive:
     """
 
     def __init__(self, config: Any, driver: Driver, controller: Any, platform: Any, *, source: Any = None,
-                 bridge: Any = None, clock: Callable[[], float] = time.perf_counter,
+                 link: Any = None, clock: Callable[[], float] = time.perf_counter,
                  blackbox_dir: str | None = None, log_stream: Any = None,
                  sleep: Callable[[float], None] = time.sleep, fast_path: bool = True) -> None:
         ex, sf, g = config.executive, config.safety, config.geometry
@@ -112,7 +112,7 @@ class Executive:
         self.controller = controller
         self.platform = platform
         self.source = source
-        self.bridge = bridge
+        self.link = link
         self.clock = clock
         self.sleep = sleep
         self.period_s = ex.period_s
@@ -583,8 +583,8 @@ class Executive:
         q = self._requests
         while q:
             self._apply(q.popleft())
-        if self.bridge is not None:
-            for cmd in self.bridge.poll_commands():
+        if self.link is not None:
+            for cmd in self.link.poll_commands():
                 self._apply(cmd)
         if self.script is not None and self.cycle % _SCRIPT_POLL_CYCLES == 0:
             self.script.poll(self)
@@ -669,8 +669,8 @@ class Executive:
                 self.trip(Fault.DRIVER, f"write failed: {exc}")
         self._record(t_s, lateness_s, fresh, t_start)
         self.cycle += 1
-        if self.bridge is not None:
-            self.bridge.beat()
+        if self.link is not None:
+            self.link.beat()
             if self.cycle % 50 == 0:
                 self._publish()
 
@@ -820,10 +820,10 @@ class Executive:
 
     def _publish(self) -> None:
         try:
-            from rtctl.service.bridge import StatusSnapshot
+            from rtctl.service.loop_link import StatusSnapshot
         except ImportError:
             return
-        self.bridge.publish_status(StatusSnapshot(
+        self.link.publish_status(StatusSnapshot(
             state=self.state.name, settled=self.settled, faults=(self.fault.name,) if self.fault else (),
             fault_cause=self.fault_cause, pose=tuple(self.pose), cycle=self.cycle, uptime_s=self.t_s,
             timing=_TimingView(self), health=self.driver.health.as_dict(), warnings=tuple(self.warnings),

@@ -93,10 +93,10 @@ def calibrate_by_procedure(config: RigConfig, seed: int, path: Path) -> tuple[np
 
     from rtctl.calibration import CalibrationError
     from rtctl.calibration_run import calibrate_in_executive
-    from sim_backend.driver import SimDriver
+    from rtctl.backends import SIMULATED, backend_class
 
-    res = calibrate_in_executive(config, SimDriver(config, seed=seed, period_s=config.executive.period_s),
-                                 backend="sim", log_stream=io.StringIO())
+    driver = backend_class(SIMULATED)(config, seed=seed)   # a simulated rig, whatever driver.backend says
+    res = calibrate_in_executive(config, driver, backend=SIMULATED, log_stream=io.StringIO())
     if not res.ok or res.calibration is None:
         raise CalibrationError(path, "", f"the calibration run on the simulated rig failed: {res.reason}")
     save_calibration(res.calibration, path)

@@ -11,7 +11,7 @@ A path a client names is a plain name only (rtctl/service/paths.py): the daemon,
 chooses the directory and never overwrites a file.
 
 ``status`` is answered here from the loop's last published snapshot; every other command goes to the
-loop through the :class:`~rtctl.service.bridge.ServiceBridge` and its answer (accepted, or refused with
+loop through the :class:`~rtctl.service.loop_link.LoopLink` and its answer (accepted, or refused with
 the reason) is sent back when the loop gives it. One selector thread serves every client with
 non-blocking sockets: a client that sends garbage gets an error line, one that sends a line longer
 than ``max_line_bytes`` or stalls (idle for ``client_timeout_s``, or not reading its answers) is
@@ -34,7 +34,7 @@ from typing import Any
 
 from rtctl.config.schema import ServiceConfig
 
-from .bridge import COMMANDS, Command, QueueFull, ServiceBridge
+from .loop_link import COMMANDS, Command, QueueFull, LoopLink
 from .paths import ClientPathError, check_client_name
 
 __all__ = ["ControlServer", "ControlSocketError", "BadRequest", "parse_request", "REQUESTS", "RECORD_ACTIONS"]
@@ -169,12 +169,12 @@ class ControlServer:
     thread (files are opened off the loop); without it ``record`` goes to the loop like the others.
     """
 
-    def __init__(self, cfg: ServiceConfig, bridge: ServiceBridge,
+    def __init__(self, cfg: ServiceConfig, link: LoopLink,
                  extra_status: Callable[[], dict[str, Any]] | None = None,
                  clock: Callable[[], float] = time.monotonic,
                  record: Callable[[str, str | None], tuple[bool, str]] | None = None) -> None:
         self.cfg = cfg
-        self.bridge = bridge
+        self.link = link
         self.extra_status = extra_status
         self.record = record
         self.clock = clock
@@ -226,7 +226,7 @@ class ControlServer:
         assert self._listener is not None, "call open() first"
         sel = self._sel = selectors.DefaultSelector()
         sel.register(self._listener, selectors.EVENT_READ, "listen")
-        sel.register(self.bridge.wake_fd, selectors.EVENT_READ, "wake")
+        sel.register(self.link.wake_fd, selectors.EVENT_READ, "wake")
         sel.register(self._stop_r, selectors.EVENT_READ, "stop")
         try:
             while True:
@@ -237,7 +237,7 @@ class ControlServer:
                     if what == "listen":
                         self._accept()
                     elif what == "wake":
-                        self.bridge.drain_wake()
+                        self.link.drain_wake()
                     else:
                         c = self._clients.get(key.fd)
                         if c is None:
@@ -362,7 +362,7 @@ class ControlServer:
             return self._send(c, {"ok": True, "cmd": cmd, "detail": text} if ok
                               else {"ok": False, "cmd": cmd, "error": text})
         try:
-            c.pending = self.bridge.submit(cmd, args, source="socket")
+            c.pending = self.link.submit(cmd, args, source="socket")
         except QueueFull as exc:
             self.counters["busy"] += 1
             return self._send(c, {"ok": False, "cmd": cmd, "error": f"busy: {exc}"})
@@ -381,7 +381,7 @@ class ControlServer:
         self._send(c, answer)
 
     def status_answer(self) -> dict[str, Any]:
-        snap = self.bridge.snapshot()
+        snap = self.link.snapshot()
         if snap is None:
             return {"ok": False, "cmd": "status", "error": "the control loop has not published a status yet"}
         service = dict(self.extra_status()) if self.extra_status is not None else {}

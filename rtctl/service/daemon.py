@@ -22,7 +22,7 @@ from typing import Any, Protocol
 from rtctl import exitcodes
 from rtctl.config.schema import ServiceConfig
 
-from .bridge import QueueFull, ServiceBridge, StatusSnapshot
+from .loop_link import QueueFull, LoopLink, StatusSnapshot
 from .control import ControlServer
 from .hoststream import HostPoseSource, HostStreamReceiver
 from .sdnotify import Notifier, WatchdogPinger, watchdog_interval_s
@@ -38,7 +38,7 @@ EXIT_LOOP_DIED = exitcodes.FAILED      # the loop thread ended on its own (syste
 class Loop(Protocol):
     """What the daemon needs of the control loop (the executive), which owns its thread."""
 
-    def start(self) -> None: ...       # run the loop on its own thread; it polls the bridge each cycle
+    def start(self) -> None: ...       # run the loop on its own thread; it polls the link each cycle
     def stop(self) -> None: ...        # stop the loop thread and release the driver (platform is down)
     # optional: ``alive() -> bool``; a loop thread that died ends the daemon with EXIT_LOOP_DIED
 
@@ -73,7 +73,7 @@ def _down(snap: StatusSnapshot | None) -> bool:
 class Daemon:
     """Runs ``loop`` with the service threads until a signal stops it; :meth:`run` returns the exit code."""
 
-    def __init__(self, cfg: ServiceConfig, bridge: ServiceBridge, loop: Loop,
+    def __init__(self, cfg: ServiceConfig, link: LoopLink, loop: Loop,
                  host_source: HostPoseSource | None = None, environ: Mapping[str, str] | None = None,
                  reopen_hooks: list[Callable[[], None]] | None = None,
                  log: Callable[[str, dict[str, Any]], None] | None = None,
@@ -81,7 +81,7 @@ class Daemon:
                  record: Callable[[str, str | None], tuple[bool, str]] | None = None,
                  calibration: str = "", down: Callable[[], bool] | None = None) -> None:
         self.cfg = cfg
-        self.bridge = bridge
+        self.link = link
         self.loop = loop
         self.notifier = Notifier(environ)
         self._wd_interval = watchdog_interval_s(environ)
@@ -93,12 +93,12 @@ class Daemon:
         if cfg.host.enabled:
             if self.host_source is None:
                 self.host_source = HostPoseSource(cfg.host.interpolation_delay_s)
-            self.receiver = HostStreamReceiver(cfg.host, bridge, self.host_source)
+            self.receiver = HostStreamReceiver(cfg.host, link, self.host_source)
         self.calibration = calibration
         # "the platform is down": parked, or faulted with its settle finished. Default: from the
         # snapshot (IDLE / POWER_UP, or FAULT and settled); the executive can tell it better.
-        self.is_down = down or (lambda: _down(self.bridge.snapshot()))
-        self.server = ControlServer(cfg, bridge, extra_status=self._extra_status, record=record)
+        self.is_down = down or (lambda: _down(self.link.snapshot()))
+        self.server = ControlServer(cfg, link, extra_status=self._extra_status, record=record)
         self.pinger: WatchdogPinger | None = None
         self._signals = 0
         self._hup = 0
@@ -147,21 +147,21 @@ class Daemon:
             if self.receiver is not None:
                 self.receiver.start()
             self.loop.start()
-            if not self._wait(lambda: self.bridge.snapshot() is not None, self.start_timeout_s):
+            if not self._wait(lambda: self.link.snapshot() is not None, self.start_timeout_s):
                 self.log("loop_start_failed", {"timeout_s": self.start_timeout_s})
                 return EXIT_START_FAILED
-            self.notifier.ready(status_line(self.bridge.snapshot()))
+            self.notifier.ready(status_line(self.link.snapshot()))
             self.log("ready", {"socket": self.cfg.socket_path, "watchdog_interval_s": self._wd_interval})
             if self._wd_interval is not None:
                 alive = getattr(self.loop, "alive", None)
-                self.pinger = WatchdogPinger(self.notifier, self._wd_interval, lambda: self.bridge.heartbeat,
-                                             healthy=alive, status=lambda: status_line(self.bridge.snapshot()))
+                self.pinger = WatchdogPinger(self.notifier, self._wd_interval, lambda: self.link.heartbeat,
+                                             healthy=alive, status=lambda: status_line(self.link.snapshot()))
                 self.pinger.start()
             return self._serve()
         finally:
             if self.pinger is not None:  # no ping after STOPPING=1
                 self.pinger.stop()
-            self.notifier.stopping(status_line(self.bridge.snapshot()))
+            self.notifier.stopping(status_line(self.link.snapshot()))
             for stop in (self.loop.stop, self.server.stop, self.receiver.stop if self.receiver else None):
                 if stop is not None:
                     try:
@@ -181,11 +181,11 @@ class Daemon:
             self._wake.clear()
             self._handle_hup()
             if alive is not None and not alive():
-                self.log("loop_died", {"state": getattr(self.bridge.snapshot(), "state", "?")})
+                self.log("loop_died", {"state": getattr(self.link.snapshot(), "state", "?")})
                 self.notifier.status("the control loop stopped")
                 return EXIT_LOOP_DIED
             if self.pinger is None:  # the pinger sends STATUS= itself
-                text = status_line(self.bridge.snapshot())
+                text = status_line(self.link.snapshot())
                 if text != last_status:
                     self.notifier.status(text)
                     last_status = text
@@ -209,20 +209,20 @@ class Daemon:
         deadline = time.monotonic() + self.cfg.shutdown_timeout_s
         if self._wait(lambda: self.is_down() or self._signals > 1, deadline - time.monotonic()) \
                 and self._signals <= 1:
-            self.log("parked", {"state": self.bridge.snapshot().state})
+            self.log("parked", {"state": self.link.snapshot().state})
             return EXIT_OK
         why = "second signal" if self._signals > 1 else f"no park within {self.cfg.shutdown_timeout_s:g} s"
         self.log("shutdown_abort", {"reason": why})
         self.notifier.status(f"shutdown abort: {why}; fault settle")
         self._submit("fault", f"shutdown abort: {why}")
-        self._wait(lambda: (s := self.bridge.snapshot()) is not None and s.state == "FAULT" and self.is_down(),
+        self._wait(lambda: (s := self.link.snapshot()) is not None and s.state == "FAULT" and self.is_down(),
                    self.cfg.shutdown_timeout_s)
         return EXIT_ABORTED
 
     def _submit(self, name: str, cause: str) -> None:
         for _ in range(100):
             try:
-                self.bridge.submit(name, {"cause": cause}, source="signal")
+                self.link.submit(name, {"cause": cause}, source="signal")
                 return
             except QueueFull:
                 time.sleep(0.01)

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 __all__ = [
     "VERSION", "CMD_ENGAGE", "CMD_PARK", "CMD_NEW_POSE", "COMMAND_NAMES", "STATE_CODES", "FAULT_BITS",
-    "HostDatagram", "HostReply", "ProtocolError", "encode_command", "decode_command", "encode_reply",
+    "HostDatagram", "HostReply", "DatagramError", "encode_command", "decode_command", "encode_reply",
     "decode_reply", "fault_bits", "COMMAND_SIZE", "REPLY_SIZE", "seq_newer",
 ]
 
@@ -56,7 +56,7 @@ FAULT_BITS = {
 FAULT_OTHER_BIT = 31
 
 
-class ProtocolError(ValueError):
+class DatagramError(ValueError):
     """A datagram that is not a valid message. ``reason`` is a counter name (``malformed``, ...)."""
 
     def __init__(self, reason: str, message: str) -> None:
@@ -95,24 +95,24 @@ def encode_command(command: int, sequence: int, timestamp_us: int, pose: Sequenc
 
 
 def decode_command(data: bytes) -> HostDatagram:
-    """Parse and check a command datagram; :class:`ProtocolError` names what is wrong."""
+    """Parse and check a command datagram; :class:`DatagramError` names what is wrong."""
     if len(data) != COMMAND_SIZE:
-        raise ProtocolError("malformed", f"datagram of {len(data)} bytes, expected {COMMAND_SIZE}")
+        raise DatagramError("malformed", f"datagram of {len(data)} bytes, expected {COMMAND_SIZE}")
     body, crc = data[:-4], data[-4:]
     if _crc(body) != crc:
-        raise ProtocolError("bad_crc", "CRC-32 mismatch")
+        raise DatagramError("bad_crc", "CRC-32 mismatch")
     magic, version, command, flags, seq, ts, *pose = _CMD.unpack(body)
     if magic != MAGIC_COMMAND:
-        raise ProtocolError("malformed", f"bad magic {magic!r}")
+        raise DatagramError("malformed", f"bad magic {magic!r}")
     if version != VERSION:
-        raise ProtocolError("malformed", f"protocol version {version}, expected {VERSION}")
+        raise DatagramError("malformed", f"protocol version {version}, expected {VERSION}")
     if command not in COMMAND_NAMES:
-        raise ProtocolError("malformed", f"unknown command word {command}")
+        raise DatagramError("malformed", f"unknown command word {command}")
     if flags != 0:
-        raise ProtocolError("malformed", f"flags 0x{flags:04x}: reserved, must be 0")
+        raise DatagramError("malformed", f"flags 0x{flags:04x}: reserved, must be 0")
     for i, v in enumerate(pose):
         if not math.isfinite(v):
-            raise ProtocolError("non_finite", f"pose[{i}] is {v!r}")
+            raise DatagramError("non_finite", f"pose[{i}] is {v!r}")
     return HostDatagram(command, seq, ts, tuple(pose))  # type: ignore[arg-type]
 
 
@@ -126,13 +126,13 @@ def encode_reply(state: str, faults: Iterable[str], sequence: int, reply_sequenc
 
 def decode_reply(data: bytes) -> HostReply:
     if len(data) != REPLY_SIZE:
-        raise ProtocolError("malformed", f"reply of {len(data)} bytes, expected {REPLY_SIZE}")
+        raise DatagramError("malformed", f"reply of {len(data)} bytes, expected {REPLY_SIZE}")
     body, crc = data[:-4], data[-4:]
     if _crc(body) != crc:
-        raise ProtocolError("bad_crc", "CRC-32 mismatch")
+        raise DatagramError("bad_crc", "CRC-32 mismatch")
     magic, version, state, flags, seq, rseq, ts, bits, dropped, *pose = _REPLY.unpack(body)
     if magic != MAGIC_REPLY or version != VERSION:
-        raise ProtocolError("malformed", f"bad magic {magic!r} or version {version}")
+        raise DatagramError("malformed", f"bad magic {magic!r} or version {version}")
     return HostReply(state, flags, seq, rseq, ts, bits, dropped, tuple(pose))  # type: ignore[arg-type]
 
 

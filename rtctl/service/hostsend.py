@@ -62,7 +62,7 @@ class HostSender:
                 return
             try:
                 r = hp.decode_reply(data)
-            except hp.ProtocolError:
+            except hp.DatagramError:
                 s.bad_replies += 1
                 continue
             s.replies += 1

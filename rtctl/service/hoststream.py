@@ -3,7 +3,7 @@
 :class:`HostStreamReceiver` (service thread) accepts datagrams only from the configured source
 address, drops and counts garbage, bad CRCs, NaN, out-of-range poses, duplicates and out-of-order
 sequence numbers, answers every datagram from the host with a reply (state, fault bits, measured
-pose), turns ENGAGE / PARK words into bridge commands, and asks the loop to park when the stream
+pose), turns ENGAGE / PARK words into link commands, and asks the loop to park when the stream
 goes silent for ``stream_timeout_s`` while the platform is engaged.
 
 :class:`HostPoseSource` (loop thread) interpolates the accepted poses linearly to the control rate,
@@ -24,7 +24,7 @@ from typing import Any
 from rtctl.config.schema import HostStreamConfig
 
 from . import hostproto as hp
-from .bridge import QueueFull, ServiceBridge
+from .loop_link import QueueFull, LoopLink
 
 __all__ = ["HostPoseSource", "HostSetpointSource", "HostStreamReceiver", "DROP_REASONS"]
 
@@ -116,10 +116,10 @@ class HostSetpointSource:
 class HostStreamReceiver:
     """UDP receiver of the host pose stream (a daemon thread; or call :meth:`handle` directly)."""
 
-    def __init__(self, cfg: HostStreamConfig, bridge: ServiceBridge, source: HostPoseSource,
+    def __init__(self, cfg: HostStreamConfig, link: LoopLink, source: HostPoseSource,
                  clock: Callable[[], float] = time.monotonic) -> None:
         self.cfg = cfg
-        self.bridge = bridge
+        self.link = link
         self.source = source
         self.clock = clock
         self.counters: dict[str, int] = {"received": 0, "accepted": 0, "replies": 0, "stream_timeouts": 0,
@@ -150,7 +150,7 @@ class HostStreamReceiver:
         self.check_timeout(now)
         try:
             msg = hp.decode_command(data)
-        except hp.ProtocolError as exc:
+        except hp.DatagramError as exc:
             return self._drop(exc.reason, str(exc))
         lim = (self.cfg.max_translation_m,) * 3 + (self.cfg.max_rotation_rad,) * 3
         for i, (v, m) in enumerate(zip(msg.pose, lim)):
@@ -188,14 +188,14 @@ class HostStreamReceiver:
         self._stream_live = False
         self._last_seq = self._last_ts = None  # a restarted host may begin at any sequence
         self.counters["stream_timeouts"] += 1
-        snap = self.bridge.snapshot()
+        snap = self.link.snapshot()
         if snap is not None and snap.state in ("ENGAGING", "ENGAGED"):
             self.counters["park_requests"] += 1
             self._submit("park", {"cause": f"host stream silent for more than {self.cfg.stream_timeout_s:g} s"})
         return True
 
     def reply(self) -> bytes:
-        snap = self.bridge.snapshot()
+        snap = self.link.snapshot()
         self._reply_seq += 1
         flags = (1 if snap is not None and "host" in snap.setpoint_source.lower() else 0) | (2 if self.source.holding else 0)
         return hp.encode_reply(
@@ -204,7 +204,7 @@ class HostStreamReceiver:
 
     def _submit(self, name: str, args: dict[str, Any]) -> None:
         try:
-            self.bridge.submit(name, args, source="host")
+            self.link.submit(name, args, source="host")
         except QueueFull:
             self.counters["commands_refused"] += 1
 

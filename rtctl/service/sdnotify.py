@@ -6,7 +6,7 @@ A notification is one datagram of newline-separated ``KEY=value`` lines sent to 
 ``$WATCHDOG_USEC`` and only while the loop is healthy, ``STOPPING=1`` on the way out.
 
 Everything here runs off the loop thread. The loop's only part is to bump a heartbeat counter
-(:class:`rtctl.service.bridge.ServiceBridge.beat`); :class:`WatchdogPinger` pings only when the
+(:class:`rtctl.service.loop_link.LoopLink.beat`); :class:`WatchdogPinger` pings only when the
 counter moved since its previous check, so a stalled loop lets systemd's watchdog fire.
 """
 

@@ -2,22 +2,22 @@
 
 The loop thread touches only three things, none of which blocks or takes a lock a slow thread holds:
 
-* :meth:`ServiceBridge.poll_commands` once per cycle: the commands the control socket, the host
+* :meth:`LoopLink.poll_commands` once per cycle: the commands the control socket, the host
   stream and the signal handlers submitted (an empty tuple, no allocation, when there are none).
   The loop answers each with :meth:`Command.accept` or :meth:`Command.refuse` (the reason, e.g.
   ``"ENGAGE is accepted only from IDLE with the platform settled (state ENGAGED)"``).
-* :meth:`ServiceBridge.publish_status` every few cycles: an immutable :class:`StatusSnapshot`,
+* :meth:`LoopLink.publish_status` every few cycles: an immutable :class:`StatusSnapshot`,
   published by a single reference assignment; service threads only read it.
-* :meth:`ServiceBridge.beat` every cycle: the heartbeat the systemd watchdog pinger checks.
+* :meth:`LoopLink.beat` every cycle: the heartbeat the systemd watchdog pinger checks.
 
 Usage in the executive (sketch)::
 
-    for cmd in bridge.poll_commands():
+    for cmd in link.poll_commands():
         reason = self.refusal(cmd.name)         # None when the current state allows it
         if reason is None: self.apply(cmd); cmd.accept()
         else: cmd.refuse(reason)
-    bridge.beat()
-    if cycle % 50 == 0: bridge.publish_status(self.snapshot())
+    link.beat()
+    if cycle % 50 == 0: link.publish_status(self.snapshot())
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields
 from typing import Any
 
-__all__ = ["COMMANDS", "Command", "ServiceBridge", "StatusSnapshot", "QueueFull"]
+__all__ = ["COMMANDS", "Command", "LoopLink", "StatusSnapshot", "QueueFull"]
 
 #: Commands the loop is asked to carry out. ``fault`` is the second-signal abort (latched fault and
 #: controlled settle); ``record`` takes ``args = {"action": "start"|"stop", "path": str|None}``.
@@ -38,7 +38,7 @@ COMMANDS = ("engage", "park", "reset", "estop", "record", "fault")
 
 
 class QueueFull(RuntimeError):
-    """More commands are waiting for the loop than the bridge holds."""
+    """More commands are waiting for the loop than the link holds."""
 
 
 class Command:
@@ -117,7 +117,7 @@ def _plain(value: Any) -> Any:
     return value
 
 
-class ServiceBridge:
+class LoopLink:
     """Bounded command queue (service threads → loop), status snapshot and heartbeat (loop → service).
 
     ``deque.append``/``popleft`` are atomic in CPython, so the loop side needs no lock; the submit

@@ -7,11 +7,11 @@ import threading
 
 import pytest
 
-from rtctl.service.bridge import COMMANDS, QueueFull, ServiceBridge, StatusSnapshot
+from rtctl.service.loop_link import COMMANDS, QueueFull, LoopLink, StatusSnapshot
 
 
 def test_queue_is_bounded_and_polled_in_order() -> None:
-    b = ServiceBridge(max_pending=3)
+    b = LoopLink(max_pending=3)
     empty = b.poll_commands()
     assert empty == () and b.poll_commands() is empty  # no allocation on the usual, empty cycle
     cmds = [b.submit(n, source="t") for n in ("engage", "park", "estop")]
@@ -26,7 +26,7 @@ def test_queue_is_bounded_and_polled_in_order() -> None:
 
 
 def test_answer_is_set_once_and_wakes_the_service_thread() -> None:
-    b = ServiceBridge()
+    b = LoopLink()
     c = b.submit("engage", {"cause": "test"})
     assert c.result is None and c.args == {"cause": "test"}
     assert select.select([b.wake_fd], [], [], 0)[0] == []
@@ -40,7 +40,7 @@ def test_answer_is_set_once_and_wakes_the_service_thread() -> None:
 
 
 def test_concurrent_submitters_never_exceed_the_bound() -> None:
-    b = ServiceBridge(max_pending=16)
+    b = LoopLink(max_pending=16)
     ok = []
     full = []
 
@@ -62,7 +62,7 @@ def test_concurrent_submitters_never_exceed_the_bound() -> None:
 
 
 def test_heartbeat_and_snapshot() -> None:
-    b = ServiceBridge()
+    b = LoopLink()
     assert b.snapshot() is None and b.heartbeat == 0
     for _ in range(5):
         b.beat()
