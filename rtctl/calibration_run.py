@@ -1,30 +1,33 @@
-"""Runs a valve null calibration over the driver contract: engage, calibrate, park.
+"""Runs a valve null calibration as a mode of the executive: engage, calibrate, park.
 
-This is the session behind ``rtctl calibrate``. It drives any backend of :mod:`rtctl.driver`
-(the in-process simulated rig, the CAN or serial bridge) through one loop per control period:
-read → (transducer zero) → controller (PDGC) → calibrator dither → write. Phases:
+This is the session behind ``rtctl calibrate`` on every backend (the in-process simulated rig,
+the CAN or the serial bridge). The calibration is a setpoint source of
+:class:`rtctl.executive.loop.Executive` (:class:`CalibrationSource`: the calibrator's schedule of
+held poses) and a probe on its driver (:class:`CalibrationProbe`: hands the calibrator each
+measurement and adds its dither to the currents the supervisor let through), so every check of the
+supervisor applies: plausibility, the stroke limiter, the following-error trip, the timeouts, and
+any fault ends in the executive's controlled settle with a black box. Phases:
 
 1. ``zero``     (only with ``calibration.reference_lengths_m``, the surveyed leg lengths of the
-   position the platform rests at, e.g. on its reference stops): valves still disabled, the
-   transducers are averaged over ``calibration.sensor_zero_s``; offset = mean − surveyed.
-2. ``engage``   S-curve from the measured start pose to the hold pose under the configured
-   velocity/acceleration limits.
+   position the platform rests at, e.g. on its reference stops): the first fresh frames, before
+   the valves are enabled, are averaged over ``calibration.sensor_zero_s``; offset = mean − surveyed.
+2. ``engage``   the executive's ENGAGE to ``executive.neutral_pose_m_rad`` (the hold pose).
 3. ``calibrate`` :class:`rtctl.control.null_calibration.NullCalibrator` (its own schedule).
-4. ``park``     S-curve back to the start pose with the calibrated nulls; valves disabled.
+4. ``park``     the executive's PARK; valves disabled.
 
-Any fault — a driver error, an e-stop, the calibrator's window or time bound, a non-converging
-forward kinematics — aborts to a controlled park from where the platform is (a settle), and the
-session reports the reason. ``realtime=True`` paces the loop on absolute deadlines (for bridges
-that run on their own clock); otherwise the loop runs as fast as the backend answers (the
-simulated driver advances one period per read), so simulated seconds cost far less than real ones.
+The calibrator's own aborts (a leg out of its window, the time bound) end the source, and the
+executive parks. ``realtime=True`` runs the executive on its clock (bridges, whose rig runs on
+its own); otherwise the loop is stepped in virtual time (the in-process simulated rig advances one
+period per read), so simulated seconds cost far less than real ones.
 """
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import math
-import time
-from collections.abc import Callable
+import threading
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -33,27 +36,29 @@ from rtctl.calibration import Calibration
 from rtctl.config import ConfigError, RigConfig
 from rtctl.control import make_controller
 from rtctl.control.limits import ReferenceSamples
-from rtctl.control.null_calibration import (
-    NullCalibrationError,
-    NullCalibrator,
-    NullEstimate,
-    SensorZero,
-    SensorZeroEstimator,
-)
-from rtctl.driver import Driver, DriverError
+from rtctl.control.null_calibration import NullCalibrator, NullEstimate, SensorZero, SensorZeroEstimator
+from rtctl.driver import Driver
 from rtctl.executive.setpoints import SampledSource
 from rtctl.model import Platform
-from rtctl.trajectory import Reference, SCurveMove, Trajectory
 
-__all__ = ["CalibrationSession", "SessionResult", "METHOD", "CalibrationSource", "CalibrationProbe",
-           "calibrate_in_executive", "ZeroCorrectedDriver"]
+__all__ = ["SessionResult", "METHOD", "CalibrationSource", "CalibrationProbe", "calibrate_in_executive",
+           "ZeroCorrectedDriver", "DIRECT_LOOP_REMOVED"]
 
 METHOD = "flow balance at held poses (rtctl.control.null_calibration), PDGC hold, triangle dither"
+
+#: What ``rtctl calibrate --loop direct`` says now that the loop outside the executive is gone.
+DIRECT_LOOP_REMOVED = ("--loop direct was removed: the calibration runs inside the executive on every backend "
+                       "(its supervisor, engage, park and fault settle); drop the option")
 
 
 @dataclass
 class SessionResult:
-    """What a session produced. ``ok`` is True only with a usable calibration."""
+    """What a session produced. ``ok`` is True only with a usable calibration.
+
+    ``final_state``: the executive's state at the end (``IDLE`` after a park, ``FAULT`` after a
+    fault and its settle); ``faults``: its fault log (``"t s FAULT: cause"``); ``blackboxes``: the
+    black-box files its faults wrote.
+    """
 
     ok: bool
     reason: str = ""
@@ -61,225 +66,11 @@ class SessionResult:
     sensor_zero: SensorZero | None = None
     calibration: Calibration | None = None
     calibration_time_s: float = 0.0   # time spent in the calibrate phase (driver time)
-    total_time_s: float = 0.0         # the whole session, driver time
+    total_time_s: float = 0.0         # the whole session, loop time
     events: list[str] = field(default_factory=list)
-
-
-class CalibrationSession:
-    """One calibration run on ``driver`` (opened here if it is closed; closed at the end).
-
-    ``previous_null_ma`` is what the controller uses while holding (the result does not depend
-    on it, but a good guess keeps the hold closer to its reference). ``progress(phase, fraction,
-    running_nulls_ma)`` is called about ``progress_hz`` times a second of driver time.
-    """
-
-    def __init__(self, config: RigConfig, driver: Driver, *, backend: str = "sim",
-                 previous_null_ma: np.ndarray | None = None, realtime: bool = False,
-                 progress: Callable[[str, float, np.ndarray], None] | None = None,
-                 progress_hz: float = 1.0, period_s: float | None = None,
-                 now: Callable[[], _dt.datetime] | None = None) -> None:
-        self.config = config
-        self.driver = driver
-        self.backend = backend
-        self.realtime = realtime
-        self.period_s = period_s if period_s is not None else config.executive.period_s
-        self.progress = progress
-        self.progress_hz = progress_hz
-        # PDGC's valve-drop model from the measured load pressures (True) or from its own F/A
-        self.use_measured_pressure = True
-        self._now = now or (lambda: _dt.datetime.now(_dt.timezone.utc))
-        self.platform = Platform(config)
-        self.controller = make_controller(config, "pdgc", self.platform, previous_null_ma)
-        self.calibrator = NullCalibrator(config)
-        self.events: list[str] = []
-        self._ref = Reference()
-        self._cmd = np.zeros(6)
-        self._prev_cmd = np.zeros(6)
-        self._t0 = 0.0
-        self._last_time = 0.0
-        self._next_progress = 0.0
-
-    # ---- the loop ----------------------------------------------------------------------------
-    def _read(self):
-        m = self.driver.read()
-        if m.estop:
-            raise _Abort("e-stop input is active")
-        if not m.fresh:
-            return None
-        return m
-
-    def _pace(self, deadline: float) -> float:
-        if self.realtime:
-            now = time.monotonic()
-            if deadline > now:
-                time.sleep(deadline - now)
-            return max(deadline + self.period_s, time.monotonic() - 0.5 * self.period_s)
-        return deadline
-
-    def _follow(self, traj: Trajectory, phase: str, *, observe: bool = False,
-                until_s: float | None = None) -> float:
-        """Track ``traj`` (its t = 0 now) until it ends; returns the driver time spent."""
-        n = int(math.ceil((until_s if until_s is not None else traj.duration_s) / self.period_s)) + 1
-        times = np.arange(n) * self.period_s
-        q, v, a = traj.sample_many(times)
-        start, deadline, k = None, time.monotonic(), 0
-        self._next_progress = 0.0
-        cal = self.calibrator
-        while k < n:
-            deadline = self._pace(deadline)
-            m = self._read()
-            if m is None:
-                continue  # the driver counts missing frames; its bucket faults if they persist
-            if start is None:
-                start = m.time_s
-            t = m.time_s - start
-            self._last_time = m.time_s
-            k = min(int(round(t / self.period_s)), n - 1)
-            if observe:
-                cal.observe(t, m.lengths_m, m.load_pressures_pa, self._prev_cmd)
-                if cal.aborted:
-                    raise _Abort(cal.abort_reason)
-                if cal.done:
-                    return t
-            self._ref.pose, self._ref.velocity, self._ref.acceleration = q[k], v[k], a[k]
-            # the controller sees one continuous clock across phases (its filters use dt)
-            out = self.controller.update(m.time_s - self._t0, m.lengths_m, self._ref, self._controller_pressures(m))
-            if self.controller.terms.fk_status != 0:
-                raise _Abort(f"forward kinematics failed at t = {t:.3f} s of {phase} (status "
-                             f"{self.controller.terms.fk_status})")
-            self._cmd[:] = out
-            if observe:
-                cal.add_dither_into(t, self._cmd)
-            self.driver.write(self._cmd)
-            self._prev_cmd[:] = self._cmd
-            self._report(phase, t, t / max(times[-1], 1e-9))
-            if k >= n - 1:
-                return t
-        return float(times[-1])
-
-    def _controller_pressures(self, m) -> np.ndarray | None:
-        """Measured load pressures for the controller's valve-drop model, if configured to use them."""
-        return m.load_pressures_pa if self.use_measured_pressure else None
-
-    def _report(self, phase: str, t_s: float, fraction: float) -> None:
-        """Call the progress callback about ``progress_hz`` times per second of driver time."""
-        if self.progress is None:
-            return
-        if t_s < self._next_progress and fraction < 1.0:
-            return
-        self._next_progress = t_s + 1.0 / self.progress_hz
-        if phase == "calibrate":
-            fraction = self.calibrator.progress()
-        self.progress(phase, min(fraction, 1.0), self.calibrator.running_null_ma())
-
-    def _measured_pose(self) -> np.ndarray:
-        for _ in range(100):
-            m = self._read()
-            if m is not None:
-                self._t0 = m.time_s
-                fk = self.platform.forward_kinematics(m.lengths_m)
-                if not fk.converged:
-                    raise _Abort(f"forward kinematics of the start position failed: {fk.message}")
-                return fk.pose
-        raise _Abort("no fresh measurement from the backend in 100 reads")
-
-    def _move_time(self, start: np.ndarray, end: np.ndarray) -> float:
-        lim = self.config.control.limits
-        return SCurveMove(start, end, max_velocity=(0.5 * lim.linear_velocity_mps, 0.5 * lim.angular_velocity_radps),
-                          max_acceleration=(0.5 * lim.linear_acceleration_mps2,
-                                            0.5 * lim.angular_acceleration_radps2)).move_s
-
-    def run(self) -> SessionResult:
-        """Engage, calibrate, park. Never raises for rig trouble: the result says what happened."""
-        d = self.driver
-        res = SessionResult(ok=False, events=self.events)
-        start_pose = None
-        try:
-            from rtctl.driver import DriverState
-
-            if d.state is DriverState.CLOSED:
-                d.open()
-            if d.state is DriverState.UNCONFIGURED:
-                d.configure()
-            if d.state is DriverState.INACTIVE:
-                d.activate()
-            if self.config.calibration.reference_lengths_m is not None:
-                res.sensor_zero = self._zero()
-            start_pose = self._measured_pose()
-            self._log(f"start pose {np.round(start_pose, 4).tolist()}")
-            d.enable_valves(True)
-            self.controller.reset(start_pose)
-            hold = self.calibrator.hold_pose
-            t_move = self._move_time(start_pose, hold)
-            self._log(f"engage to the hold pose in {t_move:.2f} s")
-            self._follow(SCurveMove(start_pose, hold, move_s=t_move, hold_after_s=0.5), "engage")
-            self._log(f"calibrate: {len(self.calibrator.poses)} load poses, schedule {self.calibrator.duration_s:.1f} s")
-            res.calibration_time_s = self._follow(self.calibrator.trajectory, "calibrate", observe=True,
-                                                  until_s=self.config.calibration.max_duration_s)
-            res.estimate = self.calibrator.estimate()
-            self.controller.valve_null_ma[:] = res.estimate.valve_null_ma
-            self._park(start_pose)
-            worst = float(np.max(res.estimate.valve_null_uncertainty_ma))
-            limit = self.config.calibration.max_uncertainty_ma
-            if worst > limit:
-                leg = int(np.argmax(res.estimate.valve_null_uncertainty_ma))
-                res.reason = (f"valve {leg}: null uncertainty {worst:.4f} mA exceeds calibration.max_uncertainty_ma "
-                              f"= {limit:g} mA (lengthen calibration.measure_s or add load poses)")
-                return res
-            res.calibration = self._calibration(res.estimate, res.sensor_zero)
-            res.ok = True
-            return res
-        except (_Abort, DriverError, NullCalibrationError) as exc:
-            res.reason = str(exc)
-            self._log(f"abort: {exc}")
-            self.calibrator.abort(str(exc))
-            self._settle(start_pose)
-            return res
-        finally:
-            res.total_time_s = self._last_time - self._t0
-            try:
-                d.enable_valves(False)
-                d.close()
-            except DriverError as exc:  # closing is best effort; the bridge watchdog nulls the valves
-                self._log(f"close failed: {exc}")
-
-    def _zero(self) -> SensorZero:
-        """Average the transducers over ``sensor_zero_s`` at the start, valves disabled: the
-        platform must rest at the surveyed position (on its stops), so that nothing moves it."""
-        est = SensorZeroEstimator(self.config)
-        n = max(2, int(round(self.config.calibration.sensor_zero_s / self.period_s)))
-        deadline = time.monotonic()
-        for _ in range(20 * n):
-            if est.samples >= n:
-                break
-            deadline = self._pace(deadline)
-            m = self._read()
-            if m is not None:
-                est.observe(m.lengths_m)
-        z = est.result()
-        self._log(f"transducer zeros over {z.samples} samples: {np.round(z.length_offsets_m * 1e6, 1).tolist()} µm")
-        return z
-
-    def _park(self, pose: np.ndarray) -> None:
-        here = self.controller.pose_estimate
-        self._log("park")
-        self._follow(SCurveMove(here, pose, move_s=self._move_time(here, pose), hold_after_s=0.3), "park")
-
-    def _settle(self, pose: np.ndarray | None) -> None:
-        """After an abort: park from wherever the platform is, if the backend still answers."""
-        if pose is None:
-            return
-        try:
-            if self.driver.state.name == "ACTIVE" and not self.driver.health.faulted:
-                self._park(pose)
-        except (_Abort, DriverError) as exc:
-            self._log(f"settle failed ({exc}); valves disabled")
-
-    def _calibration(self, est: NullEstimate, zero: SensorZero | None) -> Calibration:
-        return _make_calibration(self.config, est, zero, self.backend, self._now())
-
-    def _log(self, text: str) -> None:
-        self.events.append(text)
+    final_state: str = ""
+    faults: list[str] = field(default_factory=list)
+    blackboxes: list[str] = field(default_factory=list)
 
 
 def _make_calibration(config: RigConfig, est: NullEstimate, zero: SensorZero | None, backend: str,
@@ -291,12 +82,6 @@ def _make_calibration(config: RigConfig, est: NullEstimate, zero: SensorZero | N
         length_offsets_m=None if zero is None else zero.length_offsets_m.copy(),
         length_offsets_uncertainty_m=None if zero is None else zero.length_offsets_uncertainty_m.copy())
 
-
-class _Abort(Exception):
-    """A reason to stop the calibration and settle."""
-
-
-# ---- the same procedure as a mode of the executive's loop ---------------------------------------
 
 class CalibrationSource(SampledSource):
     """Setpoint source for :class:`rtctl.executive.loop.Executive`: the calibrator's schedule.
@@ -329,13 +114,12 @@ class CalibrationProbe:
     first fresh frames, before anything moves, for the transducer zeros); ``write()``, in a cycle
     in which the source was sampled, hands the calibrator that measurement with the currents of
     the previous write, adds the dither and writes. Elsewhere it passes the currents through.
+    It runs on the loop thread: no I/O, no logging (progress is read by another thread).
     """
 
     def __init__(self, driver: Driver, source: CalibrationSource, zero: SensorZeroEstimator | None,
-                 zero_samples: int, progress: Callable[[str, float, np.ndarray], None] | None = None) -> None:
+                 zero_samples: int) -> None:
         self._driver = driver
-        self._progress = progress
-        self._next_report = 0.0
         self._source = source
         self._zero = zero
         self._zero_samples = zero_samples
@@ -368,9 +152,6 @@ class CalibrationProbe:
                 cal.observe(src.t_s, self._lengths, self._pressures, self._last)
             if not cal.finished:
                 cal.add_dither_into(src.t_s, self._out)
-            if self._progress is not None and (src.t_s >= self._next_report or cal.finished):
-                self._next_report = src.t_s + 1.0 if not cal.finished else math.inf
-                self._progress("calibrate", cal.progress(), cal.running_null_ma())
         self._driver.write(self._out)
         self._last[:] = self._out
 
@@ -384,10 +165,13 @@ def calibrate_in_executive(config: RigConfig, driver: Driver, *, backend: str = 
 
     The executive engages to ``executive.neutral_pose_m_rad`` (which must be the calibration's hold
     pose), plays the calibrator's schedule as its setpoint source with the probe on its driver,
-    and parks. Any fault of the supervisor ends in its controlled settle. ``realtime=False`` steps
-    the loop in virtual time (the in-process simulated rig), else :meth:`Executive.run`.
+    and parks. Any fault of the supervisor ends in its controlled settle (the session waits for the
+    settle to finish) and a black box. ``realtime=False`` steps the loop in virtual time (the
+    in-process simulated rig), else :meth:`Executive.run`. ``progress(phase, fraction,
+    running_nulls_ma)`` is called about once a second, never from the loop thread in real time.
     """
     from rtctl.executive.loop import Executive
+    from rtctl.executive.modes import run_to_end
     from rtctl.executive.setpoints import Script
 
     cal_cfg = config.calibration
@@ -400,25 +184,24 @@ def calibrate_in_executive(config: RigConfig, driver: Driver, *, backend: str = 
     source = CalibrationSource(calibrator, config.executive.period_s)
     zero = SensorZeroEstimator(config) if cal_cfg.reference_lengths_m is not None else None
     n_zero = max(2, int(round(cal_cfg.sensor_zero_s / config.executive.period_s)))
-    probe = CalibrationProbe(driver, source, zero, n_zero, progress)
+    probe = CalibrationProbe(driver, source, zero, n_zero)
     ex = Executive(config, probe, controller, platform, source=source, log_stream=log_stream,
                    blackbox_dir=blackbox_dir)
     ex.script = Script()
     res = SessionResult(ok=False)
     bound_s = (cal_cfg.max_duration_s + config.executive.engage_timeout_s + config.executive.park_timeout_s
                + config.executive.powerup_timeout_s)
+    report = _Reporter(calibrator, progress)
     try:
-        ex.start()
-        if realtime:
-            ex.run(duration_s=bound_s, until=lambda e: e.script.finished)
-        else:
-            dt, k = config.executive.period_s, 0
-            while not ex.script.finished and k * dt < bound_s:
-                ex.step(k * dt)
-                k += 1
+        with report.in_thread() if realtime else contextlib.nullcontext():
+            run_to_end(ex, realtime=realtime, bound_s=bound_s, every_second=report)
+        report(final=True)
         res.total_time_s = ex.t_s
     finally:
         ex.shutdown()
+    res.final_state = ex.state.name
+    res.faults = [f"{t:.3f} s {f}: {c}" for t, f, c in ex.fault_log]
+    res.blackboxes = [str(p) for p in ex.writer.blackboxes]
     res.events.append(f"executive: {ex.script.outcome or 'did not finish within ' + format(bound_s, 'g') + ' s'}")
     if not calibrator.finished:
         res.reason = f"the executive ended before the calibration finished ({ex.script.outcome or 'time bound'})"
@@ -443,6 +226,40 @@ def calibrate_in_executive(config: RigConfig, driver: Driver, *, backend: str = 
     res.calibration = _make_calibration(config, res.estimate, res.sensor_zero, backend, stamp)
     res.ok = True
     return res
+
+
+class _Reporter:
+    """Calls ``progress("calibrate", fraction, running_nulls_ma)`` when the calibrator has moved on
+    by a second of its time (and once at the end); in real time from a thread of its own."""
+
+    def __init__(self, calibrator: NullCalibrator, progress: Callable[[str, float, np.ndarray], None] | None) -> None:
+        self._cal, self._progress = calibrator, progress
+        self._next_s = 0.0
+
+    def __call__(self, final: bool = False) -> None:
+        cal = self._cal
+        if self._progress is None or (cal.t_s < self._next_s and not final) or self._next_s == math.inf:
+            return
+        if cal.t_s > 0.0 or final:
+            self._progress("calibrate", cal.progress(), cal.running_null_ma())
+        self._next_s = math.inf if final else cal.t_s + 1.0
+
+    @contextlib.contextmanager
+    def in_thread(self) -> Iterator[None]:
+        """Report from a thread of its own while the block runs (the loop thread does no I/O)."""
+        stop = threading.Event()
+
+        def loop() -> None:
+            while not stop.wait(0.25):
+                self()
+
+        thread = threading.Thread(target=loop, name="calibration-progress", daemon=True)
+        thread.start()
+        try:
+            yield
+        finally:
+            stop.set()
+            thread.join(1.0)
 
 
 class ZeroCorrectedDriver:

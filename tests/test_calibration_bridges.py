@@ -1,31 +1,42 @@
-"""``rtctl calibrate`` end to end over the emulated CAN and serial bridges (issue 8, item 4).
+"""``rtctl calibrate`` end to end over the emulated CAN and serial bridges (issue 8, item 4), inside
+the executive (issue 13, item 5): its supervisor, engage, park and fault settle on every backend.
 
 The bridge emulator runs the simulated plant in real time in a child process behind the wire
-protocol; the calibration session drives it through the real python-can / pyserial stacks. The
-schedule is shortened (one short hold per load pose) to keep the wall time of the test small.
+protocol; the executive drives it through the real python-can / pyserial stacks, the calibration
+being its setpoint mode. The schedule is shortened (one short hold per load pose) to keep the wall
+time of the test small.
 """
 
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from rtctl import config
-from rtctl.calibration_run import CalibrationSession
-from sim_backend.bridge_harness import EmulatedBridge
+import yaml
+
+from rtctl import cli, config
+from rtctl.calibration import load_calibration
+from sim_backend.bridge_faults import WireFault
+from sim_backend.bridge_harness import EmulatedBridge, hil_override
 from sim_backend.plant import HydraulicPlant
 
 SEED = 7
 SHORT = {"calibration": {"move_time_s": 2.0, "settle_s": 0.3, "measure_s": 2.0, "max_uncertainty_ma": 0.05,
                          "window_m": 0.01}}
-# Timing on the shared 2-core machine: generous watchdog, budget and error bucket (timing is not the point)
-RELAXED = {"driver": {"hardware_watchdog_ms": 200.0, "read_budget_ms": 3.0, "error_limit": 400,
-                      "reply_timeout_ms": 3000.0}}
+# Timing on the shared 2-core machine: generous watchdog, error bucket and stale-frame run (timing is
+# not the point), the loop settings of deploy/examples/hil-*.yaml (a VM's freeze is a run of late
+# cycles). The read budget stays below the period: the executive runs at 1 kHz.
+RELAXED = {"driver": {"hardware_watchdog_ms": 200.0, "read_budget_ms": 0.5, "error_limit": 400,
+                      "reply_timeout_ms": 3000.0},
+           "executive": {"spin_margin_s": 0.0, "overrun_fault_count": 200},
+           "safety": {"stale_frames_max": 200}}
 
 
 @contextlib.contextmanager
@@ -77,32 +88,114 @@ class _FreezeProbe(threading.Thread):
 _FREEZE_S = 0.02
 
 
-@pytest.mark.parametrize("transport", ["serial", "can"])
-def test_calibrate_over_emulated_bridge(transport) -> None:
+def _need(transport: str) -> None:
     if transport == "can":
         from sim_backend.bridge_net import ensure_loopback_multicast
 
         why = ensure_loopback_multicast()
         if why is not None:
             pytest.skip(f"emulated CAN needs loopback multicast: {why}")
-    from rtctl.backends import create_driver
 
+
+def _rig_file(bridge: EmulatedBridge, tmp_path: Path) -> Path:
+    """A rig config file pointing ``rtctl calibrate`` at the emulated bridge."""
+    d = bridge.config.driver
+    override = hil_override(bridge.transport, port=d.can.udp_port, pty_path=d.serial.port, extra={**RELAXED, **SHORT})
+    f = tmp_path / "rig.yaml"
+    f.write_text(yaml.safe_dump(override))
+    return f
+
+
+def _calibrate(rig: Path, tmp_path: Path, capsys) -> tuple[int, str, list[dict]]:
+    """``rtctl calibrate`` in this process: (exit code, stderr, the executive's JSON events)."""
+    with _realtime_host():
+        code = cli.main(["calibrate", "--config", str(rig), "--out", str(tmp_path / "cal.yaml"),
+                         "--previous", str(tmp_path / "none.yaml"), "--blackbox-dir", str(tmp_path / "bb")])
+    err = capsys.readouterr().err
+    return code, err, [json.loads(x) for x in err.splitlines() if x.startswith('{"logger": "rtctl.executive"')]
+
+
+def _states(events: list[dict]) -> list[tuple[str, str]]:
+    return [(e["old"], e["new"]) for e in events if e["event"] == "state"]
+
+
+@pytest.mark.parametrize("transport", ["serial", "can"])
+def test_calibrate_over_emulated_bridge(transport, tmp_path, capsys) -> None:
+    """``rtctl calibrate`` on a bridge backend runs inside the executive: its engage, park, states."""
+    _need(transport)
     # Over the emulated bridge the rig runs on while this process is frozen, so a long freeze can
     # take a leg out of the calibration window, as on a real rig. Such a session says nothing about
     # the software: it is run again (at most twice more) only when the probe saw the freeze.
     attempts = []
-    for _ in range(3):
+    for attempt in range(3):
+        out = tmp_path / f"attempt-{attempt}"
+        out.mkdir()
         with EmulatedBridge({**RELAXED, **SHORT}, transport, _plant) as bridge:
-            cfg = bridge.config
-            with _realtime_host(), _FreezeProbe() as probe:
-                res = CalibrationSession(cfg, create_driver(cfg), backend=transport, realtime=True).run()
-        attempts.append((res.reason, f"longest freeze {probe.longest_s * 1e3:.1f} ms"))
-        if res.ok or probe.longest_s <= _FREEZE_S:
+            with _FreezeProbe() as probe:
+                code, err, events = _calibrate(_rig_file(bridge, out), out, capsys)
+        attempts.append((code, [ln for ln in err.splitlines() if not ln.startswith("{")][-3:],
+                         f"longest freeze {probe.longest_s * 1e3:.1f} ms"))
+        if code == 0 or probe.longest_s <= _FREEZE_S:
             break
-    assert res.ok, (res.reason, res.events, attempts)
+    assert code == 0, (err[-3000:], attempts)
+    # the executive ran it: engaged, parked, back in IDLE, no fault and no black box
+    assert _states(events) == [("POWER_UP", "IDLE"), ("IDLE", "ENGAGING"), ("ENGAGING", "ENGAGED"),
+                               ("ENGAGED", "PARKING"), ("PARKING", "IDLE")], _states(events)
+    assert not list((out / "bb").glob("*.npz"))
+    cal = load_calibration(out / "cal.yaml", config.load(out / "rig.yaml"))
     truth = HydraulicPlant(config.load_dict(SHORT), seed=SEED).truth.valve_null_bias_ma
-    err = res.calibration.valve_null_ma - truth
+    err_ma = cal.valve_null_ma - truth
     # real-time transport jitter and a 4 s measurement: a looser bound than the in-process 0.02 mA
-    print(f"{transport}: null errors mA {np.round(err, 4).tolist()}, U {np.round(res.calibration.valve_null_uncertainty_ma, 4).tolist()}; attempts {attempts}")
-    assert np.max(np.abs(err)) < 0.05, err
-    assert res.calibration.backend == transport
+    print(f"{transport}: null errors mA {np.round(err_ma, 4).tolist()}, U {np.round(cal.valve_null_uncertainty_ma, 4).tolist()}; attempts {attempts}")
+    assert np.max(np.abs(err_ma)) < 0.05, err_ma
+    assert cal.backend == transport
+
+
+def _fault_when_calibrating(bridge: EmulatedBridge, stop: threading.Event) -> None:
+    """Silence the bridge about 1.5 s into the calibration phase: once it has answered ~5600
+    commands (the host sends one per 1 ms cycle: ~4.1 s of power-up and engage, then the schedule)."""
+    while not stop.wait(0.05):
+        if bridge.state()["commands"] >= 5600:
+            bridge.set_fault(WireFault("silent"))
+            return
+
+
+@pytest.mark.parametrize("transport", ["serial", "can"])
+def test_wire_fault_during_calibration_ends_in_a_controlled_settle(transport, tmp_path, capsys) -> None:
+    """The bridge falls silent during the calibration: the supervisor trips (stale frames, or the
+    driver's error bucket), settles, writes a black box; exit 3 (an abort) and no calibration file."""
+    _need(transport)
+    with EmulatedBridge({**RELAXED, **SHORT}, transport, _plant) as bridge:
+        stop = threading.Event()
+        injector = threading.Thread(target=_fault_when_calibrating, args=(bridge, stop), daemon=True)
+        injector.start()
+        try:
+            code, err, events = _calibrate(_rig_file(bridge, tmp_path), tmp_path, capsys)
+        finally:
+            stop.set()
+            injector.join(5.0)
+        # valves off at the bridge: by the settle's last command, or (a faulted driver sends none)
+        # by the bridge's watchdog, driver.hardware_watchdog_ms = 200 ms after the last command
+        deadline = time.monotonic() + 1.0
+        after = bridge.state()
+        while after["enabled"] and time.monotonic() < deadline:
+            time.sleep(0.05)
+            after = bridge.state()
+    states = _states(events)
+    assert code == 3 and "Traceback" not in err, err[-3000:]
+    assert not (tmp_path / "cal.yaml").exists()
+    assert states[-1] == ("ENGAGED", "FAULT"), states          # it tripped in the calibration phase
+    faults = [e for e in events if e["event"] == "fault"]
+    assert faults and faults[0]["fault"] in ("STALE_FRAMES", "DRIVER"), faults
+    assert "aborted: the executive ended before the calibration finished (fault: " in err
+    # the controlled settle ran to its end (the command waited for it) and left the valves off
+    assert [e for e in events if e["event"] == "settled"], states
+    assert not after["enabled"] and after["currents_ma"] == pytest.approx([0.0] * 6), after
+    # one black box, named on stderr, holding the calibration cycles up to the fault
+    boxes = sorted((tmp_path / "bb").glob("blackbox-*.npz"))
+    assert len(boxes) == 1 and f"black box {boxes[0]}" in err, (boxes, err[-2000:])
+    with np.load(boxes[0]) as bb:
+        meta = json.loads(str(bb["meta"]))
+        rows = bb["rows"]
+    assert meta["state"] == "ENGAGED" and meta["fault"] == faults[0]["fault"]
+    assert rows.shape[0] > 1000

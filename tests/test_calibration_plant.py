@@ -14,7 +14,7 @@ import pytest
 
 from rtctl import cli, config
 from rtctl.calibration import load_calibration
-from rtctl.calibration_run import CalibrationSession
+from rtctl.calibration_run import calibrate_in_executive
 from rtctl.control import make_controller
 from rtctl.model import Platform
 from rtctl.trajectory import SCurveMove
@@ -33,7 +33,7 @@ def cfg():
 def seeded_run(cfg):
     plant = HydraulicPlant(cfg, seed=11)
     plant.reset()
-    res = CalibrationSession(cfg, SimDriver(cfg, plant)).run()
+    res = calibrate_in_executive(cfg, SimDriver(cfg, plant))
     return plant, res
 
 
@@ -50,9 +50,13 @@ def test_seeded_biases_found_within_tolerance(cfg, seeded_run) -> None:
     # the stated uncertainty is honest (covers the error) and within the acceptance limit
     assert np.all(np.abs(err) <= res.calibration.valve_null_uncertainty_ma), (err, res.calibration.valve_null_uncertainty_ma)
     assert np.all(res.calibration.valve_null_uncertainty_ma <= cfg.calibration.max_uncertainty_ma)
-    # the session parked: the platform is back where it started, at rest
+    # the executive parked: IDLE without a fault, the platform back where it started; the valves are
+    # off there (the executive's park ends within executive.settled_tolerance_m), so what is left
+    # is the last millimetres of leak-down: every leg sinking, none faster than 2 mm/s
+    assert res.final_state == "IDLE" and not res.faults and not res.blackboxes
     assert np.max(np.abs(plant.truth.pose - plant.settled_pose())) < 2e-3
-    assert np.max(np.abs(plant.truth.leg_velocities_mps)) < 1e-3
+    v = plant.truth.leg_velocities_mps
+    assert np.all(v <= 1e-5) and np.max(np.abs(v)) < 2e-3, v
 
 
 def _steady_state_error(cfg, seed: int, null_ma: np.ndarray | None) -> np.ndarray:
@@ -102,21 +106,21 @@ def test_cli_calibrate_writes_a_loadable_file(tmp_path, cfg, capsys) -> None:
     assert first[0] == "0" and len(first) == 6 and abs(float(first[5])) < TOL_MA
 
 
-@pytest.mark.parametrize("loop", ["executive", "direct"])
-def test_cli_abort_exits_3_and_writes_nothing(tmp_path, capsys, loop) -> None:
+def test_cli_abort_exits_3_and_writes_nothing(tmp_path, capsys) -> None:
     # a window far too tight for the hold: the first measurement outside it aborts, then parks.
     # An abort is not bad input: exit 3 (exitcodes.ABORTED), not the usage error's 2.
     f = tmp_path / "rig.yaml"
     f.write_text("calibration:\n  window_m: 1.0e-5\n")
     out = tmp_path / "cal.yaml"
-    assert cli.main(["calibrate", "--config", str(f), "--out", str(out), "--quiet", "--loop", loop]) == 3
+    assert cli.main(["calibrate", "--config", str(f), "--out", str(out), "--quiet"]) == 3
     err = capsys.readouterr().err
     assert "aborted: leg" in err and "calibration.window_m" in err
     assert not out.exists()
-    assert cli.main(["calibrate", "--config", str(f), "--out", str(out), "--quiet", "--loop", loop, "--json"]) == 3
+    assert cli.main(["calibrate", "--config", str(f), "--out", str(out), "--quiet", "--json"]) == 3
     doc = json.loads(capsys.readouterr().out)
     assert doc["ok"] is False and doc["exit_code"] == 3 and "calibration.window_m" in doc["reason"]
     assert doc["calibration"] is None and doc["written"] is None and not out.exists()
+    assert doc["final_state"] == "IDLE" and doc["faults"] == [] and doc["blackboxes"] == []  # parked, no fault
 
 
 def test_cli_json_report_matches_the_written_file(tmp_path, cfg, capsys) -> None:
@@ -136,6 +140,7 @@ def test_cli_json_report_matches_the_written_file(tmp_path, cfg, capsys) -> None
 
 
 @pytest.mark.parametrize("args, words", [
+    (["--loop", "direct"], "--loop direct was removed: the calibration runs inside the executive on every backend"),
     (["--out", "/nonexistent-dir/cal.yaml"], "does not exist"),
     (["--config", "/nonexistent.yaml"], "cannot read config file"),
 ])
@@ -164,7 +169,7 @@ def test_transducer_zeros_at_the_surveyed_settled_position(cfg) -> None:
     })
     plant = HydraulicPlant(zc, seed=3)
     plant.reset()
-    res = CalibrationSession(zc, SimDriver(zc, plant)).run()
+    res = calibrate_in_executive(zc, SimDriver(zc, plant))
     assert res.ok, res.reason
     true_offsets = plant._offsets[:6]  # the plant's hidden per-sensor length offsets (test only)
     assert np.max(np.abs(true_offsets)) > 5e-5

@@ -1,8 +1,10 @@
 """``rtctl calibrate [--config FILE] [--out FILE]``: find the servovalve nulls and write them.
 
-Engages the rig named by the config (``driver.backend``: the in-process simulated rig, the CAN or
-the serial bridge), holds the calibration poses, finds each valve's null current by flow balance
-(rtctl/control/null_calibration.py), parks, prints a table per valve (null, uncertainty, change from
+Runs the calibration as a mode of the executive on the rig named by the config (``driver.backend``:
+the in-process simulated rig, the CAN or the serial bridge), under its supervisor: engages, holds
+the calibration poses, finds each valve's null current by flow balance
+(rtctl/control/null_calibration.py), parks (a fault ends in the executive's controlled settle and
+a black box), prints a table per valve (null, uncertainty, change from
 the previous calibration) and writes the calibration file. Exit 0 on success; 2 when the run is
 refused (bad config or arguments, nothing was moved); 3 when it was aborted (a fault, a leg out of
 its window, the time bound, a result less certain than ``calibration.max_uncertainty_ma``; nothing is
@@ -35,10 +37,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--previous", metavar="FILE",
                    help="earlier calibration to compare with (default: the file at --out, if any)")
     p.add_argument("--seed", type=int, default=0, help="simulated rig only: the plant's seed (default 0)")
-    p.add_argument("--loop", choices=("auto", "executive", "direct"), default="auto",
-                   help="executive: a setpoint mode of the real-time executive (its supervisor, engage and park); "
-                        "direct: the session's own loop on the driver contract; auto (default): executive on "
-                        "the in-process simulated rig, direct on the bridges")
+    p.add_argument("--blackbox-dir", metavar="DIR",
+                   help="where a fault's black box is written (default: telemetry.blackbox_dir)")
+    # removed: the calibration runs inside the executive on every backend; kept to say so (exit 2)
+    p.add_argument("--loop", help=argparse.SUPPRESS)
     p.add_argument("--quiet", action="store_true", help="no progress lines, only the summary")
     p.add_argument("--json", action="store_true", help="print the result as one JSON document on stdout")
     p.set_defaults(func=run)
@@ -92,8 +94,12 @@ def summary_table(cal: Calibration, previous: Calibration | None) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from rtctl.calibration_run import CalibrationSession, calibrate_in_executive
+    from rtctl.calibration_run import DIRECT_LOOP_REMOVED, calibrate_in_executive
+    from rtctl.cli import UsageError
 
+    if args.loop not in (None, "executive"):
+        raise UsageError(DIRECT_LOOP_REMOVED if args.loop in ("direct", "auto") else
+                         f"--loop {args.loop!r}: there is one loop, the executive's; drop the option")
     cfg = rtconfig.load(args.config)  # ConfigError -> exit 2
     out = Path(args.out or cfg.control.calibration_file or DEFAULT_OUT)
     if out.exists() and out.is_dir():
@@ -107,14 +113,14 @@ def run(args: argparse.Namespace) -> int:
         print(f"rtctl calibrate: rig {cfg.rig_id}, backend {backend}; hold pose {list(cfg.calibration.hold_pose_m_rad)}, "
               f"{len(cfg.calibration.load_poses_m_rad)} load poses", file=sys.stderr)
     prev_null = None if previous is None else previous.valve_null_ma
-    loop = args.loop if args.loop != "auto" else ("executive" if backend == "sim" else "direct")
-    if loop == "executive":
-        log = sys.stderr if not args.quiet else io.StringIO()  # the executive's JSON events
+    log = sys.stderr if not args.quiet else io.StringIO()  # the executive's JSON events
+    from rtctl.driver import DriverInitError
+
+    try:
         result = calibrate_in_executive(cfg, driver, backend=backend, realtime=realtime, previous_null_ma=prev_null,
-                                        log_stream=log, progress=_progress(args.quiet))
-    else:
-        result = CalibrationSession(cfg, driver, backend=backend, realtime=realtime, progress=_progress(args.quiet),
-                                    previous_null_ma=prev_null).run()
+                                        log_stream=log, blackbox_dir=args.blackbox_dir, progress=_progress(args.quiet))
+    except DriverInitError as exc:  # the bridge or board is not there: bad setup, not a crash
+        raise UsageError(f"driver.{backend}: {exc}") from exc
     if not args.quiet:
         for line in result.events:
             print(f"  - {line}", file=sys.stderr)
@@ -129,6 +135,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"wrote {out} (calibration phase {result.calibration_time_s:.1f} s of rig time)")
     if not result.ok:
         print(f"rtctl calibrate: aborted: {result.reason}", file=sys.stderr)
+        for line in result.faults:
+            print(f"  fault {line}", file=sys.stderr)
+        for path in result.blackboxes:
+            print(f"  black box {path}", file=sys.stderr)
     return code
 
 
@@ -137,7 +147,8 @@ def report(cfg: rtconfig.RigConfig, result, previous: Calibration | None, writte
     """``rtctl calibrate --json``: ok, exit_code, reason (empty when ok), rig_id, backend, written (the
     calibration file, null when aborted), calibration (the file's document, null when aborted),
     previous_null_ma and change_ma (mA per valve, null without a previous calibration),
-    calibration_time_s and total_time_s (rig time), events."""
+    calibration_time_s and total_time_s (rig time), events; final_state (the executive's, IDLE after
+    a park, FAULT after a fault and its settle), faults (its fault log), blackboxes (files written)."""
     cal = result.calibration if result.ok else None
     prev = None if previous is None else [float(v) for v in previous.valve_null_ma]
     change = None if cal is None or prev is None else [float(a - b) for a, b in zip(cal.valve_null_ma, prev)]
@@ -146,5 +157,6 @@ def report(cfg: rtconfig.RigConfig, result, previous: Calibration | None, writte
         "backend": cfg.driver.backend, "written": None if written is None else str(written),
         "calibration": None if cal is None else cal.to_dict(), "previous_null_ma": prev, "change_ma": change,
         "calibration_time_s": result.calibration_time_s, "total_time_s": result.total_time_s,
-        "events": list(result.events),
+        "events": list(result.events), "final_state": result.final_state, "faults": list(result.faults),
+        "blackboxes": list(result.blackboxes),
     }

@@ -782,6 +782,12 @@ class Executive:
         if not kc.clip_finite(out, self.max_current_ma, self.currents_ma):
             self._trip_non_finite()
 
+    @property
+    def settle_finished(self) -> bool:
+        """False only while a fault settle still drives the valves (a mode that ends at a fault
+        waits for this before the executive is shut down)."""
+        return self.state is not _S_FAULT or self._settle_done
+
     def source_done(self) -> bool:
         """True once the setpoint source has run to its end (or there is none)."""
         if self.source is None or self.state is not _S_ENGAGED:
