@@ -24,6 +24,7 @@ COMMAND_MODULES = [
     "rtctl.commands.control",
     "rtctl.commands.host_send",
     "rtctl.commands.calibrate",
+    "rtctl.commands.jog",
     "rtctl.commands.bridge_sim",
     "rtctl.commands.dbc",
     "rtctl.commands.run",

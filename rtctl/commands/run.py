@@ -64,8 +64,10 @@ def _valve_null(cfg: Any, plant: Any, path: str | None,
 
 def build_executive(cfg: Any, *, seed: int = 0, realtime: bool = True, trajectory: str | None = None,
                     calibration: str | None = None, blackbox_dir: str | None = None, log_stream: Any = None,
-                    script: bool = True, allow_uncalibrated: bool = False) -> tuple[Any, Any, str]:
-    """(executive, plant or None, calibration note), with the script and setpoint source set."""
+                    script: bool = True, allow_uncalibrated: bool = False,
+                    sequence: bool = True) -> tuple[Any, Any, str]:
+    """(executive, plant or None, calibration note), with the script and setpoint source set
+    (``sequence=False``: no source; a mode such as the jog sets its own)."""
     from rtctl.control import make_controller
     from rtctl.executive.loop import Executive
     from rtctl.executive.setpoints import Script, csv_source, paper_sequence, sequence_source
@@ -82,7 +84,7 @@ def build_executive(cfg: Any, *, seed: int = 0, realtime: bool = True, trajector
     controller = make_controller(cfg, platform=platform, valve_null_ma=null,
                                  leakage_m3_per_s_pa=None if cal is None else cal.leakage_m3_per_s_pa)
     try:
-        source = csv_source(trajectory, cfg, platform) if trajectory else \
+        source = None if not sequence else csv_source(trajectory, cfg, platform) if trajectory else \
             sequence_source(paper_sequence(cfg), cfg, platform, "paper sequence")
     except (ValueError, OSError) as exc:
         raise UsageError(str(exc)) from exc

@@ -104,9 +104,15 @@ def paper_sequence(config: Any, scale: float = 1.0) -> list[Trajectory]:
 
 class Script:
     """The internal script: ENGAGE once settled in IDLE, run the source once ENGAGED, PARK when the
-    source is done, finish back in IDLE. ``poll`` runs on the loop thread every 10th cycle (cheap)."""
+    source is done, finish back in IDLE. ``poll`` runs on the loop thread every 10th cycle (cheap).
 
-    def __init__(self) -> None:
+    ``retry_engage=False`` (a maintenance jog): ask for ENGAGE once, as soon as the loop is in IDLE,
+    and finish (``outcome = "engage refused: <reason>"``) if the executive refuses it, rather than
+    wait for the platform to settle: the mode starts only when the executive accepts ENGAGE.
+    """
+
+    def __init__(self, retry_engage: bool = True) -> None:
+        self.retry_engage = retry_engage
         self.phase = "engage"
         self._left_idle = False
         self._engage: Any = None
@@ -122,14 +128,17 @@ class Script:
             self.phase, self.finished, self.outcome = "done", True, f"fault: {ex.fault.name}: {ex.fault_cause}"
             return
         if phase == "engage":
-            if st is _S_IDLE and ex.settled:
+            if st is _S_IDLE and (ex.settled or not self.retry_engage):
                 self._engage = ex.request("engage")
                 self.phase = "run"
             return
         if st is _S_IDLE and not self._left_idle:
             r = self._engage
             if r is not None and r.result is not None and not r.result[0]:
-                self.phase = "engage"  # refused (e.g. settled flickered): ask again once settled
+                if self.retry_engage:
+                    self.phase = "engage"  # refused (e.g. settled flickered): ask again once settled
+                else:
+                    self.phase, self.finished, self.outcome = "done", True, f"engage refused: {r.result[1]}"
             return
         if phase == "run" and st is _S_ENGAGED and ex.source_done():
             ex.request("park")
