@@ -35,6 +35,37 @@ def test_every_registered_backend_has_a_rig_in_the_suite() -> None:
     assert set(BACKENDS) <= set(_RIGS), f"no contract-suite rig for {sorted(set(BACKENDS) - set(_RIGS))}"
 
 
+def test_the_config_allows_exactly_the_registered_backends() -> None:
+    import dataclasses
+
+    from rtctl.config import ConfigError
+    from rtctl.config.schema import DriverConfig
+
+    field = next(f for f in dataclasses.fields(DriverConfig) if f.name == "backend")
+    assert field.metadata["choices"] == tuple(BACKENDS)
+    with pytest.raises(ConfigError, match=r"driver.backend: 'nope' is not one of " + ", ".join(BACKENDS)):
+        load_dict({"driver": {"backend": "nope"}})
+
+
+_BUDGET = {"read_budget_ms": 2.5, "error_limit": 77}
+
+
+@pytest.mark.parametrize("name", list(BACKENDS))
+def test_create_driver_applies_the_configs_read_budget_and_error_limit(name) -> None:
+    cfg = load_dict({"driver": {"backend": name, **_BUDGET}})
+    drv = create_driver(cfg, **({"plant": LinearPlant()} if name == "sim" else {}))
+    assert type(drv).__name__ == BACKENDS[name][1]
+    assert drv.read_budget_s == pytest.approx(2.5e-3) and drv.health.error_limit == 77
+
+
+def test_calibrate_builds_its_driver_through_the_registry() -> None:
+    """``rtctl calibrate``'s simulated rig ignored driver.read_budget_ms and driver.error_limit."""
+    from rtctl.commands.calibrate import _open_driver
+
+    drv, realtime = _open_driver(load_dict({"driver": _BUDGET}), seed=0)
+    assert drv.read_budget_s == pytest.approx(2.5e-3) and drv.health.error_limit == 77 and not realtime
+
+
 class Rig:
     """A driver plus the means to reach behind it: silence the bridge, raise its e-stop input."""
 
