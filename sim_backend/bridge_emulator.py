@@ -7,7 +7,9 @@ currents, the new command is applied, the A/D boards are sampled and one feedbac
 the command's sequence number. Between commands the plant keeps running in real time, and a
 heartbeat (status with counters) goes out every 10 ms. Before the host's first command the plant
 stands still at its reset pose (the rig is powered up with its host), so that a daemon started a
-while after the emulator finds the rig settled, not leaked down towards its end stops.
+while after the emulator finds the rig settled, not leaked down towards its end stops. With the
+valves disabled the plant gets their true null (the blocking safety manifold, as in
+sim_backend/driver.py): a disabled rig moves only by leakage.
 
 Watchdog: once the host has enabled the valves, a gap of more than the watchdog time (from the
 config, or as the host's CONFIG message sets it) between valid commands nulls the currents,
@@ -79,7 +81,12 @@ class BridgeEmulator:
         self._t0 = self._plant_t
         self._status = StatusReport()
         self._fb = Feedback()
-        self._null = np.zeros(6)
+        # With the amplifiers disabled the plant gets its valves' true null (zero flow), as the
+        # in-process simulated driver gives it: the rig's blocking safety manifold. At 0 mA instead,
+        # a seeded null bias (up to 2 % of rated current) would drive the legs at ~10 mm/s off the
+        # settled pose while the host warms up, and the executive would never find it settled.
+        bias = getattr(getattr(plant, "truth", None), "valve_null_bias_ma", None)
+        self._null = np.zeros(6) if bias is None else np.array(bias, dtype=float)
 
     # ---- the loop ---------------------------------------------------------------------------
     def run(self, duration_s: float | None = None) -> None:

@@ -47,15 +47,19 @@ class FakeLink(BridgeLink):
         self.out.append(frame)
 
 
-@pytest.fixture
-def emu():
+def _emulator(plant):
+    """(emulator, its fake link, its manual clock, the plant) with a 5 ms watchdog."""
     clock = Clock()
     cfg = load_dict({"driver": {"hardware_watchdog_ms": 5.0}})
     link = FakeLink(clock)
-    plant = LinearPlant()
     e = BridgeEmulator(cfg, link, plant, clock=clock)
     e.scaling_host = Scaling.from_config(cfg)
     return e, link, clock, plant
+
+
+@pytest.fixture
+def emu():
+    return _emulator(LinearPlant())
 
 
 def _cmd(e, seq: int, enable: bool, ma: float) -> Command:
@@ -212,3 +216,31 @@ def test_the_plant_stands_still_until_the_hosts_first_command(emu) -> None:
     clock.t += 0.04
     e.poll(0.0)
     assert plant.t == pytest.approx(0.04)   # from the first command on, real time
+
+
+class _BiasedPlant(LinearPlant):
+    """Zero flow at its valves' null bias, not at 0 mA (as HydraulicPlant: ``truth.valve_null_bias_ma``)."""
+
+    BIAS_MA = np.array([0.8, -0.8, 0.5, -0.5, 0.3, -0.3])
+
+    def __init__(self, config=None) -> None:
+        super().__init__(config)
+        import types
+
+        self.truth = types.SimpleNamespace(valve_null_bias_ma=self.BIAS_MA.copy())
+
+    def step(self, currents_ma, dt_s: float) -> None:
+        super().step(np.asarray(currents_ma) - self.BIAS_MA, dt_s)
+
+
+def test_disabled_valves_hold_the_rig_whatever_their_null_bias() -> None:
+    """With the amplifiers disabled the rig's blocking manifold holds it: the plant gets its true
+    null (zero flow), as the in-process simulated driver gives it, not 0 mA (which would drive a
+    biased valve's leg at K·bias, 0.8 mm/s here, off the settled position the executive waits for)."""
+    e, link, clock, plant = _emulator(_BiasedPlant())
+    for k in range(1, 1001):                 # 1 s of disabled commands at 0 mA
+        link.inbox.append(_cmd(e, k, False, 0.0))
+        e.poll(0.0)
+        clock.t += 0.001
+    assert plant.t == pytest.approx(0.999)
+    assert np.max(np.abs(plant.l - 1.8)) < 1e-9, plant.l - 1.8

@@ -151,12 +151,13 @@ def test_calibrate_over_emulated_bridge(transport, tmp_path, capsys) -> None:
     assert cal.backend == transport
 
 
-def _fault_when_calibrating(bridge: EmulatedBridge, stop: threading.Event) -> None:
+def _fault_when_calibrating(bridge: EmulatedBridge, stop: threading.Event, fired: threading.Event) -> None:
     """Silence the bridge about 1.5 s into the calibration phase: once it has answered ~5600
     commands (the host sends one per 1 ms cycle: ~4.1 s of power-up and engage, then the schedule)."""
     while not stop.wait(0.05):
         if bridge.state()["commands"] >= 5600:
             bridge.set_fault(WireFault("silent"))
+            fired.set()
             return
 
 
@@ -165,25 +166,37 @@ def test_wire_fault_during_calibration_ends_in_a_controlled_settle(transport, tm
     """The bridge falls silent during the calibration: the supervisor trips (stale frames, or the
     driver's error bucket), settles, writes a black box; exit 3 (an abort) and no calibration file."""
     _need(transport)
-    with EmulatedBridge({**RELAXED, **SHORT}, transport, _plant) as bridge:
-        stop = threading.Event()
-        injector = threading.Thread(target=_fault_when_calibrating, args=(bridge, stop), daemon=True)
-        injector.start()
-        try:
-            code, err, events = _calibrate(_rig_file(bridge, tmp_path), tmp_path, capsys)
-        finally:
-            stop.set()
-            injector.join(5.0)
-        # valves off at the bridge: by the settle's last command, or (a faulted driver sends none)
-        # by the bridge's watchdog, driver.hardware_watchdog_ms = 200 ms after the last command
-        deadline = time.monotonic() + 1.0
-        after = bridge.state()
-        while after["enabled"] and time.monotonic() < deadline:
-            time.sleep(0.05)
+    # A run that faulted before the bridge fell silent says nothing about the fault: it is run again
+    # (at most twice more) only when the probe saw this process frozen (late frames fill the bucket).
+    attempts = []
+    for attempt in range(3):
+        out = tmp_path / f"attempt-{attempt}"
+        out.mkdir()
+        with EmulatedBridge({**RELAXED, **SHORT}, transport, _plant) as bridge:
+            stop, fired = threading.Event(), threading.Event()
+            injector = threading.Thread(target=_fault_when_calibrating, args=(bridge, stop, fired), daemon=True)
+            injector.start()
+            try:
+                with _FreezeProbe() as probe:
+                    code, err, events = _calibrate(_rig_file(bridge, out), out, capsys)
+            finally:
+                stop.set()
+                injector.join(5.0)
+            # valves off at the bridge: by the settle's last command, or (a faulted driver sends none)
+            # by the bridge's watchdog, driver.hardware_watchdog_ms = 200 ms after the last command
+            deadline = time.monotonic() + 1.0
             after = bridge.state()
+            while after["enabled"] and time.monotonic() < deadline:
+                time.sleep(0.05)
+                after = bridge.state()
+        attempts.append((fired.is_set(), _states(events)[-1:], f"longest freeze {probe.longest_s * 1e3:.1f} ms"))
+        if fired.is_set() or probe.longest_s <= _FREEZE_S:
+            break
+    print(f"{transport}: attempts {attempts}")
+    assert fired.is_set(), (attempts, err[-3000:])
     states = _states(events)
     assert code == 3 and "Traceback" not in err, err[-3000:]
-    assert not (tmp_path / "cal.yaml").exists()
+    assert not (out / "cal.yaml").exists()
     assert states[-1] == ("ENGAGED", "FAULT"), states          # it tripped in the calibration phase
     faults = [e for e in events if e["event"] == "fault"]
     assert faults and faults[0]["fault"] in ("STALE_FRAMES", "DRIVER"), faults
@@ -192,7 +205,7 @@ def test_wire_fault_during_calibration_ends_in_a_controlled_settle(transport, tm
     assert [e for e in events if e["event"] == "settled"], states
     assert not after["enabled"] and after["currents_ma"] == pytest.approx([0.0] * 6), after
     # one black box, named on stderr, holding the calibration cycles up to the fault
-    boxes = sorted((tmp_path / "bb").glob("blackbox-*.npz"))
+    boxes = sorted((out / "bb").glob("blackbox-*.npz"))
     assert len(boxes) == 1 and f"black box {boxes[0]}" in err, (boxes, err[-2000:])
     with np.load(boxes[0]) as bb:
         meta = json.loads(str(bb["meta"]))
