@@ -98,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
     from rtctl.cli import UsageError
 
     if args.loop not in (None, "executive"):
-        raise UsageError(DIRECT_LOOP_REMOVED if args.loop in ("direct", "auto") else
+        raise UsageError(DIRECT_LOOP_REMOVED if args.loop == "direct" else
                          f"--loop {args.loop!r}: there is one loop, the executive's; drop the option")
     cfg = rtconfig.load(args.config)  # ConfigError -> exit 2
     out = Path(args.out or cfg.control.calibration_file or DEFAULT_OUT)
