@@ -1,50 +1,56 @@
-"""``rtctl calibrate`` end to end over the emulated CAN and serial bridges (issue 8, item 4).
+"""``rtctl calibrate`` end to end over the emulated CAN and serial bridges (issue 8, item 4), inside
+the executive (issue 13, item 5): its supervisor, engage, park and fault settle on every backend.
 
 The bridge emulator runs the simulated plant in real time in a child process behind the wire
-protocol; the calibration session drives it through the real python-can / pyserial stacks. The
-schedule is shortened (one short hold per load pose) to keep the wall time of the test small.
+protocol; the executive drives it through the real python-can / pyserial stacks, the calibration
+being its setpoint mode. The schedule is shortened (one short hold per load pose) to keep the wall
+time of the test small.
 """
 
 from __future__ import annotations
 
 import contextlib
+import json
 import os
+import threading
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from rtctl import config
-from rtctl.calibration_run import CalibrationSession
-from sim_backend.bridge_harness import EmulatedBridge
+import yaml
+
+from rtctl import cli, config
+from rtctl.calibration import load_calibration
+from sim_backend.bridge_faults import WireFault
+from sim_backend.bridge_harness import EmulatedBridge, hil_override
 from sim_backend.plant import HydraulicPlant
 from sim_backend.stall_watch import StallWatch
 
 SEED = 7
 SHORT = {"calibration": {"move_time_s": 2.0, "settle_s": 0.3, "measure_s": 2.0, "max_uncertainty_ma": 0.05,
                          "window_m": 0.01}}
-# Timing on the shared 2-core machine: generous watchdog, budget and error bucket (timing is not the point)
-RELAXED = {"driver": {"hardware_watchdog_ms": 200.0, "read_budget_ms": 3.0, "link_probe_exchanges": 0, "error_limit": 400,
-                      "reply_timeout_ms": 3000.0}}
-
-
-LOOP_CPU, BRIDGE_CPU = 0, 1      # the session's loop and the emulator on CPUs of their own
+# Timing on the shared 2-core machine: generous watchdog, error bucket and stale-frame run (timing is
+# not the point), the loop settings of deploy/examples/hil-*.yaml (a VM's freeze is a run of late
+# cycles). The read budget stays below the period: the executive runs at 1 kHz.
+RELAXED = {"driver": {"hardware_watchdog_ms": 200.0, "read_budget_ms": 0.5, "error_limit": 400,
+                      "reply_timeout_ms": 3000.0},
+           "executive": {"spin_margin_s": 0.0, "overrun_fault_count": 200, "cpu_affinity": [0]},
+           "safety": {"stale_frames_max": 200}}
 
 
 @contextlib.contextmanager
 def _realtime_host():
-    """SCHED_FIFO for the host loop while it runs, pinned to LOOP_CPU, when permitted (as the
-    executive runs; the emulator runs on BRIDGE_CPU)."""
-    mask = os.sched_getaffinity(0)
+    """SCHED_FIFO for the host loop while it runs, when permitted (as the executive runs)."""
     try:
         before = os.sched_getscheduler(0), os.sched_getparam(0)
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(30))
-        os.sched_setaffinity(0, {LOOP_CPU})
     except (OSError, AttributeError):
         before = None
     try:
         yield
     finally:
-        os.sched_setaffinity(0, mask)
         if before is not None:
             os.sched_setscheduler(0, before[0], before[1])
 
@@ -53,89 +59,161 @@ def _plant(cfg):
     return HydraulicPlant(cfg, seed=SEED)
 
 
-#: A stall of the host's CPU this long (s), seen by the stall watcher above the host's priority on
-#: that CPU, lets the emulated rig run on uncontrolled long enough to push a leg out of the
-#: calibration window or fill the error bucket: such a failed session may be run again.
+LOOP_CPU, BRIDGE_CPU = 0, 1      # the executive's loop and the emulator on CPUs of their own
+
+#: A stall of the loop's CPU this long (s), seen by the stall watcher (a separate process above the
+#: loop's priority on that CPU), lets the emulated rig run on uncontrolled long enough to push a leg
+#: out of the calibration window or fill the error bucket with late frames: only such a failed
+#: session may be run again.
 _STALL_S = 0.02
-#: the failures a stall of the host explains: a leg out of the window, a full error bucket
-_EXPLAINED = ("left the window", "error bucket full")
+#: the failures such a stall explains
+_EXPLAINED = ("left the window", "error bucket full", "STALE_FRAMES", "DRIVER", "OVERRUN")
 
 
-def _explaining_stall(res, watch: StallWatch) -> str | None:
-    """Why a failed session may be run again, or None: a named failure and a stall of the host's
-    CPU of at least _STALL_S, measured by the watcher process, in the 0.2 s before the abort."""
-    if res.failed_monotonic_s is None or not any(k in res.reason for k in _EXPLAINED):
+def _explaining_stall(err: str, watch: StallWatch, t0: float, t1: float) -> str | None:
+    """Why a failed session may be run again, or None: a named failure and a stall of the loop's CPU
+    of at least _STALL_S, measured by the watcher process, while the session ran."""
+    if not any(k in err for k in _EXPLAINED):
         return None
-    hits = watch.overlapping(res.failed_monotonic_s - 0.2, res.failed_monotonic_s, _STALL_S)
-    return f"CPU {LOOP_CPU} stalled {max(d for _, d in hits) * 1e3:.1f} ms before it" if hits else None
+    hits = watch.overlapping(t0, t1, _STALL_S)
+    return f"CPU {LOOP_CPU} stalled {max(d for _, d in hits) * 1e3:.1f} ms" if hits else None
 
 
-@pytest.mark.parametrize("transport", ["serial", "can"])
-def test_calibrate_over_emulated_bridge(transport) -> None:
+def _need(transport: str) -> None:
+    if not {LOOP_CPU, BRIDGE_CPU} <= os.sched_getaffinity(0):
+        pytest.skip(f"needs CPUs {LOOP_CPU} and {BRIDGE_CPU}")
     if transport == "can":
         from sim_backend.bridge_net import ensure_loopback_multicast
 
         why = ensure_loopback_multicast()
         if why is not None:
             pytest.skip(f"emulated CAN needs loopback multicast: {why}")
-    if not {LOOP_CPU, BRIDGE_CPU} <= os.sched_getaffinity(0):
-        pytest.skip(f"needs CPUs {LOOP_CPU} and {BRIDGE_CPU}")
-    from drivers import create_driver
 
-    # Over the emulated bridge the rig runs on while this process is frozen, so a long freeze can
-    # take a leg out of the calibration window, as on a real rig: only such a failure, with the
-    # freeze measured outside this process, is run again (at most twice more).
+
+def _rig_file(bridge: EmulatedBridge, tmp_path: Path) -> Path:
+    """A rig config file pointing ``rtctl calibrate`` at the emulated bridge."""
+    d = bridge.config.driver
+    override = hil_override(bridge.transport, port=d.can.udp_port, pty_path=d.serial.port, extra={**RELAXED, **SHORT})
+    f = tmp_path / "rig.yaml"
+    f.write_text(yaml.safe_dump(override))
+    return f
+
+
+def _calibrate(rig: Path, tmp_path: Path, capsys) -> tuple[int, str, list[dict]]:
+    """``rtctl calibrate`` in this process: (exit code, stderr, the executive's JSON events)."""
+    with _realtime_host():
+        code = cli.main(["calibrate", "--config", str(rig), "--out", str(tmp_path / "cal.yaml"),
+                         "--previous", str(tmp_path / "none.yaml"), "--blackbox-dir", str(tmp_path / "bb")])
+    err = capsys.readouterr().err
+    return code, err, [json.loads(x) for x in err.splitlines() if x.startswith('{"logger": "rtctl.executive"')]
+
+
+def _states(events: list[dict]) -> list[tuple[str, str]]:
+    return [(e["old"], e["new"]) for e in events if e["event"] == "state"]
+
+
+@pytest.mark.parametrize("transport", ["serial", "can"])
+def test_calibrate_over_emulated_bridge(transport, tmp_path, capsys) -> None:
+    """``rtctl calibrate`` on a bridge backend runs inside the executive: its engage, park, states."""
+    _need(transport)
+    # Over the emulated bridge the rig runs on while the loop's CPU is frozen, so a long freeze can
+    # take a leg out of the calibration window, as on a real rig. Only a named failure with such a
+    # stall measured outside this process is run again (at most twice more); the attempts are printed.
     attempts = []
-    for _ in range(3):
+    for attempt in range(3):
+        out = tmp_path / f"attempt-{attempt}"
+        out.mkdir()
         with EmulatedBridge({**RELAXED, **SHORT}, transport, _plant, cpus={BRIDGE_CPU}) as bridge:
-            cfg = bridge.config
-            with StallWatch(cpu=LOOP_CPU) as watch, _realtime_host():
-                res = CalibrationSession(cfg, create_driver(cfg), backend=transport, realtime=True).run()
-        if res.ok:
+            with StallWatch(cpu=LOOP_CPU) as watch:
+                t0 = time.monotonic()
+                code, err, events = _calibrate(_rig_file(bridge, out), out, capsys)
+                t1 = time.monotonic()
+        if code == 0:
             attempts.append("ok")
             break
-        why = _explaining_stall(res, watch)
-        attempts.append(f"{res.reason}; {why or 'no stall explains it'}")
-        assert why is not None, (res.reason, res.events, attempts)
-    assert res.ok, (res.reason, res.events, attempts)
+        why = _explaining_stall(err, watch, t0, t1)
+        attempts.append(f"exit {code}: {[ln for ln in err.splitlines() if not ln.startswith('{')][-2:]}; "
+                        f"{why or 'no stall explains it'}")
+        assert why is not None, (err[-3000:], attempts)
+    assert code == 0, (err[-3000:], attempts)
+    # the executive ran it: engaged, parked, back in IDLE, no fault and no black box
+    assert _states(events) == [("POWER_UP", "IDLE"), ("IDLE", "ENGAGING"), ("ENGAGING", "ENGAGED"),
+                               ("ENGAGED", "PARKING"), ("PARKING", "IDLE")], _states(events)
+    assert not list((out / "bb").glob("*.npz"))
+    cal = load_calibration(out / "cal.yaml", config.load(out / "rig.yaml"))
     truth = HydraulicPlant(config.load_dict(SHORT), seed=SEED).truth.valve_null_bias_ma
-    err = res.calibration.valve_null_ma - truth
-    print(f"{transport}: null errors mA {np.round(err, 4).tolist()}, U {np.round(res.calibration.valve_null_uncertainty_ma, 4).tolist()}; "
+    err_ma = cal.valve_null_ma - truth
+    print(f"{transport}: null errors mA {np.round(err_ma, 4).tolist()}, U {np.round(cal.valve_null_uncertainty_ma, 4).tolist()}; "
           f"{len(attempts)} attempt(s) {attempts}")
-    # measured over both bridges at most 0.003 mA (real-time transport jitter, a 4 s measurement): ~10x
-    assert np.max(np.abs(err)) < 0.03, err
-    assert res.calibration.backend == transport
+    # measured over both bridges at most 0.0024 mA (real-time transport jitter, a 4 s measurement): ~10x
+    assert np.max(np.abs(err_ma)) < 0.03, err_ma
+    assert cal.backend == transport
 
 
-_WARM_PROBE = r"""
-import sys
-sys.path.insert(0, sys.argv[1])
-from rtctl import config
-from rtctl.calibration_run import CalibrationSession
-from rtctl.control import kernels as ck
-from rtctl.driver import Driver, DriverInitError
-from rtctl.model import kernels as mk
-
-class NoRig(Driver):
-    def _do_open(self):
-        cold = [n for n, f in (("pdgc_step", ck.pdgc_step), ("fk_into", mk.fk_into)) if not f.signatures]
-        raise DriverInitError("cold when the driver opens: " + ",".join(cold))
-
-res = CalibrationSession(config.load_dict({}), NoRig()).run()
-print(res.reason)
-"""
+def _fault_when_calibrating(bridge: EmulatedBridge, stop: threading.Event, fired: threading.Event) -> None:
+    """Silence the bridge about 1.5 s into the calibration phase: once it has answered ~5600
+    commands (the host sends one per 1 ms cycle: ~4.1 s of power-up and engage, then the schedule)."""
+    while not stop.wait(0.05):
+        if bridge.state()["commands"] >= 5600:
+            bridge.set_fault(WireFault("silent"))
+            fired.set()
+            return
 
 
-def test_the_direct_calibration_loop_compiles_its_kernels_before_the_driver_opens() -> None:
-    """In a fresh interpreter the controller's and the FK's kernels are compiled (or loaded) when
-    the session opens the driver, not at the first cycles of the engage (measured here: the first
-    controller update 201 ms, the first FK 107 ms from the cache), while the emulated rig runs on."""
-    import subprocess
-    import sys
-    from pathlib import Path
-
-    root = Path(__file__).resolve().parents[1]
-    r = subprocess.run([sys.executable, "-c", _WARM_PROBE, str(root)], capture_output=True, text=True, timeout=300,
-                       cwd=root)
-    assert r.returncode == 0, r.stderr[-2000:]
-    assert r.stdout.strip() == "cold when the driver opens:", r.stdout
+@pytest.mark.parametrize("transport", ["serial", "can"])
+def test_wire_fault_during_calibration_ends_in_a_controlled_settle(transport, tmp_path, capsys) -> None:
+    """The bridge falls silent during the calibration: the supervisor trips (stale frames, or the
+    driver's error bucket), settles, writes a black box; exit 3 (an abort) and no calibration file."""
+    _need(transport)
+    # A run that faulted before the bridge fell silent says nothing about the fault: it is run again
+    # (at most twice more) only for a named failure with a stall of the loop's CPU measured outside
+    # this process while it ran (late frames fill the bucket).
+    attempts = []
+    for attempt in range(3):
+        out = tmp_path / f"attempt-{attempt}"
+        out.mkdir()
+        with EmulatedBridge({**RELAXED, **SHORT}, transport, _plant, cpus={BRIDGE_CPU}) as bridge:
+            stop, fired = threading.Event(), threading.Event()
+            injector = threading.Thread(target=_fault_when_calibrating, args=(bridge, stop, fired), daemon=True)
+            injector.start()
+            try:
+                with StallWatch(cpu=LOOP_CPU) as watch:
+                    t0 = time.monotonic()
+                    code, err, events = _calibrate(_rig_file(bridge, out), out, capsys)
+                    t1 = time.monotonic()
+            finally:
+                stop.set()
+                injector.join(5.0)
+            # valves off at the bridge: by the settle's last command, or (a faulted driver sends none)
+            # by the bridge's watchdog, driver.hardware_watchdog_ms = 200 ms after the last command
+            deadline = time.monotonic() + 1.0
+            after = bridge.state()
+            while after["enabled"] and time.monotonic() < deadline:
+                time.sleep(0.05)
+                after = bridge.state()
+        if fired.is_set():
+            attempts.append("fault injected")
+            break
+        why = _explaining_stall(err, watch, t0, t1)
+        attempts.append(f"faulted before the injection: {_states(events)[-1:]}; {why or 'no stall explains it'}")
+        assert why is not None, (err[-3000:], attempts)
+    print(f"{transport}: {len(attempts)} attempt(s) {attempts}")
+    assert fired.is_set(), (attempts, err[-3000:])
+    states = _states(events)
+    assert code == 3 and "Traceback" not in err, err[-3000:]
+    assert not (out / "cal.yaml").exists()
+    assert states[-1] == ("ENGAGED", "FAULT"), states          # it tripped in the calibration phase
+    faults = [e for e in events if e["event"] == "fault"]
+    assert faults and faults[0]["fault"] in ("STALE_FRAMES", "DRIVER"), faults
+    assert "aborted: the executive ended before the calibration finished (fault: " in err
+    # the controlled settle ran to its end (the command waited for it) and left the valves off
+    assert [e for e in events if e["event"] == "settled"], states
+    assert not after["enabled"] and after["currents_ma"] == pytest.approx([0.0] * 6), after
+    # one black box, named on stderr, holding the calibration cycles up to the fault
+    boxes = sorted((out / "bb").glob("blackbox-*.npz"))
+    assert len(boxes) == 1 and f"black box {boxes[0]}" in err, (boxes, err[-2000:])
+    with np.load(boxes[0]) as bb:
+        meta = json.loads(str(bb["meta"]))
+        rows = bb["rows"]
+    assert meta["state"] == "ENGAGED" and meta["fault"] == faults[0]["fault"]
+    assert rows.shape[0] > 1000

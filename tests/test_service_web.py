@@ -19,7 +19,7 @@ import pytest
 
 from rtctl import config
 from rtctl.executive.telemetry import Ring
-from rtctl.service.bridge import ServiceBridge, StatusSnapshot
+from rtctl.service.loop_link import LoopLink, StatusSnapshot
 from rtctl.service.client import request
 from rtctl.service.control import ControlServer
 from rtctl.service.web import TOKEN_HEADER, Dashboard, RingTail, parse_http_address, read_token
@@ -53,7 +53,7 @@ class Served:
             "socket_path": str(tmp_path / "ctl.sock"), "socket_group": group, "command_timeout_s": 5.0,
             "http": {"enabled": True, "address": address, "port": self.port, "token_file": self.token_file,
                      **http_cfg}}}).service
-        self.bridge = ServiceBridge()
+        self.bridge = LoopLink()
         self.loop = FakeLoop(self.bridge).start() if loop else None
         if self.loop is not None:
             assert self.loop.wait_state("IDLE")

@@ -40,26 +40,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def make_driver(cfg: Any, *, seed: int = 0, realtime: bool = True) -> tuple[Any, Any]:
-    """The driver the config names, and the in-process plant (None for hardware backends)."""
-    backend = cfg.driver.backend
-    budget = cfg.driver.read_budget_ms * 1e-3
-    if backend == "sim":
-        from sim_backend.driver import SimDriver
-        from sim_backend.plant import HydraulicPlant
+    """The driver the config names (from the backend registry), and the in-process plant (None
+    for hardware backends)."""
+    from rtctl.backends import SIMULATED, create_rig_driver
 
-        plant = HydraulicPlant(cfg, seed=seed)
-        plant.reset()
-        return SimDriver(cfg, plant, period_s=cfg.executive.period_s, realtime=realtime, read_budget_s=budget,
-                         error_limit=cfg.driver.error_limit), plant
-    if backend == "can":
-        from drivers.can_bridge import CanBridgeDriver
-
-        return CanBridgeDriver(cfg), None
-    if backend == "serial":
-        from drivers.serial_bridge import SerialBridgeDriver
-
-        return SerialBridgeDriver(cfg), None
-    raise UsageError(f"driver.backend {backend!r} is not supported by rtctl run")
+    driver = create_rig_driver(cfg, seed=seed, realtime=realtime)
+    return driver, driver.plant if cfg.driver.backend == SIMULATED else None
 
 
 def _valve_null(cfg: Any, plant: Any, path: str | None,
@@ -78,8 +64,10 @@ def _valve_null(cfg: Any, plant: Any, path: str | None,
 
 def build_executive(cfg: Any, *, seed: int = 0, realtime: bool = True, trajectory: str | None = None,
                     calibration: str | None = None, blackbox_dir: str | None = None, log_stream: Any = None,
-                    script: bool = True, allow_uncalibrated: bool = False) -> tuple[Any, Any, str]:
-    """(executive, plant or None, calibration note), with the script and setpoint source set."""
+                    script: bool = True, allow_uncalibrated: bool = False,
+                    sequence: bool = True) -> tuple[Any, Any, str]:
+    """(executive, plant or None, calibration note), with the script and setpoint source set
+    (``sequence=False``: no source; a mode such as the jog sets its own)."""
     from rtctl.control import make_controller
     from rtctl.executive.loop import Executive
     from rtctl.executive.setpoints import Script, csv_source, paper_sequence, sequence_source
@@ -96,7 +84,7 @@ def build_executive(cfg: Any, *, seed: int = 0, realtime: bool = True, trajector
     controller = make_controller(cfg, platform=platform, valve_null_ma=null,
                                  leakage_m3_per_s_pa=None if cal is None else cal.leakage_m3_per_s_pa)
     try:
-        source = csv_source(trajectory, cfg, platform) if trajectory else \
+        source = None if not sequence else csv_source(trajectory, cfg, platform) if trajectory else \
             sequence_source(paper_sequence(cfg), cfg, platform, "paper sequence")
     except (ValueError, OSError) as exc:
         raise UsageError(str(exc)) from exc

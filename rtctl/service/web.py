@@ -9,7 +9,7 @@ Routes (docs/dashboard.md)::
     POST /api/command/{name}    engage, park, reset, estop: needs the header ``X-Rtctl-Token``
 
 Nothing here runs on the loop thread. The service side reads the loop only through what the control
-socket reads: the :class:`~rtctl.service.bridge.ServiceBridge` (its status snapshot; commands through
+socket reads: the :class:`~rtctl.service.loop_link.LoopLink` (its status snapshot; commands through
 its bounded queue, checked by :func:`~rtctl.service.control.check_request` and answered by the loop
 itself, so the refusal rules are the control socket's) and the telemetry ring, copied by
 :class:`RingTail` without a lock (the loop never waits for a reader; a reader checks afterwards that
@@ -46,7 +46,7 @@ import numpy as np
 
 from rtctl.config.schema import HttpConfig
 
-from .bridge import QueueFull, ServiceBridge
+from .loop_link import LoopLink, QueueFull
 from .control import BadRequest, busy_answer, check_request, group_id, result_answer, timeout_answer
 
 __all__ = ["Dashboard", "DashboardError", "RingTail", "STREAM_COLUMNS", "WEB_COMMANDS", "TOKEN_HEADER",
@@ -188,12 +188,12 @@ class Dashboard:
     executive's telemetry ring (None: frames carry the snapshot only).
     """
 
-    def __init__(self, cfg: HttpConfig, bridge: ServiceBridge, status: Callable[[], dict[str, Any]], *,
+    def __init__(self, cfg: HttpConfig, link: LoopLink, status: Callable[[], dict[str, Any]], *,
                  ring: Any = None, rig: Mapping[str, Any] | None = None, period_s: float = 0.001,
                  command_timeout_s: float = 2.0, socket_group: str | None = None,
                  max_body_bytes: int = 4096) -> None:
         self.cfg = cfg
-        self.bridge = bridge
+        self.link = link
         self.status = status
         self.ring = ring
         self.command_timeout_s = command_timeout_s
@@ -411,7 +411,7 @@ class Dashboard:
             return self._bad(name, str(exc))
         self.counters["commands"] += 1
         try:
-            pending = self.bridge.submit(cmd, args, source="http")
+            pending = self.link.submit(cmd, args, source="http")
         except QueueFull as exc:
             return web.json_response(busy_answer(cmd, exc), status=503)
         deadline = time.monotonic() + self.command_timeout_s
@@ -473,7 +473,7 @@ class Dashboard:
 
     def frame(self, seq: int, with_status: bool) -> bytes:
         """One server-sent event: the snapshot's state, ring rows since the last frame, maybe the status."""
-        snap = self.bridge.snapshot()
+        snap = self.link.snapshot()
         out: dict[str, Any] = {"seq": seq}
         if snap is not None:
             out.update(state=snap.state, settled=snap.settled, faults=list(snap.faults), fault_cause=snap.fault_cause,
