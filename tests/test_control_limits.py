@@ -68,7 +68,7 @@ def test_velocity_and_acceleration_limits() -> None:
     poses = np.zeros((4, 6))
     poses[2:, 1] = 0.004  # 0.4 m/s for 10 ms: 40 m/s² at the knots
     with pytest.raises(ReferenceLimitError, match=r"t = 1.000 s, sway: acceleration \(velocity jump"):
-        _check(CsvTrajectory(t, poses))
+        _check(CsvTrajectory(t, poses, interpolation="linear"))
 
 
 def test_limits_are_config_values() -> None:

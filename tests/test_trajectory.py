@@ -82,12 +82,43 @@ def test_step_and_hold() -> None:
 def test_csv_playback_interpolates_in_degrees(tmp_path) -> None:
     f = tmp_path / "ref.csv"
     f.write_text("t,surge,sway,heave,roll,pitch,yaw\n0,0,0,0,0,0,0\n1,0.01,0,0.02,1,0,-2\n2,0.01,0,0.02,1,0,-2\n")
-    traj = load_csv(f)
+    traj = load_csv(f, interpolation="linear")
     r = traj.sample(0.5)
     np.testing.assert_allclose(r.pose, [0.005, 0, 0.01, math.radians(0.5), 0, math.radians(-1)], atol=1e-12)
     assert r.velocity[2] == pytest.approx(0.02)
     times, acc = traj.knot_accelerations()
     assert times.tolist() == [0, 1, 2] and acc[1, 2] == pytest.approx(-0.02)
+    with pytest.raises(TrajectoryError, match="interpolation 'quadratic' is not one of cubic, linear"):
+        load_csv(f, interpolation="quadratic")
+
+
+def test_csv_cubic_playback_is_smooth_and_passes_through_the_samples() -> None:
+    """The default playback: through every sample, at rest at both ends, and with velocity and
+    acceleration that are the derivatives of the pose (central differences) and continuous at the
+    knots, where linear playback's velocity jumps."""
+    t = np.arange(0.0, 2.0 + 1e-9, 0.05)
+    poses = np.zeros((t.size, 6))
+    poses[:, 0] = 0.03 * np.sin(2 * np.pi * 0.7 * t) * np.sin(np.pi * t / 2.0) ** 2
+    poses[:, 4] = math.radians(3.0) * np.sin(2 * np.pi * 1.1 * t + 0.3) * np.sin(np.pi * t / 2.0) ** 2
+    traj = CsvTrajectory(t, poses)
+    q, qd, qdd = traj.euler(t)
+    np.testing.assert_allclose(q, poses, atol=1e-15)
+    ends = traj.euler(np.array([0.0, t[-1] - 1e-9]))[1]
+    assert np.abs(ends).max() < 1e-6
+    h = 1e-5
+    tt = np.linspace(0.013, 1.987, 397)
+    qp, qm = traj.euler(tt + h)[0], traj.euler(tt - h)[0]
+    _, qd_t, qdd_t = traj.euler(tt)
+    np.testing.assert_allclose((qp - qm) / (2 * h), qd_t, atol=1e-8)
+    np.testing.assert_allclose((traj.euler(tt + h)[1] - traj.euler(tt - h)[1]) / (2 * h), qdd_t, atol=1e-4)  # jerk jumps at knots
+    knots = t[1:-1]
+    for k in (1, 2):  # velocity and acceleration just before and after each inner knot
+        before, after = traj.euler(knots - 1e-9)[k], traj.euler(knots + 1e-9)[k]
+        assert np.abs(after - before).max() < 1e-5
+    lin = CsvTrajectory(t, poses, interpolation="linear")
+    jump = np.abs(lin.euler(knots + 1e-9)[1] - lin.euler(knots - 1e-9)[1]).max()
+    assert jump > 1e-2  # the linear playback's velocity does jump: the check above can fail
+    assert traj.knot_accelerations() is None
 
 
 @pytest.mark.parametrize("text, words", [
