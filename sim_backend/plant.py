@@ -127,6 +127,8 @@ class HydraulicPlant:
         hp[:, kn.H_CSTOP] = sim.end_stop_damping_nspm
         self._hp_base = hp
         self._hp = hp.copy()
+        self._null_drift_ma_per_s = np.array(sim.valve_null_drift_ma_per_s, dtype=float)
+        self._drifting = bool(np.any(self._null_drift_ma_per_s != 0.0))
         self._gp = np.zeros(kn.N_GP)
         self._gp[kn.G_PS] = hyd.supply_pressure_pa
         self._gp[kn.G_PR] = hyd.return_pressure_pa
@@ -242,6 +244,8 @@ class HydraulicPlant:
             raise FloatingPointError(f"plant state became non-finite at t = {self.time_s:.6f} s (a bug or an "
                                      "unstable configuration: try a smaller sim.substep_s)")
         self.time_s += dt_s
+        if self._drifting:  # the valve nulls move with the oil temperature (sim.valve_null_drift_ma_per_s)
+            self._hp[:, kn.H_BIAS] += self._null_drift_ma_per_s * dt_s
 
     def measure(self) -> Measurement:
         """Leg lengths and load pressures as the A/D boards read them now. The returned object is

@@ -11,28 +11,61 @@ from pathlib import Path
 
 from rtctl import config
 from rtctl.control.limits import ReferenceLimitError
-from rtctl.trajectory import TrajectoryError, load_csv
+from rtctl.trajectory import INTERPOLATIONS, TrajectoryError, load_csv
 
-CHOICES = {"pdgc": ["pdgc"], "pid": ["pid"], "both": ["pdgc", "pid"],
-           "all": ["pdgc", "pid", "pdgc_id", "pdgc_payload", "pdgc_id_payload"]}
+CHOICES = {"pdgc": ["pdgc"], "pid": ["pid"], "both": ["pdgc", "pid"], "default": ["default"],
+           "all": ["pdgc", "pid", "pdgc_id", "pdgc_payload", "pdgc_id_payload", "default"]}
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("sim", help="run the paper's experiments against the simulated plant")
-    p.add_argument("experiment", choices=["step", "sine", "robustness", "trajectory"])
+    p.add_argument("experiment", choices=["step", "sine", "robustness", "trajectory", "motion", "sweep",
+                                          "decompose"],
+                   help="the paper's step, sine, robustness; trajectory FILE.csv; motion: generated smooth "
+                        "multi-axis test motions (--shapes, --seeds, --speed); sweep: the frequency response of "
+                        "every DOF to --max-frequency; decompose: where the motion error comes from (each "
+                        "effect of the simulated rig idealised in turn, then each feed-forward term)")
     p.add_argument("file", nargs="?", help="reference CSV for 'trajectory' (t, surge, sway, heave in s and m; "
                                            "roll, pitch, yaw in degrees)")
     p.add_argument("--controller", choices=list(CHOICES), default="both",
-                   help="pdgc, pid, both (default) or all (adds PDGC with inverse dynamics, with payload "
-                        "estimation, and with both)")
+                   help="pdgc (the paper's), pid, both (default), default (the controller as the config sets "
+                        "it: rtctl's defaults) or all (adds PDGC with inverse dynamics, with payload estimation, "
+                        "with both, and default)")
     p.add_argument("--seed", type=int, default=0, help="plant seed (hidden null bias, scatter, noise)")
     p.add_argument("--out", default="sim-out", help="output directory (default: sim-out)")
     p.add_argument("--config", default=None, help="rig config file merged over the built-in default")
     p.add_argument("--calibration", choices=["run", "truth"], default="run",
                    help="valve nulls from the calibration procedure run on the simulated rig (default), or "
                         "written from the plant's seeded truth (faster)")
+    p.add_argument("--interpolation", choices=list(INTERPOLATIONS), default="cubic",
+                   help="'trajectory' only: playback between the CSV's samples, a C2 cubic spline at rest at "
+                        "both ends (default) or straight lines (the velocity jumps at every sample)")
+    p.add_argument("--shapes", default="sines,moves,chirp", help="motion: comma-separated shapes (sines, moves, chirp)")
+    p.add_argument("--seeds", default="1,2,3", help="motion: comma-separated seeds of the motions")
+    p.add_argument("--speed", type=float, default=1.0,
+                   help="motion: scale of the speed caps (1.0: 0.25 m/s and 0.3 rad/s per DOF), in (0, 2]")
+    p.add_argument("--max-frequency", type=float, default=3.0, help="sweep: highest frequency in Hz (0.5 to 5)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
+
+
+def _motion_args(args: argparse.Namespace) -> tuple[list[str], list[int]]:
+    from rtctl.cli import UsageError
+    from rtctl.experiments.motions import SHAPES
+
+    shapes = [x.strip() for x in args.shapes.split(",") if x.strip()]
+    bad = [x for x in shapes if x not in SHAPES]
+    if bad or not shapes:
+        raise UsageError(f"--shapes: {', '.join(bad) or 'none given'}: known shapes are {', '.join(SHAPES)}")
+    try:
+        seeds = [int(x) for x in args.seeds.split(",") if x.strip()]
+    except ValueError:
+        raise UsageError(f"--seeds must be comma-separated non-negative integers, got {args.seeds!r}") from None
+    if not seeds or min(seeds) < 0:
+        raise UsageError(f"--seeds must be comma-separated non-negative integers, got {args.seeds!r}")
+    if not 0.0 < args.speed <= 2.0:
+        raise UsageError(f"--speed must be in (0, 2], got {args.speed:g}")
+    return shapes, seeds
 
 
 def run(args: argparse.Namespace) -> int:
@@ -43,6 +76,7 @@ def run(args: argparse.Namespace) -> int:
         require("tqdm", "rtctl sim's progress bar", "pass --no-progress")
     from rtctl.cli import UsageError
     from rtctl.experiments.report import markdown_table, write_all
+    from rtctl.experiments.motions import sweep_frequencies_hz
     from rtctl.experiments.suite import Experiment
 
     cfg = config.load(args.config)
@@ -50,10 +84,13 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--seed must be a non-negative integer, got {args.seed}")
     if (args.experiment == "trajectory") != (args.file is not None):
         raise UsageError("give a reference CSV file with 'trajectory', and only with it")
+    shapes, seeds = _motion_args(args)
+    if not 0.5 <= args.max_frequency <= 5.0:
+        raise UsageError(f"--max-frequency must be within [0.5, 5] Hz, got {args.max_frequency:g}")
     traj = None
     if args.file is not None:
         try:
-            traj = load_csv(args.file)
+            traj = load_csv(args.file, interpolation=args.interpolation)
         except TrajectoryError as exc:
             raise UsageError(str(exc)) from None
     out = Path(args.out)
@@ -77,18 +114,36 @@ def run(args: argparse.Namespace) -> int:
     if not args.no_progress:
         from tqdm import tqdm
 
-        total = (ex.cycles(args.experiment) if traj is None
-                 else int(traj.duration_s / ex.period_s + 1) * len(ex.variants))
+        from rtctl.experiments.suite import DECOMPOSITION_PLANTS, DECOMPOSITION_VARIANTS
+
+        runs = {"motion": len(shapes) * len(seeds) * 12.0,
+                "decompose": (len(DECOMPOSITION_PLANTS) + len(DECOMPOSITION_VARIANTS)) * (12.0 + ex.sine_duration_s()),
+                "sweep": len(sweep_frequencies_hz(args.max_frequency)) * 6 * ex.sine_duration_s()}
+        if traj is not None:
+            total = int(traj.duration_s / ex.period_s + 1) * len(ex.variants)
+        elif args.experiment in runs:
+            total = int(runs[args.experiment] / ex.period_s) * len(ex.variants)
+        else:
+            total = ex.cycles(args.experiment)
         bar = tqdm(total=total, unit="cycle", unit_scale=True, desc=f"sim {args.experiment}", leave=False)
         ex.progress = bar.update
     try:
-        result = ex.trajectory(traj, args.file) if traj is not None else getattr(ex, args.experiment)()
+        if traj is not None:
+            result = ex.trajectory(traj, args.file)
+        elif args.experiment == "motion":
+            result = ex.motion(shapes, seeds, speed=args.speed)
+        elif args.experiment == "decompose":
+            result = ex.decompose()
+        elif args.experiment == "sweep":
+            result = ex.sweep(sweep_frequencies_hz(args.max_frequency))
+        else:
+            result = getattr(ex, args.experiment)()
     except ReferenceLimitError as exc:
         raise UsageError(str(exc)) from None
     finally:
         if bar is not None:
             bar.close()
-    write_all(result, out)
+    paths = write_all(result, out)
     print(markdown_table(result), end="")
-    print(f"wrote {out}/: traces.csv, summary.json, table.md, {result.name}_response.png, {result.name}_error.png")
+    print(f"wrote {out}/: {', '.join(p.name for p in paths)}")
     return 0

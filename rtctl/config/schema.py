@@ -255,7 +255,8 @@ class PdgcConfig:
     derivative_gain: float = num(0.0, 1.0, doc="k_d: commanded leg velocity per m/s of error rate")
     velocity_feedforward: bool = opt("eq. 20's A·s·L term (local velocity compensation)")
     leakage_compensation: bool = opt("eq. 20's (K_c + C_te)·F/A term, from G*")
-    inverse_dynamics_feedforward: bool = opt("beyond the paper: also the M* and V* terms, not only G*")
+    inverse_dynamics_feedforward: bool = opt(
+        "beyond the paper: also the M* and V* terms, not only G*, and their compressibility flow")
     payload_estimation: bool = opt("beyond the paper: estimate the payload while at rest")
     derivative_filter_hz: float = num(
         0.1, 500.0, unit="Hz",
@@ -266,6 +267,28 @@ class PdgcConfig:
     payload_speed_limit_mps: float = num(
         0.0, 1.0, lo_open=True, unit="m/s",
         doc="the payload estimate is updated only while every leg is slower than this")
+    friction_feedforward: bool = opt(
+        "beyond the paper: the nominal Coulomb friction along the desired leg velocity, fed like the "
+        "gravity force (docs/tracking.md)")
+    friction_velocity_mps: float = num(
+        0.0, 1.0, lo_open=True, unit="m/s",
+        doc="the friction feed-forward is F_c·tanh(v/this): a reversal ramps the force over about twice this")
+    null_estimation: str = choice(
+        "off", "warn", "correct",
+        doc="online valve-null estimate while ENGAGED: off; warn (estimate, report, warn past "
+            "null_drift_warning_ma); correct (also apply it, rate-limited and bounded)")
+    null_estimation_time_constant_s: float = num(
+        0.1, 1000.0, unit="s", doc="low-pass time constant of the null estimate")
+    null_estimation_max_ma: float = num(
+        0.0, 10.0, unit="mA", doc="the applied null correction is clamped to ± this")
+    null_estimation_rate_ma_per_s: float = num(
+        0.0, 1.0, unit="mA/s", doc="the applied null correction changes at most this fast")
+    null_estimation_speed_mps: float = num(
+        0.0, 1.0, lo_open=True, unit="m/s",
+        doc="the null is estimated only while every desired leg speed is under this")
+    null_drift_warning_ma: float = num(
+        0.0, 40.0, lo_open=True, unit="mA",
+        doc="an estimate past this from the calibrated null is a warning in the status (warn and correct)")
 
 
 @dataclass(frozen=True)
@@ -350,6 +373,9 @@ class SimConfig:
         -1000.0, 1000.0, length=6, unit="mA",
         doc="simulated valves' true null biases, six values; null: seeded random within ± null_bias_fraction")
     null_bias_fraction: float = num(0.0, 0.5, doc="random null bias bound, as a fraction of rated current")
+    valve_null_drift_ma_per_s: tuple[float, ...] = num(
+        -1.0, 1.0, length=6, unit="mA/s",
+        doc="the simulated valves' null biases move this fast (oil temperature), six values")
     payload_mass_factor: float = num(0.1, 10.0, doc="true payload mass / nominal (the robustness study uses 1.12)")
     payload_com_offset_m: Vec3 = num(
         -2.0, 2.0, length=3, unit="m",

@@ -50,7 +50,11 @@ MIN_DROP_FRACTION = 0.05
 PDGC_PARAMS = ("kp", "kd", "area", "leakage", "capacitance", "flow_per_ma", "rated_drop", "supply_drop",
                "rated_ma", "vel_ff", "leak_comp", "inv_dyn", "payload_est", "viscous", "lpf_hz",
                "payload_tau_s", "payload_speed_mps", "lmin", "lmax", "fk_tol", "fk_maxit", "fk_maxcond",
-               "mass_kg", "ixx", "iyy", "izz", "dac_lsb_ma", "pf_gain", "pf_hz")
+               "mass_kg", "ixx", "iyy", "izz", "dac_lsb_ma", "pf_gain", "pf_hz",
+               "fric_ff", "coulomb_n", "fric_v_mps", "null_mode", "null_tau_s", "null_max_ma",
+               "null_rate_ma_per_s", "null_speed_mps")
+#: control.pdgc.null_estimation as the kernel's number
+NULL_MODES = ("off", "warn", "correct")
 # Layout of the PID parameter vector (built by rtctl.control.pid).
 PID_PARAMS = ("kp", "ki", "kd", "area", "flow_per_ma_fixed", "rated_ma", "lpf_hz", "i_limit_ma", "dac_lsb_ma",
               "pf_gain", "pf_hz")
@@ -58,10 +62,11 @@ PID_PARAMS = ("kp", "ki", "kd", "area", "flow_per_ma_fixed", "rated_ma", "lpf_hz
 # State vector: [0] cycles run, [1] last time, [2] payload factor, [3] last F/A valid,
 # [4] payload fitted once, [6:12] last measured lengths, [12:18] last F/A (Pa), [18:24] integral (PID, mA),
 # [24:30] FK pose (warm start), [30:36] D/A noise-shaping carry (mA), [36:42] low-passed
-# measured load pressure (Pa, for the dynamic pressure feedback)
-N_STATE = 42
+# measured load pressure (Pa, for the dynamic pressure feedback), [42:48] online null correction
+# applied (mA), [48:54] low-passed position-term current while slow (mA): the null estimate's rest
+N_STATE = 54
 S_N, S_T, S_PAYLOAD, S_FA_VALID, S_PAYLOAD_SEEN = 0, 1, 2, 3, 4
-S_L, S_FA, S_INT, S_POSE, S_CARRY, S_PLP = 6, 12, 18, 24, 30, 36
+S_L, S_FA, S_INT, S_POSE, S_CARRY, S_PLP, S_NULL_CORR, S_NULL_LP = 6, 12, 18, 24, 30, 36, 42, 48
 
 
 @njit(cache=True)
@@ -121,6 +126,32 @@ def _desired(A, B, ref_pose, ref_vel, ldes, ldot_des, units, ra, J):
         for j in range(6):
             s += J[i, j] * ref_vel[j]
         ldot_des[i] = s
+
+
+@njit(cache=True)
+def _estimate_null(state, terms, ldot_des, dt, mode, tau_s, max_ma, rate_ma_per_s, speed_mps):
+    """Online valve-null estimate while ENGAGED (beyond the paper), the flow balance the
+    calibration uses at rest: while every leg is slow (the desired leg speed under ``speed_mps``),
+    the position term's current is what the model's null and leakage leave
+    unexplained. It is low-passed over ``tau_s`` into S_NULL_LP; with ``mode`` 2 (correct) that
+    estimate is integrated into the applied correction S_NULL_CORR at most ``rate_ma_per_s`` and
+    clamped to ± ``max_ma``, so a wrong estimate can move the platform by at most the steady error of
+    ``max_ma`` (k_p folds it back). The estimate is S_NULL_CORR + S_NULL_LP (mA)."""
+    # gated on the reference alone: the measured leg velocity's noise (a 12 µm A/D step is 12 mm/s
+    # in one cycle) would stop the estimate at random; the estimate is slow and bounded anyway
+    slow = True
+    for i in range(6):
+        if abs(ldot_des[i]) >= speed_mps:
+            slow = False
+    if not slow:
+        return
+    a = dt / (tau_s + dt)
+    step_max = rate_ma_per_s * dt
+    for i in range(6):
+        state[S_NULL_LP + i] += a * (terms[T_P, i] - state[S_NULL_LP + i])
+        if mode > 1.5:
+            step = min(max(a * state[S_NULL_LP + i], -step_max), step_max)
+            state[S_NULL_CORR + i] = min(max(state[S_NULL_CORR + i] + step, -max_ma), max_ma)
 
 
 @njit(cache=True)
@@ -204,6 +235,11 @@ def pdgc_step(P, A, B, params, params_legs, params_unit, state, null_ma, leak, t
     if not ok:
         for i in range(6):
             force[i] = 0.0
+    if P[29] > 0.5:
+        # Coulomb friction of the nominal model along the desired leg velocity (eq. 12-15), smoothed
+        # over fric_v so that a reversal is a ramp of the force, not a step of the pressure
+        for i in range(6):
+            force[i] += P[30] * math.tanh(ldot_des[i] / P[31])
     for i in range(6):
         e = ldes[i] - lengths[i]
         terms[T_ERR, i] = e
@@ -228,8 +264,11 @@ def pdgc_step(P, A, B, params, params_legs, params_unit, state, null_ma, leak, t
         terms[T_I, i] = 0.0
         terms[T_GRAV, i] = q_grav * g
         terms[T_VEL, i] = q_vel * g
-        terms[T_BIAS, i] = null_ma[i]
-        terms[T_TOTAL, i] = q * g + null_ma[i]
+        bias = null_ma[i] + state[S_NULL_CORR + i]
+        terms[T_BIAS, i] = bias
+        terms[T_TOTAL, i] = q * g + bias
+    if P[32] > 0.5 and dt > 0.0:
+        _estimate_null(state, terms, ldot_des, dt, P[32], P[33], P[34], P[35], P[36])
     shape_output(terms, state, rated_ma, P[26])
     state[S_FA_VALID] = 1.0
     state[S_N] += 1.0

@@ -67,6 +67,10 @@ class PDGC(Controller):
             "iyy": config.platform.inertia_kgm2[1], "izz": config.platform.inertia_kgm2[2],
             "dac_lsb_ma": dac_lsb_ma(config), "pf_gain": config.control.pressure_feedback_m3_per_s_pa,
             "pf_hz": config.control.pressure_feedback_hz,
+            "fric_ff": float(c.friction_feedforward), "coulomb_n": h.coulomb_friction_n,
+            "fric_v_mps": c.friction_velocity_mps, "null_mode": float(ck.NULL_MODES.index(c.null_estimation)),
+            "null_tau_s": c.null_estimation_time_constant_s, "null_max_ma": c.null_estimation_max_ma,
+            "null_rate_ma_per_s": c.null_estimation_rate_ma_per_s, "null_speed_mps": c.null_estimation_speed_mps,
         }
         self._p = np.array([values[k] for k in ck.PDGC_PARAMS])
         self.gain_key, self.loop_gain_per_s = "control.pdgc.position_gain_per_s", c.position_gain_per_s
@@ -111,6 +115,18 @@ class PDGC(Controller):
     def pose_estimate(self) -> np.ndarray:
         """Θ from FK of the last measured lengths (a copy)."""
         return self._state[ck.S_POSE:ck.S_POSE + 6].copy()
+
+    @property
+    def null_estimate_ma(self) -> np.ndarray:
+        """The online null estimate (``control.pdgc.null_estimation``), mA per valve, relative to the
+        calibrated null: the correction applied so far plus what the position term still supplies
+        while slow (a copy; zeros when the estimation is off)."""
+        return self._state[ck.S_NULL_CORR:ck.S_NULL_CORR + 6] + self._state[ck.S_NULL_LP:ck.S_NULL_LP + 6]
+
+    @property
+    def null_correction_ma(self) -> np.ndarray:
+        """The part of the estimate applied to the output (``correct`` mode), mA (a copy)."""
+        return self._state[ck.S_NULL_CORR:ck.S_NULL_CORR + 6].copy()
 
     @property
     def payload_factor(self) -> float:

@@ -70,11 +70,23 @@ control:
     derivative_gain: 0.0       # k_d: commanded leg velocity per m/s of error rate (dimensionless)
     velocity_feedforward: true     # eq. 20's A*s*L term (local velocity compensation)
     leakage_compensation: true     # eq. 20's (K_c + C_te) * F/A term, from G*
-    inverse_dynamics_feedforward: false   # beyond the paper: M*, V* terms, not only G*
-    payload_estimation: false             # beyond the paper: estimate payload at rest
+    inverse_dynamics_feedforward: true    # beyond the paper: M*, V* terms, not only G*, and the compressibility flow
+    payload_estimation: true              # beyond the paper: estimate payload at rest
     derivative_filter_hz: 50.0     # first-order filter of the measured leg velocity (k_d term)
     payload_time_constant_s: 1.0   # payload estimate: averaging time constant
     payload_speed_limit_mps: 0.005 # ... updated only while every leg is slower than this
+    friction_feedforward: true     # beyond the paper: the nominal Coulomb friction along the desired leg velocity
+    friction_velocity_mps: 0.002   # ... as F_c*tanh(v/this): a reversal ramps the force over about 2x this
+    # Online valve-null estimate while ENGAGED (beyond the paper): while every leg is slower than
+    # null_estimation_speed_mps, the position term's current is what the null leaves unexplained.
+    # off | warn (estimate, report, warn past null_drift_warning_ma) | correct (also apply it, at most
+    # null_estimation_rate_ma_per_s and within +/- null_estimation_max_ma)
+    null_estimation: "off"        # quoted: YAML reads a bare off as false
+    null_estimation_time_constant_s: 5.0
+    null_estimation_max_ma: 0.8    # 2 % of rated: a null that drifts further needs rtctl calibrate
+    null_estimation_rate_ma_per_s: 0.01   # 20 x an oil-temperature drift of 0.3 mA in 10 min
+    null_estimation_speed_mps: 0.005  # ... estimated while every desired leg speed is under this
+    null_drift_warning_ma: 0.2
   pid:
     proportional_gain_per_s: 25.0  # same k_p as PDGC, as in the paper
     integral_gain_per_s2: 2.5
@@ -125,6 +137,7 @@ sim:
   null_bias_fraction: 0.02     # of rated current
   payload_mass_factor: 1.0     # true payload mass / nominal (robustness study: 1.12)
   payload_com_offset_m: [0.0, 0.0, 0.0]   # true CoM minus nominal, body frame
+  valve_null_drift_ma_per_s: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]   # the null bias moves this fast (oil temperature)
   friction_scatter: 0.1        # relative 1-sigma scatter of friction per leg
   leakage_scatter: 0.1         # relative 1-sigma scatter of leakage per leg
   length_offset_scatter_m: 0.0 # 1-sigma per-sensor length offset

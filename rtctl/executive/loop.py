@@ -809,14 +809,32 @@ class Executive:
                 "overrun_fault": any(f == Fault.OVERRUN.name for _, f, _ in self.fault_log),
                 "period_us": self.period_s * 1e6, "cycles": self.cycle}
 
+    def null_drift(self) -> dict[str, Any] | None:
+        """The controller's online valve-null estimate (``control.pdgc.null_estimation``) and its
+        warning, or None when it has none or the estimation is off (off the loop)."""
+        pdgc = self.config.control.pdgc
+        est = getattr(self.controller, "null_estimate_ma", None)
+        if est is None or pdgc.null_estimation == "off":
+            return None
+        worst = int(np.argmax(np.abs(est)))
+        warning = ""
+        if abs(est[worst]) > pdgc.null_drift_warning_ma:
+            warning = (f"valve {worst} null has drifted {est[worst]:+.3f} mA from the calibration "
+                       f"(control.pdgc.null_drift_warning_ma = {pdgc.null_drift_warning_ma:g} mA): run rtctl calibrate")
+        return {"mode": pdgc.null_estimation, "estimate_ma": [round(float(v), 4) for v in est],
+                "correction_ma": [round(float(v), 4) for v in self.controller.null_correction_ma],
+                "warning": warning}
+
     def status(self) -> dict[str, Any]:
         """A status dict for reports and the service (off the loop)."""
+        drift = self.null_drift()
         return {"state": self.state.name, "fault": self.fault.name, "fault_cause": self.fault_cause,
                 "faults": [f"{t:.3f} s {f}: {c}" for t, f, c in self.fault_log], "settled": self.settled,
                 "pose": self.pose.tolist(), "cycle": self.cycle, "timing": self.timing_summary(),
                 "health": {**self.driver.health.as_dict(), "events_dropped": self.events.dropped,
                            "records_lost": self.writer.records_lost},
-                "warnings": list(self.warnings), "handler_errors": list(self.handler_errors)}
+                "warnings": list(self.warnings) + ([drift["warning"]] if drift and drift["warning"] else []),
+                "null_drift": drift, "handler_errors": list(self.handler_errors)}
 
     def _publish(self) -> None:
         try:

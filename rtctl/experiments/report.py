@@ -32,7 +32,7 @@ PAPER = {
 }
 
 _COLOURS = {"pdgc": "tab:blue", "pid": "tab:red", "pdgc_id": "tab:green", "pdgc_payload": "tab:purple",
-            "pdgc_id_payload": "tab:orange"}
+            "pdgc_id_payload": "tab:orange", "pdgc_friction": "tab:brown", "default": "tab:olive"}
 
 
 def _scale(axis: int) -> tuple[float, str]:
@@ -123,6 +123,27 @@ def markdown_table(result: ExperimentResult) -> str:
                          f"{p['loaded_db_angular']} dB angular (nominal {p['nominal_db_linear']}, "
                          f"{p['nominal_db_angular']}); extra phase delay {p['phase_linear_rad']} rad linear, "
                          f"{p['phase_angular_rad']} rad angular.")
+    elif result.name == "decompose":
+        lines += ["| case | controller | 2 Hz sway dB | 2 Hz sway phase rad | motion rms mm | motion max mm | "
+                  "motion rms ° | motion max ° |", "|---|---|---|---|---|---|---|---|"]
+        for name, c in s["cases"].items():
+            lines.append(f"| {name} | {c['variant']} | {c['sway_2hz_db']:+.3f} | {c['sway_2hz_phase_rad']:+.4f} | "
+                         f"{c['motion_rms_m'] * 1e3:.3f} | {c['motion_max_m'] * 1e3:.3f} | "
+                         f"{math.degrees(c['motion_rms_rad']):.4f} | {math.degrees(c['motion_max_rad']):.4f} |")
+        faults = [f"{n}: {', '.join(c['faults'])}" for n, c in s["cases"].items() if c["faults"]]
+        lines += ["", "Faults: " + ("; ".join(faults) if faults else "none")]
+        lines += [f"Note: {n}" for n in s["notes"]]
+        return "\n".join(lines) + "\n"
+    elif result.name == "sweep":
+        freqs = s["frequencies_hz"]
+        for v in variants:
+            lines += [f"{v}: amplitude dB / phase delay rad of the true pose, sines of half the paper's amplitude",
+                      "", "| DOF | " + " | ".join(f"{f:g} Hz" for f in freqs) + " | peak dB |",
+                      "|" + "---|" * (len(freqs) + 2)]
+            for key, r in s["controllers"][v]["sweep"].items():
+                cells = [f"{a:+.2f} / {p:.3f}" for a, p in zip(r["amplitude_db"], r["phase_rad"])]
+                lines.append(f"| {key.rsplit('_', 1)[0]} | " + " | ".join(cells) + f" | {r['peak_db']:+.2f} |")
+            lines.append("")
     else:
         head = ["DOF"] + [f"{v}: rms error" for v in variants] + [f"{v}: max error" for v in variants]
         lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -185,6 +206,35 @@ def plot_experiment(result: ExperimentResult, path: Path, *, error: bool = False
     return path
 
 
+def plot_sweep(result: ExperimentResult, path: Path) -> Path:
+    """The frequency response of every DOF: amplitude (dB) and phase delay (rad) against frequency."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    s = result.summary
+    fig, (a_db, a_ph) = plt.subplots(2, 1, figsize=(7.5, 6), sharex=True)
+    for v, res in s["controllers"].items():
+        for d, (key, r) in enumerate(res["sweep"].items()):
+            label = key.rsplit("_", 1)[0] + ("" if len(s["controllers"]) == 1 else f" ({v})")
+            a_db.plot(s["frequencies_hz"], r["amplitude_db"], "o-", ms=3, lw=1.0, label=label)
+            a_ph.plot(s["frequencies_hz"], r["phase_rad"], "o-", ms=3, lw=1.0, label=label)
+    a_db.axhline(1.0, color="k", ls=":", lw=0.8)
+    a_db.axhline(0.0, color="k", lw=0.5)
+    a_db.set_ylabel("amplitude (dB)")
+    a_ph.set_ylabel("phase delay (rad)")
+    a_ph.set_xlabel("frequency (Hz)")
+    a_db.legend(fontsize=7, ncol=3)
+    a_db.set_title(f"rtctl sim sweep: frequency response of each DOF (true pose), seed {s['seed']}", fontsize=10)
+    for ax in (a_db, a_ph):
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+    return path
+
+
 def write_all(result: ExperimentResult, out_dir: Path) -> list[Path]:
     """traces.csv, summary.json, table.md and the figures into ``out_dir``; returns the paths."""
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -192,6 +242,10 @@ def write_all(result: ExperimentResult, out_dir: Path) -> list[Path]:
     table = out_dir / "table.md"
     table.write_text(markdown_table(result), encoding="utf-8")
     paths.append(table)
+    if result.name == "sweep":
+        return paths + [plot_sweep(result, out_dir / "sweep_response.png")]
+    if result.name in ("motion", "decompose"):  # many runs, each moving every DOF: the table says it
+        return paths
     prefix = {"robustness": "sine"}.get(result.name)
     paths.append(plot_experiment(result, out_dir / f"{result.name}_response.png", runs_prefix=prefix))
     paths.append(plot_experiment(result, out_dir / f"{result.name}_error.png", error=True, runs_prefix=prefix))

@@ -33,12 +33,17 @@ __all__ = ["VARIANTS", "Trace", "variant_config", "write_truth_calibration", "ca
 
 # Controller variants of the experiments: (controller kind, control.pdgc options switched on).
 # Explicit, so that "pdgc" is the paper's PDGC whatever the config switches on.
-VARIANTS: dict[str, tuple[str, dict[str, bool]]] = {
-    "pdgc": ("pdgc", {"inverse_dynamics_feedforward": False, "payload_estimation": False}),
+_PAPER = {"inverse_dynamics_feedforward": False, "payload_estimation": False, "friction_feedforward": False,
+          "null_estimation": "off"}
+VARIANTS: dict[str, tuple[str, dict[str, bool | str]]] = {
+    "pdgc": ("pdgc", _PAPER),
     "pid": ("pid", {}),
-    "pdgc_id": ("pdgc", {"inverse_dynamics_feedforward": True, "payload_estimation": False}),
-    "pdgc_payload": ("pdgc", {"inverse_dynamics_feedforward": False, "payload_estimation": True}),
-    "pdgc_id_payload": ("pdgc", {"inverse_dynamics_feedforward": True, "payload_estimation": True}),
+    "pdgc_id": ("pdgc", {**_PAPER, "inverse_dynamics_feedforward": True}),
+    "pdgc_payload": ("pdgc", {**_PAPER, "payload_estimation": True}),
+    "pdgc_id_payload": ("pdgc", {**_PAPER, "inverse_dynamics_feedforward": True, "payload_estimation": True}),
+    "pdgc_friction": ("pdgc", {**_PAPER, "friction_feedforward": True}),
+    # the controller as the config sets it (rtctl's defaults: PDGC with every feed-forward on)
+    "default": ("pdgc", {}),
 }
 
 CALIBRATION_NOTE = ("valve nulls read from a calibration file written from the simulated plant's "

@@ -206,5 +206,119 @@ class Experiment:
         return ExperimentResult("trajectory", summary, traces)
 
 
+    def motion(self, shapes: Sequence[str] = ("sines", "moves", "chirp"), seeds: Sequence[int] = (1, 2, 3),
+               speed: float = 1.0, duration_s: float = 12.0, f_max_hz: float = 1.5) -> ExperimentResult:
+        """The generated multi-axis test motions (:mod:`rtctl.experiments.motions`): rms and max of
+        |true pose − reference| per DOF over each whole run, and the worst over all of them."""
+        from .motions import make_motion
+
+        out, traces = {}, []
+        for v in self.variants:
+            runs, faults = {}, []
+            worst_rms, worst_max = np.zeros(6), np.zeros(6)
+            for shape in shapes:
+                for seed in seeds:
+                    name = f"{shape} seed {seed}"
+                    tr = self._run(make_motion(shape, seed, duration_s=duration_s, f_max_hz=f_max_hz, speed=speed),
+                                   v, f"motion {name}")
+                    traces.append(tr)
+                    faults += [f"{name}: {f}" for f in tr.faults]
+                    r, m = mt.tracking(tr.times_s, tr.error, 0.0, tr.times_s[-1] + 1.0)
+                    worst_rms, worst_max = np.maximum(worst_rms, r), np.maximum(worst_max, m)
+                    runs[name] = {"rms": mt.keyed(r), "max": mt.keyed(m)}
+            out[v] = {"steady_state_error": None, "tracking": {"rms": mt.keyed(worst_rms), "max": mt.keyed(worst_max)},
+                      "runs": runs, "faults": faults}
+        summary = self._summary("motion", out)
+        summary["notes"].append(f"tracking: the worst rms and max over {len(shapes) * len(seeds)} motions "
+                                f"({', '.join(shapes)}; seeds {', '.join(map(str, seeds))}; speed {speed:g}, "
+                                f"to {f_max_hz:g} Hz)")
+        return ExperimentResult("motion", summary, traces)
+
+    def sweep(self, frequencies_hz: Sequence[float] | None = None, amplitude_fraction: float = 0.5
+              ) -> ExperimentResult:
+        """Frequency response per DOF: a sine at each frequency (the DOF's paper amplitude times
+        ``amplitude_fraction``), amplitude (dB) and phase delay (rad) of the true pose against the
+        reference, fitted over the analysis window."""
+        from .motions import sweep_frequencies_hz
+
+        freqs = list(frequencies_hz) if frequencies_hz is not None else list(sweep_frequencies_hz())
+        out, traces = {}, []
+        t1 = self.sine_duration_s()
+        t0 = t1 - self.sine_window_s
+        for v in self.variants:
+            resp, faults = {}, []
+            for d in self.dofs:
+                db, ph = [], []
+                for f in freqs:
+                    amp = SINES[d][0] * amplitude_fraction
+                    traj = SumOfSines([SineComponent(d, amp, f)], t1, ramp_s=SINE_RAMP_S)
+                    tr = self._run(traj, v, f"sweep {AXES[d]} {f:g} Hz")
+                    traces.append(tr)
+                    faults += [f"{tr.name}: {x}" for x in tr.faults]
+                    a, p = mt.sine_response(tr.times_s, tr.reference[:, d], tr.pose[:, d], f, t0, t1)
+                    db.append(a)
+                    ph.append(p)
+                resp[mt.axis_keys()[d]] = {"amplitude_db": db, "phase_rad": ph, "peak_db": float(max(db))}
+            out[v] = {"steady_state_error": None, "tracking": None, "sweep": resp, "faults": faults}
+        summary = self._summary("sweep", out)
+        summary["frequencies_hz"] = freqs
+        return ExperimentResult("sweep", summary, traces)
+
+
+    def decompose(self, seed: int = 1) -> ExperimentResult:
+        """Where the motion error comes from: the paper's PDGC on the 2 Hz sway sine and on one
+        generated multi-axis motion, with one effect of the simulated rig idealised at a time (the
+        controller keeps the nominal model), then with each feed-forward term added. Rows: 2 Hz sway
+        amplitude (dB) and phase delay (rad), the motion's worst rms and max over the linear DOFs."""
+        from .motions import make_motion
+
+        ideal = DECOMPOSITION_PLANTS
+        out, traces = {}, []
+        sway = SumOfSines([SineComponent(1, SINES[1][0], SINES[1][1])], self.sine_duration_s(), ramp_s=SINE_RAMP_S)
+        motion = make_motion("sines", seed)
+        t1 = self.sine_duration_s()
+        cases = [(name, "pdgc", over) for name, over in ideal.items()] + \
+                [(f"controller: {v}", v, {}) for v in DECOMPOSITION_VARIANTS]
+        for name, variant, over in cases:
+            plant = _merged(self.config, over) if over else None
+            tr_s = self._run(sway, variant, f"decompose sway {name}", plant)
+            db, ph = mt.sine_response(tr_s.times_s, tr_s.reference[:, 1], tr_s.pose[:, 1], SINES[1][1],
+                                      t1 - self.sine_window_s, t1)
+            tr_m = self._run(motion, variant, f"decompose motion {name}", plant)
+            r, m = mt.tracking(tr_m.times_s, tr_m.error, 0.0, tr_m.times_s[-1] + 1.0)
+            traces += [tr_s, tr_m]
+            out[name] = {"variant": variant, "plant": over, "sway_2hz_db": db, "sway_2hz_phase_rad": ph,
+                         "motion_rms_m": float(np.max(r[:3])), "motion_max_m": float(np.max(m[:3])),
+                         "motion_rms_rad": float(np.max(r[3:])), "motion_max_rad": float(np.max(m[3:])),
+                         "faults": tr_s.faults + tr_m.faults}
+        summary = {"experiment": "decompose", "seed": self.seed, "period_s": self.period_s,
+                   "notes": self._notes() + [f"motion: sines seed {seed}"], "cases": out}
+        return ExperimentResult("decompose", summary, traces)
+
+
+#: The simulated rig with one effect idealised (plant config overrides; the sub-step shrinks where
+#: the idealised part is stiffer, to keep RK4 stable).
+DECOMPOSITION_PLANTS: dict[str, dict] = {
+    "as simulated": {},
+    "valve 10x faster (1.2 kHz)": {"valve": {"natural_frequency_hz": 1200.0}, "sim": {"substep_s": 5e-5}},
+    "oil 10x stiffer": {"hydraulics": {"bulk_modulus_pa": 8.0e9}, "sim": {"substep_s": 1e-4}},
+    "no Coulomb/static friction": {"hydraulics": {"coulomb_friction_n": 0.0, "breakaway_friction_n": 0.0}},
+    "no friction at all": {"hydraulics": {"coulomb_friction_n": 0.0, "breakaway_friction_n": 0.0,
+                                          "viscous_friction_ns_per_m": 0.0}},
+    "no quantisation, no noise": {"sensors": {"length_adc_bits": 24, "pressure_adc_bits": 24, "dac_bits": 24,
+                                              "length_noise_m": 0.0, "pressure_noise_pa": 0.0}},
+    "no leakage scatter": {"sim": {"leakage_scatter": 0.0, "friction_scatter": 0.0}},
+}
+DECOMPOSITION_VARIANTS = ("pdgc_id", "pdgc_friction", "default")
+
+
+def _merged(config: RigConfig, over: dict) -> RigConfig:
+    """``config`` with the sections of ``over`` replaced field by field."""
+    changes = {}
+    for section, fields in over.items():
+        changes[section] = dataclasses.replace(getattr(config, section), **fields)
+    return dataclasses.replace(config, **changes)
+
+
 def _diff(a: float | None, b: float | None) -> float | None:
     return None if a is None or b is None else a - b
