@@ -119,7 +119,7 @@ def test_executive_reports_the_drift_warning() -> None:
 
     cfg = config.load_dict({"control": {"pdgc": {"null_estimation": "warn", "null_drift_warning_ma": 0.1}}})
     ctrl = make_controller(cfg)
-    ex = Executive(cfg, SimDriver(cfg, seed=0, period_s=cfg.executive.period_s), ctrl, Platform(cfg))
+    ex = Executive(cfg, SimDriver(cfg, seed=0), ctrl, Platform(cfg))
     assert ex.status()["null_drift"]["warning"] == ""
     import rtctl.control.kernels as ck
 
@@ -128,7 +128,7 @@ def test_executive_reports_the_drift_warning() -> None:
     assert "valve 2 null has drifted -0.150 mA" in st["null_drift"]["warning"]
     assert st["null_drift"]["warning"] in st["warnings"]
     off = config.load()
-    ex_off = Executive(off, SimDriver(off, seed=0, period_s=off.executive.period_s), make_controller(off), Platform(off))
+    ex_off = Executive(off, SimDriver(off, seed=0), make_controller(off), Platform(off))
     assert ex_off.status()["null_drift"] is None
 
 

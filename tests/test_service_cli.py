@@ -171,7 +171,7 @@ def test_host_send_json_summary(capsys) -> None:
         assert doc["daemon_state"] != "?" and isinstance(doc["faults"], list)
     finally:
         rx.stop()
-        rx.bridge.close()
+        rx.link.close()
     port = _free_port()
     assert main(["host-send", "--sine", "heave", "0.01", "1", "--duration", "0.1", "--to", f"127.0.0.1:{port}",
                  "--json"]) == 1
