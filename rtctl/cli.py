@@ -31,6 +31,7 @@ COMMAND_MODULES = [
     "rtctl.commands.serve",
     "rtctl.commands.bench",
     "rtctl.commands.sim",
+    "rtctl.commands.export",
 ]
 
 
@@ -54,6 +55,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from rtctl import logs
+
+    logs.setup()  # structlog and stdlib logging (python-can, numba) rendered alike, journald priorities
     parser = build_parser()
     args = parser.parse_args(argv)
     func = getattr(args, "func", None)

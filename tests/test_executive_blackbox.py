@@ -5,7 +5,6 @@ frozen near the reference (where its valve is never commanded enough for the old
 
 from __future__ import annotations
 
-import json
 import threading
 import time
 
@@ -13,6 +12,7 @@ import numpy as np
 import pytest
 
 from rtctl.executive.states import Fault, State
+from rtctl.executive.telemetry import load_recording
 from sim_backend.driver import SimDriver
 from sim_backend.faults import Fault as PlantFault
 from tests.executive_rig import Rig
@@ -21,9 +21,9 @@ from tests.test_safety_faults import _check_fault
 
 def _boxes(rig: Rig) -> list[tuple[dict, np.ndarray]]:
     out = []
-    for p in sorted(rig.bb_dir.glob("*.npz")):
-        with np.load(p) as z:
-            out.append((json.loads(str(z["meta"])), z["rows"]))
+    for p in sorted(rig.bb_dir.glob("*.parquet")):
+        box = load_recording(p)
+        out.append((box.meta, box.rows))
     return sorted(out, key=lambda mr: mr[0]["cycle"])
 
 
@@ -118,7 +118,7 @@ def test_pending_black_box_is_written_at_shutdown(tmp_path) -> None:
     assert rig.ex._bb_pending is not None
     gate.set()
     rig.close()
-    assert len(list(rig.bb_dir.glob("*.npz"))) == 2
+    assert len(list(rig.bb_dir.glob("*.parquet"))) == 2
 
 
 class _InconsistentDriver(SimDriver):
@@ -154,7 +154,7 @@ def test_forward_kinematics_not_converging_faults(tmp_path) -> None:
         lengths = rig.ex.meas_lengths
         assert lengths.min() > g.length_min_m and lengths.max() < g.length_max_m  # not a hard-limit case
         rig.ex.writer.flush()
-        assert list(rig.bb_dir.glob("*-fk.npz"))
+        assert list(rig.bb_dir.glob("*-fk.parquet"))
         drv.t_on = None  # readings plausible again (once the jump back is slower than the rate limit)
         rig.run(0.5)
         r = rig.ex.request("reset")

@@ -83,7 +83,7 @@ def test_consecutive_overruns_fault_at_the_configured_count_only(tmp_path) -> No
         assert ex.compute_overruns == 9  # the stalls are inside the cycle (the read), not the wake-up
         assert ex.cycle == 154  # tripped in the run loop right after the fifth (the 154th cycle)
         rig.ex.writer.flush()
-        assert list(rig.bb_dir.glob("*-overrun.npz"))
+        assert list(rig.bb_dir.glob("*-overrun.parquet"))
     finally:
         rig.close()
 

@@ -4,7 +4,6 @@ speed stays under its limit."""
 
 from __future__ import annotations
 
-import json
 import time
 
 import numpy as np
@@ -12,6 +11,7 @@ import pytest
 
 from rtctl.driver import Status
 from rtctl.executive.states import Fault, State
+from rtctl.executive.telemetry import load_recording
 from sim_backend.driver import SimDriver
 from sim_backend.faults import Fault as PlantFault
 from tests.executive_rig import Rig
@@ -42,11 +42,10 @@ def _check_fault(rig: Rig, fault: Fault | tuple[Fault, ...], words: str = "", in
         assert np.abs(vel[brake:]).max() <= rig.cfg.safety.settle_velocity_mps, np.abs(vel[brake:]).max()
     # black box: written first, holding the cycles up to the fault, naming it
     rig.ex.writer.flush()
-    boxes = list(rig.bb_dir.glob(f"*-{rig.ex.fault.name.lower()}.npz"))
+    boxes = list(rig.bb_dir.glob(f"*-{rig.ex.fault.name.lower()}.parquet"))
     assert len(boxes) == 1, list(rig.bb_dir.iterdir()) if rig.bb_dir.exists() else "no black box dir"
-    with np.load(boxes[0]) as z:
-        meta = json.loads(str(z["meta"]))
-        rows = z["rows"]
+    box = load_recording(boxes[0])
+    meta, rows = box.meta, box.rows
     assert meta["fault"] == rig.ex.fault.name and rows.shape[0] > 0
     # it ends at the cycle before the one that tripped (the tripping cycle's row is not yet written),
     # with no cycle missing: column 1 is the cycle counter
@@ -136,7 +135,7 @@ def test_requested_fault_and_fault_while_faulted_is_logged_once(engaged: Rig) ->
     engaged.run(0.01)
     _check_fault(engaged, Fault.REQUESTED)
     assert [f for _, f, _ in engaged.ex.fault_log] == ["REQUESTED", "ESTOP"]
-    assert len(list(engaged.bb_dir.glob("*.npz"))) == 1
+    assert len(list(engaged.bb_dir.glob("*.parquet"))) == 1
 
 
 class _OffsetDriver(SimDriver):
@@ -182,6 +181,6 @@ def test_consecutive_overruns_fault_in_real_time(tmp_path) -> None:
         assert rig.ex.fault is Fault.OVERRUN and "4 consecutive overruns" in rig.ex.fault_cause
         assert rig.ex.overruns >= 4 and rig.ex.skipped_periods >= rig.ex.overruns
         rig.ex.writer.flush()
-        assert list(rig.bb_dir.glob("*-overrun.npz"))
+        assert list(rig.bb_dir.glob("*-overrun.parquet"))
     finally:
         rig.close()

@@ -164,7 +164,7 @@ def test_a_fault_while_park_is_still_stopping_the_pose_settles_as_any_fault(tmp_
         assert np.abs(np.diff(r["cmd"][n:], axis=0)).max() / dt <= settle * (1 + 1e-9)
         assert r["true"][n:].max() <= settle, r["true"][n:].max() / settle
         rig.ex.writer.flush()
-        assert len(list(rig.bb_dir.glob("*-estop.npz"))) == 1
+        assert len(list(rig.bb_dir.glob("*-estop.parquet"))) == 1
         rig.ex.request("reset")
         rig.run(0.002)
         assert rig.ex.state is State.IDLE, rig.ex.status()

@@ -51,7 +51,10 @@ class ExecutiveLoop:
             self.ex.run()
         except BaseException as exc:  # noqa: BLE001 - reported by the daemon, never a silent death
             self.error = exc
-            print(f"rtctl serve: the control loop stopped: {type(exc).__name__}: {exc}", file=sys.stderr)
+            import structlog
+
+            structlog.get_logger(logger="rtctl.serve").error("loop_crashed", error=f"{type(exc).__name__}: {exc}",
+                                                      exc_info=True)
 
     def start(self) -> None:
         self.ex.start()  # driver up and kernels compiled before the thread: errors surface here
@@ -88,13 +91,12 @@ class Recorder:
     the rule.
     """
 
-    _MAX_TRIES = 1000  # default names and SIGHUP rotations: suffixes tried before giving up
+    _MAX_TRIES = 1000  # default names: suffixes tried before giving up
 
     def __init__(self, writer: Any, directory: Path) -> None:
         self.writer = writer
         self.directory = directory
         self._lock = threading.Lock()
-        self._rotations = 0
 
     def __call__(self, action: str, path: str | None) -> tuple[bool, str]:
         from rtctl.service.paths import ClientPathError, resolve_client_path
@@ -134,20 +136,9 @@ class Recorder:
         raise FileExistsError(errno.EEXIST, "every name tried is taken", f"{stem}-{self._MAX_TRIES}")
 
     def reopen(self) -> None:
-        """SIGHUP: continue a running recording in a new file (after logrotate moved the old one)."""
+        """SIGHUP: continue a running recording in its next part (as at ``telemetry.max_file_mb``)."""
         with self._lock:
-            current = self.writer.recording
-            if current is None:
-                return
-            self.writer.stop_recording()
-            for _ in range(self._MAX_TRIES):
-                self._rotations += 1
-                try:
-                    self.writer.start_recording(current.with_name(f"{current.stem}-{self._rotations}"),
-                                                overwrite=False)
-                    return
-                except FileExistsError:
-                    continue
+            self.writer.rotate()
 
 
 def rig_info(cfg: Any, ex: Any) -> dict[str, Any]:
@@ -167,7 +158,7 @@ def run(args: argparse.Namespace) -> int:
     from rtctl.commands.run import build_executive
     from rtctl.service.loop_link import LoopLink
     from rtctl.service.control import ControlSocketError
-    from rtctl.service.daemon import Daemon
+    from rtctl.service.daemon import EVENT_LEVELS, Daemon
     from rtctl.service.hoststream import HostPoseSource, HostSetpointSource
 
     cfg = rconfig.load(args.config)
@@ -202,7 +193,7 @@ def run(args: argparse.Namespace) -> int:
         return st in (State.IDLE, State.POWER_UP) or (st is State.FAULT and not ex.driver.valves_enabled)
 
     def log(event: str, fields: dict[str, Any]) -> None:
-        ex.writer.log.info(event, **fields)
+        getattr(ex.writer.log, EVENT_LEVELS.get(event, "info"))(event, **fields)
 
     daemon = Daemon(svc, link, ExecutiveLoop(ex), host_source=host, reopen_hooks=[recorder.reopen], log=log,
                     record=recorder, calibration=note, down=down, ring=ex.ring, rig=rig_info(cfg, ex),
@@ -210,7 +201,9 @@ def run(args: argparse.Namespace) -> int:
     try:
         return daemon.run()
     except (ControlSocketError, OSError) as exc:
-        print(f"rtctl serve: {exc}", file=sys.stderr)
+        import structlog
+
+        structlog.get_logger(logger="rtctl.serve").error("serve_failed", error=str(exc))
         return EXIT_SOCKET_FAILED
     finally:
         link.close()

@@ -793,6 +793,11 @@ class TelemetryConfig:
         "else the working directory)")
     event_queue_size: int = num(16, 10**6, doc="loop -> logger hand-off; overflow is dropped and counted")
     log_json: bool = opt("structlog JSON events on stdout; false: key=value lines")
+    max_file_mb: float = num(
+        1.0, 10**6, unit="MB",
+        doc="a recording part past this size (1 MB = 10^6 bytes) is closed and the next begins "
+            "(NAME-1.parquet, ...)")
+    max_files: int = num(1, 10**5, doc="parts of one recording kept (the oldest deleted); never black boxes")
 
     def validate(self, prefix: str) -> None:
         if self.blackbox_s > self.ring_s:

@@ -263,3 +263,5 @@ telemetry:                     # ring buffer, black box, event log (rtctl/execut
                                # overwritten, mode 0640); null: $STATE_DIRECTORY, else the working directory
   event_queue_size: 4096       # loop -> logger hand-off; overflow is dropped and counted
   log_json: true               # structlog JSON events on stdout
+  max_file_mb: 256             # a recording part past this size (MB) is closed, the next begins
+  max_files: 20                # parts of one recording kept (the oldest deleted); never black boxes

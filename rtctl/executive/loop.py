@@ -231,7 +231,9 @@ class Executive:
         self.blackboxes_skipped = 0
         self.events = EventLog(tel.event_queue_size)
         self.writer = TelemetryWriter(self.ring, self.events, blackbox_dir or tel.blackbox_dir,
-                                      json_output=tel.log_json, stream=log_stream)
+                                      json_output=tel.log_json, stream=log_stream,
+                                      rows_per_group=max(1, round(1.0 / self.period_s)),  # 1 s row groups
+                                      max_file_bytes=int(tel.max_file_mb * 1e6), max_files=tel.max_files)
         self.rt: RtSetup | None = None
         self.t0_monotonic_s = float("nan")   # time.monotonic() at loop time 0 (set by run)
         self._shut = False

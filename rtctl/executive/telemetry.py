@@ -5,15 +5,15 @@ and pushes rare events (state changes, faults, warnings) onto a bounded queue th
 drops. A writer thread, never the loop, logs the events as structlog JSON on stdout, appends
 recordings to files and writes black boxes.
 
-Files: a recording is ``NAME.bin`` (raw float64 rows) beside ``NAME.json`` (the column layout);
-:func:`load_recording` reads it back. A black box is ``blackbox-<n>-<fault>.npz`` with the rows of
-the last ``blackbox_s`` seconds, the columns and the fault's cause.
+Files (:mod:`rtctl.executive.recording`): a recording is ``NAME.parquet``, one row group per
+second; past ``max_file_mb`` it goes on in ``NAME-1.parquet``, ``NAME-2.parquet``, ... and only the
+newest ``max_files`` parts are kept. A black box is ``blackbox-<time>-<n>-<fault>.parquet`` with the
+rows of the last ``blackbox_s`` seconds and the fault's cause; rotation never deletes one.
+:func:`load_recording` reads both back.
 """
 
 from __future__ import annotations
 
-import json
-import os
 import sys
 import threading
 import time
@@ -23,7 +23,9 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["COLUMNS", "Ring", "EventLog", "TelemetryWriter", "load_recording", "column_slices"]
+from .recording import Recording, RecordingFile, load_recording, write_blackbox
+
+__all__ = ["COLUMNS", "Ring", "EventLog", "TelemetryWriter", "load_recording", "Recording", "column_slices"]
 
 #: Column groups of a ring row: (name, width). Units: s, m, rad, Pa, mA, µs.
 COLUMNS: tuple[tuple[str, int], ...] = (
@@ -163,14 +165,6 @@ class EventLog:
         return out
 
 
-def _structlog_logger(json_output: bool, stream: Any) -> Any:
-    import structlog
-
-    processors = [structlog.processors.add_log_level, structlog.processors.TimeStamper(fmt="iso", utc=True)]
-    processors.append(structlog.processors.JSONRenderer() if json_output else structlog.dev.ConsoleRenderer(colors=False))
-    return structlog.wrap_logger(structlog.PrintLogger(stream), processors=processors).bind(logger="rtctl.executive")
-
-
 class TelemetryWriter:
     """The slow thread: logs events, appends the recording, writes black boxes (all off the loop).
 
@@ -178,20 +172,36 @@ class TelemetryWriter:
     just frozen (:meth:`Ring.freeze`; no copy on the loop): this thread writes its last ``n`` rows
     before absolute row ``end`` at once (ahead of any event logging), drains the recording from it,
     then releases the bank; ``blackboxes`` lists the paths written.
+
+    Recordings: one Parquet row group per ``rows_per_group`` rows (a second of cycles); a part that
+    passes ``max_file_bytes`` is closed and the next begins (:meth:`rotate`, also on SIGHUP); of one
+    recording's parts only the newest ``max_files`` are kept. ``cpu_s`` is this thread's CPU time.
     """
 
     def __init__(self, ring: Ring, events: EventLog, blackbox_dir: str | Path, *, json_output: bool = True,
-                 stream: Any = None, poll_s: float = 0.05) -> None:
+                 stream: Any = None, poll_s: float = 0.05, rows_per_group: int = 1000,
+                 max_file_bytes: int = 256_000_000, max_files: int = 20) -> None:
+        from rtctl import logs
+
         self.ring = ring
         self.events = events
         self.blackbox_dir = Path(blackbox_dir)
         self.poll_s = poll_s
-        self.log = _structlog_logger(json_output, stream if stream is not None else sys.stdout)
+        self.rows_per_group = int(rows_per_group)
+        self.max_file_bytes = int(max_file_bytes)
+        self.max_files = int(max_files)
+        self.log = logs.stream_logger(stream if stream is not None else sys.stdout, json_output=json_output,
+                                      name="rtctl.executive")
         self.blackboxes: list[Path] = []
         self.errors: list[str] = []
         self.recording: Path | None = None
+        self.recording_parts: deque[Path] = deque()   # the running recording's parts still on disk, oldest first
+        self.parts_deleted = 0
         self.records_lost = 0
-        self._rec_file: Any = None
+        self.cpu_s = 0.0
+        self._rec: RecordingFile | None = None
+        self._rec_base: Path | None = None
+        self._rec_part = 0
         self._rec_cursor = 0
         self._pending_bb: deque[tuple[tuple[int, int, int], int, int, dict[str, Any]]] = deque()
         self._wake = threading.Event()
@@ -219,36 +229,37 @@ class TelemetryWriter:
         self.stop_recording()
 
     def start_recording(self, path: str | Path, *, overwrite: bool = True) -> Path:
-        """Record every cycle from now into ``path`` (.bin + .json), files created with mode 0640.
+        """Record every cycle from now into ``path`` (suffix ``.parquet``), files created with mode 0640.
 
-        ``overwrite=False`` (a name a client chose): :class:`FileExistsError` if either file, or a
-        symlink under its name, is already there; nothing is created then.
+        ``overwrite=False`` (a name a client chose): :class:`FileExistsError` if the file or its
+        journal, or a symlink under either name, is already there; nothing is created then. The
+        next parts (rotation) never overwrite.
         """
-        p = Path(path).with_suffix(".bin")
+        p = Path(path).with_suffix(".parquet")
         p.parent.mkdir(parents=True, exist_ok=True)
-        j = p.with_suffix(".json")
-        flags = os.O_WRONLY | os.O_CREAT | os.O_CLOEXEC | (os.O_TRUNC if overwrite else os.O_EXCL | os.O_NOFOLLOW)
         with self._lock:
-            fd_json = os.open(j, flags, 0o640)
-            try:
-                fd_bin = os.open(p, flags, 0o640)
-            except OSError:
-                os.close(fd_json)
-                if not overwrite:
-                    os.unlink(j)
-                raise
-            with open(fd_json, "w") as f:
-                f.write(json.dumps({"columns": self.ring.columns, "dtype": "<f8"}))
+            rec = RecordingFile(p, self.ring.columns, self.rows_per_group, overwrite=overwrite)
             self._close_recording()
-            self._rec_file = open(fd_bin, "wb")
+            self.recording_parts.clear()
+            self._rec_base, self._rec_part = p, 0
             self._rec_cursor = self.ring.head
-            self.recording = p
+            self._open_part(p, rec)
         return p
 
     def stop_recording(self) -> Path | None:
+        """Stop recording; the last part's path (None when not recording)."""
         with self._lock:
             self._drain_recording()
             return self._close_recording()
+
+    def rotate(self) -> Path | None:
+        """Close the current part and go on in the next (``NAME-<k>.parquet``); None when not recording."""
+        with self._lock:
+            if self._rec is None:
+                return None
+            self._drain_recording()
+            self._next_part()
+            return self.recording
 
     def flush(self) -> None:
         """Do now what the thread would do next (used at shutdown and in tests)."""
@@ -262,10 +273,12 @@ class TelemetryWriter:
         while not self._stop.is_set():
             self._wake.wait(self.poll_s)
             self._wake.clear()
+            t0 = time.thread_time()
             try:
                 self.flush()
             except Exception as exc:  # noqa: BLE001 - the writer must outlive a full disk
                 self.errors.append(f"telemetry writer: {exc}")
+            self.cpu_s += time.thread_time() - t0
 
     def _write_blackboxes(self) -> None:
         while self._pending_bb:
@@ -274,7 +287,8 @@ class TelemetryWriter:
             try:
                 rows = self.ring.frozen_rows(frozen, end, n)
                 self.blackbox_dir.mkdir(parents=True, exist_ok=True)
-                path = self.blackbox_dir / f"blackbox-{int(time.time())}-{self._bb_count:03d}-{meta.get('fault', 'fault').lower()}.npz"
+                name = f"blackbox-{int(time.time())}-{self._bb_count:03d}-{meta.get('fault', 'fault').lower()}.parquet"
+                path = self.blackbox_dir / name
                 self._save(path, rows, meta)
                 self.blackboxes.append(path)
                 self.log.warning("blackbox_written", path=str(path), rows=int(rows.shape[0]), **meta)
@@ -290,7 +304,7 @@ class TelemetryWriter:
                     self.ring.release(frozen[0])
 
     def _save(self, path: Path, rows: np.ndarray, meta: dict[str, Any]) -> None:
-        np.savez(path, rows=rows, columns=json.dumps(self.ring.columns), meta=json.dumps(meta))
+        write_blackbox(path, rows, self.ring.columns, meta, self.rows_per_group)
 
     def _log_events(self) -> None:
         for event, t_s, fields in self.events.drain():
@@ -298,31 +312,43 @@ class TelemetryWriter:
             getattr(self.log, level)(event, t_s=round(t_s, 6), **fields)
 
     def _drain_recording(self) -> None:
-        if self._rec_file is None:
+        if self._rec is None:
             return
         rows, self._rec_cursor, lost = self.ring.since(self._rec_cursor)
         self.records_lost += lost
         if rows.size:
-            self._rec_file.write(np.ascontiguousarray(rows, dtype="<f8").tobytes())
+            self._rec.append(rows)
+            if self._rec.size_bytes >= self.max_file_bytes:
+                self._next_part()
 
-    def _close_recording(self) -> Path | None:
+    def _open_part(self, path: Path, rec: RecordingFile | None = None) -> None:
+        self._rec = rec or RecordingFile(path, self.ring.columns, self.rows_per_group, overwrite=False)
+        self.recording = path
+        self.recording_parts.append(path)
+        while len(self.recording_parts) > self.max_files:
+            old = self.recording_parts.popleft()
+            try:
+                old.unlink()
+                self.parts_deleted += 1
+            except FileNotFoundError:
+                pass
+
+    def _next_part(self) -> None:
+        self._close_recording_file()
+        self._rec_part += 1
+        base = self._rec_base
+        assert base is not None
+        self._open_part(base.with_name(f"{base.stem}-{self._rec_part}{base.suffix}"))
+        self.log.info("recording_rotated", path=str(self.recording), part=self._rec_part)
+
+    def _close_recording_file(self) -> Path | None:
         p = self.recording
-        if self._rec_file is not None:
-            self._rec_file.close()
-        self._rec_file = None
-        self.recording = None
+        rec, self._rec, self.recording = self._rec, None, None
+        if rec is not None:
+            rec.close()
         return p
 
-
-def load_recording(path: str | Path) -> dict[str, np.ndarray]:
-    """A recording as ``{column: array}`` (width-1 columns flattened)."""
-    p = Path(path).with_suffix(".bin")
-    meta = json.loads(p.with_suffix(".json").read_text())
-    columns = [tuple(c) for c in meta["columns"]]
-    width = sum(w for _, w in columns)
-    data = np.fromfile(p, dtype="<f8").reshape(-1, width)
-    out, k = {}, 0
-    for name, w in columns:
-        out[name] = data[:, k] if w == 1 else data[:, k:k + w]
-        k += w
-    return out
+    def _close_recording(self) -> Path | None:
+        p = self._close_recording_file()
+        self._rec_base = None
+        return p

@@ -28,7 +28,12 @@ from .hoststream import HostPoseSource, HostStreamReceiver
 from .sdnotify import Notifier, WatchdogPinger, watchdog_interval_s
 from .web import Dashboard
 
-__all__ = ["Daemon", "Loop", "EXIT_OK", "EXIT_ABORTED", "EXIT_START_FAILED", "EXIT_LOOP_DIED", "status_line"]
+__all__ = ["Daemon", "Loop", "EXIT_OK", "EXIT_ABORTED", "EXIT_START_FAILED", "EXIT_LOOP_DIED", "status_line",
+           "EVENT_LEVELS"]
+
+#: The log level of each daemon event that is not ``info`` (journald priority: ``journalctl -p warning``).
+EVENT_LEVELS = {"loop_start_failed": "error", "loop_died": "error", "shutdown_abort": "error",
+                "shutdown_step_failed": "error", "command_lost": "error", "reopen_failed": "warning"}
 
 EXIT_OK = exitcodes.OK
 EXIT_ABORTED = exitcodes.ABORTED       # second signal or park timeout: fault settle, then exit
