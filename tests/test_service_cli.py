@@ -177,3 +177,81 @@ def test_host_send_json_summary(capsys) -> None:
                  "--json"]) == 1
     doc = json.loads(capsys.readouterr().out)
     assert doc["ok"] is False and doc["exit_code"] == 1 and "no reply" in doc["error"] and doc["replies"] == 0
+
+
+def _read_until(fd: int, text: str, timeout_s: float, buf: bytearray) -> bool:
+    """Read the pty ``fd`` into ``buf`` until ``text`` is in what came after ``len(buf)`` at the call."""
+    import os
+    import select
+    import time
+
+    start = len(buf)
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        ready, _, _ = select.select([fd], [], [], 0.1)
+        if ready:
+            try:
+                buf += os.read(fd, 65536)
+            except OSError:
+                return False
+        if text.encode() in buf[start:]:
+            return True
+    return False
+
+
+def test_status_watch_redraws_in_place_and_ctrl_c_exits_0(daemon, tmp_path) -> None:
+    """`rtctl status --watch` on a terminal (a pty) against the daemon's socket: frames drawn from
+    the top left, a state change shows in a later frame, SIGINT (Ctrl-C) ends it with exit 0."""
+    import os
+    import pty
+    import signal
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from rtctl.commands.control import CLEAR_BELOW, CLEAR_HOME
+
+    path, loop = daemon
+    root = Path(__file__).resolve().parents[1]
+    master, slave = pty.openpty()
+    proc = subprocess.Popen([sys.executable, "-m", "rtctl", "status", "--watch", "--interval-ms", "100",
+                             "--socket", path], stdout=slave, stderr=subprocess.PIPE, cwd=tmp_path,
+                            env=dict(os.environ, PYTHONPATH=str(root)))
+    os.close(slave)
+    buf = bytearray()
+    try:
+        assert _read_until(master, "state        IDLE", 60.0, buf), bytes(buf)[-400:]
+        assert main(["engage", "--socket", path]) == 0
+        assert loop.wait_state("ENGAGED")
+        assert _read_until(master, "state        ENGAGED", 10.0, buf), bytes(buf)[-400:]
+        frames = bytes(buf).split(CLEAR_HOME.encode())
+        assert len(frames) >= 3 and frames[0] == b""  # every frame starts at home, nothing before the first
+        assert all(f.endswith(CLEAR_BELOW.encode()) for f in frames[1:-1])
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(10) == 0
+        assert b"Traceback" not in proc.stderr.read()
+    finally:
+        proc.kill()
+        proc.wait()
+        os.close(master)
+
+
+def test_status_watch_without_a_terminal_prints_frames_and_keeps_trying(tmp_path, capsys, monkeypatch) -> None:
+    """Piped, frames follow each other (no escape codes); an unreachable daemon is a line in the
+    frame, not the end of the watch."""
+    from rtctl.commands import control
+
+    calls = []
+
+    def fake_sleep(s: float) -> None:
+        calls.append(s)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(control.time, "sleep", fake_sleep)
+    assert main(["status", "--watch", "--interval-ms", "200", "--socket", str(tmp_path / "none.sock")]) == 0
+    out = capsys.readouterr().out
+    assert out.count("is the rtctl daemon running") == 3 and "\x1b[" not in out
+    assert all(0.0 <= s <= 0.2 for s in calls)
+    assert main(["status", "--watch", "--interval-ms", "10", "--socket", str(tmp_path / "none.sock")]) == 2
+    assert "--interval-ms must be in [50, 60000]" in capsys.readouterr().err

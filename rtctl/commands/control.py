@@ -1,9 +1,11 @@
-"""``rtctl status | engage | park | reset | estop | record start|stop``: clients of the control socket.
+"""``rtctl status [--watch] | engage | park | reset | estop | record start|stop``: clients of the control socket.
 
 Exit codes: 0 done (or accepted), 1 refused by the daemon or the daemon unreachable (the reason on
 stderr), 2 bad input. Without ``--socket`` or ``--config`` the socket path comes from
 ``$RTCTL_CONFIG``, else ``/etc/rtctl/rig.yaml``, else the built-in default (``rtctl.config.discover``);
-``--verbose`` says which, and ``--json`` adds it as ``client``.
+``--verbose`` says which, and ``--json`` adds it as ``client``. ``status --watch`` redraws the status
+in place every ``--interval-ms`` (on a terminal: cursor home, each line cleared to its end, the rest
+of the screen cleared; no curses), keeps trying while the daemon is unreachable, and exits 0 on Ctrl-C.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from typing import Any
 
 from rtctl import config
@@ -39,6 +42,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     for name in ("status", "engage", "park", "reset", "estop"):
         p = sub.add_parser(name, help=_HELP[name], description=_HELP[name])
         _common(p)
+        if name == "status":
+            p.add_argument("--watch", action="store_true", help="redraw the status in place until Ctrl-C")
+            p.add_argument("--interval-ms", type=int, default=500, metavar="MS",
+                           help="--watch: refresh period in ms (default 500)")
         p.set_defaults(func=run, request_cmd=name)
     p = sub.add_parser("record", help=_HELP["record"], description=_HELP["record"])
     p.add_argument("action", choices=("start", "stop"))
@@ -81,6 +88,10 @@ def run(args: argparse.Namespace) -> int:
     if args.verbose:
         print(f"rtctl {args.request_cmd}: config {client['config'] or '(none)'} ({client['config_source']}), "
               f"socket {path}", file=sys.stderr)
+    if getattr(args, "watch", False):
+        if not 50 <= args.interval_ms <= 60_000:
+            raise UsageError(f"--interval-ms must be in [50, 60000], got {args.interval_ms}")
+        return watch(path, args.timeout, args.interval_ms * 1e-3, args.json)
     try:
         answer = request(path, req, timeout_s=args.timeout)
     except ControlClientError as exc:
@@ -98,6 +109,44 @@ def run(args: argparse.Namespace) -> int:
         print(f"rtctl {args.request_cmd}: refused: {answer.get('error', 'no reason given')}", file=sys.stderr)
         return 1
     return 0
+
+
+CLEAR_HOME = "\x1b[H"       # cursor to the top left
+CLEAR_EOL = "\x1b[K"        # erase to the end of the line
+CLEAR_BELOW = "\x1b[J"      # erase the rest of the screen
+
+
+def _frame(path: str, timeout_s: float, interval_s: float, as_json: bool) -> str:
+    try:
+        answer = request(path, {"cmd": "status"}, timeout_s=timeout_s)
+    except ControlClientError as exc:
+        return json.dumps({"ok": False, "error": str(exc)}) if as_json else f"rtctl status: {exc}"
+    if as_json:
+        return json.dumps(answer, sort_keys=True)
+    head = f"rtctl status --watch  every {interval_s * 1e3:.0f} ms  {time.strftime('%H:%M:%S')}  (Ctrl-C exits)\n"
+    if not answer.get("ok"):
+        return head + f"refused: {answer.get('error', 'no reason given')}"
+    return head + format_status(answer)
+
+
+def watch(path: str, timeout_s: float, interval_s: float, as_json: bool = False, out: Any = None) -> int:
+    """``status --watch``: a frame every ``interval_s`` (JSON: one line each) until Ctrl-C (exit 0)."""
+    out = out or sys.stdout
+    redraw = not as_json and out.isatty()
+    try:
+        while True:
+            t0 = time.monotonic()
+            text = _frame(path, timeout_s, interval_s, as_json)
+            if redraw:
+                out.write(CLEAR_HOME + "".join(line + CLEAR_EOL + "\n" for line in text.splitlines()) + CLEAR_BELOW)
+            else:
+                out.write(text + ("\n" if as_json else "\n\n"))
+            out.flush()
+            time.sleep(max(0.0, interval_s - (time.monotonic() - t0)))
+    except KeyboardInterrupt:
+        return 0
+    except BrokenPipeError:  # `rtctl status --watch | head`
+        return 0
 
 
 def _pcts(d: Any) -> str:
