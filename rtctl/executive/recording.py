@@ -133,8 +133,20 @@ def _ipc_options():
 
 
 def _open_new(path: Path) -> Any:
-    """A new file for writing; an existing one is never overwritten."""
-    return open(path, "xb")
+    """A new file for writing (an existing one is never overwritten), as a pyarrow native file: its
+    writes do not take the GIL, which the loop thread would otherwise have to hand over."""
+    import pyarrow as pa
+
+    os.close(os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+    return pa.OSFile(str(path), "wb")
+
+
+def _fsync(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 class RecordingFile:
@@ -198,23 +210,15 @@ class RecordingFile:
             self._write_group()
             self._pq.close()
             self._file.flush()
-            os.fsync(self._file.fileno())
         finally:
             self._file.close()
             try:
                 self._ipc.close()
             finally:
                 self._jfile.close()
+        _fsync(self.path)
         self.journal.unlink()  # the Parquet file is complete: the journal is not needed
         return self.path
-
-
-def _fsync_dir(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
 
 
 def write_blackbox(path: str | Path, rows: np.ndarray, columns: Sequence[tuple[str, int]], meta: dict[str, Any],
@@ -228,10 +232,9 @@ def write_blackbox(path: str | Path, rows: np.ndarray, columns: Sequence[tuple[s
         for k in range(0, max(rows.shape[0], 1), max(1, rows_per_group)):
             w.write_table(to_table(rows[k:k + rows_per_group], schema), row_group_size=max(1, rows_per_group))
         w.close()
-        f.flush()
-        os.fsync(f.fileno())
+    _fsync(tmp)
     os.replace(tmp, path)
-    _fsync_dir(path.parent)
+    _fsync(path.parent)
     return path
 
 
