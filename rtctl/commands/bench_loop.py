@@ -5,6 +5,10 @@ cycle less the simulated plant's own step), overrun counts and whether the conse
 fault tripped. The rig engages and runs the paper-like sequence, so the controller works as it does
 in service.
 
+With ``--record`` the run is recorded (Parquet, as ``rtctl record start``), and the telemetry
+writer thread's CPU time per second of cycles and the recording's size per hour are reported:
+compare the loop's lateness with and without it.
+
 Then two baselines that tell the code's share of the compute from the machine's:
 ``control_compute_hot_us``, the same cycles stepped back to back in virtual time (no sleep: warm
 caches, full clock; as many cycles from the start, so the same mix of states), and
@@ -32,6 +36,7 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--config", help="rig config YAML (default: built-in)")
     p.add_argument("--reference-duration", type=float, default=5.0,
                    help="seconds of the fixed reference workload on the loop's schedule (default 5; 0: skip)")
+    p.add_argument("--record", action="store_true", help="record the run; report the writer's CPU and file size")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=run)
 
@@ -74,17 +79,27 @@ def reference_workload(cfg: Any, duration_s: float) -> dict[str, Any]:
             "machine_factor": {"p50": round(s["p50"] / hot["p50"], 2), "p99": round(s["p99"] / hot["p50"], 2)}}
 
 
-def bench_loop(cfg: Any, duration_s: float, reference_s: float = 0.0) -> dict[str, Any]:
+def bench_loop(cfg: Any, duration_s: float, reference_s: float = 0.0, record: bool = False) -> dict[str, Any]:
+    from pathlib import Path
+
     from rtctl.commands.run import build_executive
 
+    extra: dict[str, Any] = {}
     with tempfile.TemporaryDirectory(prefix="rtctl-bench-") as tmp:
         ex, _, _ = build_executive(cfg, blackbox_dir=tmp, log_stream=io.StringIO())
         try:
+            if record:
+                ex.start()
+                rec = ex.writer.start_recording(Path(tmp) / "bench")
             ex.run(duration_s=duration_s)
         finally:
             ex.shutdown()
+        if record:
+            recorded_s = max(ex.cycle * ex.period_s, 1e-9)
+            extra["recording"] = {"writer_cpu_ms_per_s": round(ex.writer.cpu_s / recorded_s * 1e3, 2),
+                                  "mb_per_hour": round(rec.stat().st_size / recorded_s * 3600 / 1e6, 1),
+                                  "records_lost": ex.writer.records_lost}
     t = ex.timing_summary()
-    extra: dict[str, Any] = {}
     if reference_s > 0:
         extra["control_compute_hot_us"] = hot_control_compute(cfg, t["cycles"])
         extra["reference_workload_us"] = reference_workload(cfg, reference_s)
@@ -103,7 +118,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.reference_duration >= 0:
         raise UsageError(f"--reference-duration must be 0 or positive seconds, got {args.reference_duration!r}")
     cfg = rconfig.load(args.config)
-    res = bench_loop(cfg, args.duration, args.reference_duration)
+    res = bench_loop(cfg, args.duration, args.reference_duration, args.record)
     if args.json:
         print(json.dumps(res, indent=2))
         return 0
@@ -113,6 +128,10 @@ def run(args: argparse.Namespace) -> int:
     print(f"overruns {res['overruns']} ({res['compute_overruns']} by the control compute itself; skipped periods "
           f"{res['skipped_periods']}, longest run {res['max_consecutive_overruns']}, fault {res['overrun_fault']}); "
           f"state {res['final_state']}")
+    if "recording" in res:
+        r = res["recording"]
+        print(f"recording: writer thread {r['writer_cpu_ms_per_s']:.2f} ms CPU per s, {r['mb_per_hour']:.0f} MB/h, "
+              f"rows lost {r['records_lost']}")
     if "control_compute_hot_us" in res:
         h, ref = res["control_compute_hot_us"], res["reference_workload_us"]
         print(f"{'control_compute_hot':19s} p50 {h['p50']:8.1f}  p99 {h['p99']:8.1f}  (back to back, virtual time)")
