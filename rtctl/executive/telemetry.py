@@ -278,6 +278,8 @@ class TelemetryWriter:
                 self.flush()
             except Exception as exc:  # noqa: BLE001 - the writer must outlive a full disk
                 self.errors.append(f"telemetry writer: {exc}")
+                self.log.error("telemetry_writer_failed", error=f"{type(exc).__name__}: {exc}",
+                               recording=str(self.recording) if self.recording else None)
             self.cpu_s += time.thread_time() - t0
 
     def _write_blackboxes(self) -> None:
