@@ -83,6 +83,22 @@ def _source(path: Path) -> tuple[Any, int | None, Iterator[Any]]:
     return rec.arrow_schema(cols, doc.get("kind", "recording"), doc.get("meta")), n, batches
 
 
+class _NoBar:
+    """What ``export`` uses of tqdm, doing nothing (tqdm is not installed)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        pass
+
+    def __enter__(self) -> "_NoBar":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        pass
+
+    def update(self, n: int) -> None:
+        pass
+
+
 def _output(path: Path, fmt: str, given: str | None) -> Path:
     if given:
         out = Path(given)
@@ -98,7 +114,10 @@ def _output(path: Path, fmt: str, given: str | None) -> Path:
 def run(args: argparse.Namespace) -> int:
     import pyarrow as pa
     import pyarrow.csv as pacsv
-    from tqdm import tqdm
+    try:
+        from tqdm import tqdm  # the [offline] extra; a rig install exports without a bar
+    except ImportError:
+        tqdm = _NoBar
 
     from rtctl.executive import recording as rec
 
