@@ -63,25 +63,27 @@ def test_non_string_names_are_refused() -> None:
 
 
 def test_recording_goes_to_the_record_dir_mode_0640_and_is_never_overwritten(recorder, tmp_path) -> None:
+    from rtctl.executive.telemetry import load_recording
+
     rec, writer, rec_dir = recorder
     ok, text = rec("start", "run1")
-    assert ok and text == f"recording to {rec_dir.resolve() / 'run1.bin'}"
+    assert ok and text == f"recording to {rec_dir.resolve() / 'run1.parquet'}"
+    assert stat.S_IMODE((rec_dir / "run1.arrows").stat().st_mode) == 0o640  # the journal while it runs
     writer.ring.next_row()[:] = 7.0
     writer.ring.commit()
-    assert rec("stop", None) == (True, f"recorded to {rec_dir.resolve() / 'run1.bin'}")
-    for suffix in (".bin", ".json"):
-        assert stat.S_IMODE((rec_dir / f"run1{suffix}").stat().st_mode) == 0o640
-    before = {s: (rec_dir / f"run1{s}").read_bytes() for s in (".bin", ".json")}
-    assert len(before[".bin"]) == 8 * writer.ring.width
+    assert rec("stop", None) == (True, f"recorded to {rec_dir.resolve() / 'run1.parquet'}")
+    assert stat.S_IMODE((rec_dir / "run1.parquet").stat().st_mode) == 0o640
+    before = (rec_dir / "run1.parquet").read_bytes()
+    assert load_recording(rec_dir / "run1.parquet").rows.shape == (1, writer.ring.width)
     ok, text = rec("start", "run1")
-    assert not ok and "run1.json exists; recordings are never overwritten" in text
+    assert not ok and "run1.parquet exists; recordings are never overwritten" in text
     assert writer.recording is None
-    assert {s: (rec_dir / f"run1{s}").read_bytes() for s in (".bin", ".json")} == before
-    # only the .bin left behind (the .json deleted): still refused, and the .json is not left half-made
-    (rec_dir / "run1.json").unlink()
-    ok, text = rec("start", "run1")
-    assert not ok and "run1.bin exists" in text and not (rec_dir / "run1.json").exists()
-    assert (rec_dir / "run1.bin").read_bytes() == before[".bin"]
+    assert (rec_dir / "run1.parquet").read_bytes() == before
+    # a journal left behind (a killed writer): still refused, and no Parquet file is left half-made
+    (rec_dir / "run2.arrows").write_bytes(b"journal")
+    ok, text = rec("start", "run2")
+    assert not ok and "run2.arrows exists" in text and not (rec_dir / "run2.parquet").exists()
+    assert (rec_dir / "run2.arrows").read_bytes() == b"journal"
 
 
 def test_a_client_cannot_write_outside_the_record_dir(recorder, tmp_path) -> None:
@@ -93,13 +95,13 @@ def test_a_client_cannot_write_outside_the_record_dir(recorder, tmp_path) -> Non
         ok, text = rec("start", name)
         assert not ok and NAME_RULE in text, text
     # a symlink planted under a plain name is not followed
-    (rec_dir / "evil.json").symlink_to(target)
-    (rec_dir / "evil.bin").symlink_to(tmp_path / "made-by-daemon")
+    (rec_dir / "evil.parquet").symlink_to(target)
+    (rec_dir / "evil.arrows").symlink_to(tmp_path / "made-by-daemon")
     ok, text = rec("start", "evil")
-    assert not ok and "evil.json exists" in text
+    assert not ok and "evil.parquet exists" in text
     assert target.read_text() == "keep" and not (tmp_path / "made-by-daemon").exists()
     assert writer.recording is None
-    assert _files(tmp_path) == ["state/recordings/evil.bin", "state/recordings/evil.json", "victim"]
+    assert _files(tmp_path) == ["state/recordings/evil.arrows", "state/recordings/evil.parquet", "victim"]
 
 
 def test_default_names_never_collide(recorder) -> None:
@@ -111,16 +113,16 @@ def test_default_names_never_collide(recorder) -> None:
         names.append(writer.recording.name)
         rec("stop", None)
     assert len(set(names)) == 3 and all(n.startswith("record-") for n in names)
-    assert len(list(rec_dir.glob("*.bin"))) == 3
+    assert len(list(rec_dir.glob("*.parquet"))) == 3
 
 
 def test_sighup_rotation_skips_taken_names(recorder) -> None:
     rec, writer, rec_dir = recorder
     assert rec("start", "run")[0]
-    (rec_dir / "run-1.json").write_text("someone else's")
+    (rec_dir / "run-1.arrows").write_text("someone else's")
     rec.reopen()
-    assert writer.recording == rec_dir.resolve() / "run-2.bin"
-    assert (rec_dir / "run-1.json").read_text() == "someone else's"
+    assert writer.recording == rec_dir.resolve() / "run-2.parquet"
+    assert (rec_dir / "run-1.arrows").read_text() == "someone else's"
 
 
 def test_record_dir_default_is_the_state_directory(monkeypatch, tmp_path) -> None:
@@ -166,11 +168,11 @@ def test_over_the_socket_the_refusal_names_the_rule_and_nothing_is_written(recor
             a = request(cfg.socket_path, {"cmd": "record", "action": "start", "path": path})
             assert a["ok"] is False and a["cmd"] == "record" and NAME_RULE in a["error"], a
         a = request(cfg.socket_path, {"cmd": "record", "action": "start", "path": "run1"})
-        assert a["ok"] and str(rec_dir.resolve() / "run1.bin") in a["detail"]
+        assert a["ok"] and str(rec_dir.resolve() / "run1.parquet") in a["detail"]
         assert request(cfg.socket_path, {"cmd": "record", "action": "stop"})["ok"]
         a = request(cfg.socket_path, {"cmd": "record", "action": "start", "path": "run1"})
         assert a["ok"] is False and "never overwritten" in a["error"]
     finally:
         server.stop()
         link.close()
-    assert _files(tmp_path) == ["state/recordings/run1.bin", "state/recordings/run1.json"]
+    assert _files(tmp_path) == ["state/recordings/run1.parquet"]

@@ -21,6 +21,7 @@ absent, never half written.
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 from collections.abc import Iterator, Sequence
@@ -132,13 +133,22 @@ def _ipc_options():
     return ipc.IpcWriteOptions(compression=COMPRESSION, use_threads=False)  # one core: the loop has the other
 
 
-def _open_new(path: Path) -> Any:
-    """A new file for writing (an existing one is never overwritten), as a pyarrow native file: its
-    writes do not take the GIL, which the loop thread would otherwise have to hand over."""
+def _open_new(path: Path, overwrite: bool = False) -> Any:
+    """A file for writing, mode 0640, as a pyarrow native file (its writes do not take the GIL, which
+    the loop thread would otherwise have to hand over). ``overwrite=False``: an existing file, or a
+    symlink under the name, is :class:`FileExistsError`; nothing is written through it."""
     import pyarrow as pa
 
-    os.close(os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
-    return pa.OSFile(str(path), "wb")
+    flags = os.O_WRONLY | os.O_CREAT | os.O_CLOEXEC | (os.O_TRUNC if overwrite else os.O_EXCL | os.O_NOFOLLOW)
+    fd = os.open(path, flags, 0o640)
+    try:
+        f = pa.OSFile(str(path), "wb")
+        if not overwrite and os.lstat(path).st_ino != os.fstat(fd).st_ino:  # the name swapped since os.open
+            f.close()
+            raise FileExistsError(errno.EEXIST, "replaced while being opened", str(path))
+    finally:
+        os.close(fd)
+    return f
 
 
 def _fsync(path: Path) -> None:
@@ -155,7 +165,7 @@ class RecordingFile:
     writes the last, partial group and the footer and removes the journal."""
 
     def __init__(self, path: str | Path, columns: Sequence[tuple[str, int]], rows_per_group: int,
-                 meta: dict[str, Any] | None = None) -> None:
+                 meta: dict[str, Any] | None = None, *, overwrite: bool = False) -> None:
         import pyarrow.ipc as ipc
 
         self.path = Path(path)
@@ -166,9 +176,9 @@ class RecordingFile:
         self._buf = np.empty((self.rows_per_group, self.width))
         self._n = 0
         self.rows_written = 0
-        self._file = _open_new(self.path)
+        self._file = _open_new(self.path, overwrite)
         try:
-            self._jfile = _open_new(self.journal)
+            self._jfile = _open_new(self.journal, overwrite)
         except OSError:
             self._file.close()
             self.path.unlink()

@@ -14,6 +14,7 @@ rows of the last ``blackbox_s`` seconds and the fault's cause; rotation never de
 
 from __future__ import annotations
 
+import errno
 import sys
 import threading
 import time
@@ -337,10 +338,17 @@ class TelemetryWriter:
 
     def _next_part(self) -> None:
         self._close_recording_file()
-        self._rec_part += 1
         base = self._rec_base
         assert base is not None
-        self._open_part(base.with_name(f"{base.stem}-{self._rec_part}{base.suffix}"))
+        for _ in range(1000):  # a name already taken (someone else's file) is skipped, never overwritten
+            self._rec_part += 1
+            try:
+                self._open_part(base.with_name(f"{base.stem}-{self._rec_part}{base.suffix}"))
+                break
+            except FileExistsError:
+                continue
+        else:
+            raise FileExistsError(errno.EEXIST, "every part name tried is taken", str(base))
         self.log.info("recording_rotated", path=str(self.recording), part=self._rec_part)
 
     def _close_recording_file(self) -> Path | None:
