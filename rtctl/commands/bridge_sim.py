@@ -41,6 +41,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="seconds after the host's first command when the fault begins (default 0)")
     p.add_argument("--fault-duration", type=float, default=float("inf"), help="seconds the fault lasts (default: for ever)")
     p.add_argument("--fault-delay-ms", type=float, default=3.0, help="delay of the 'delay' fault, ms (default 3)")
+    p.add_argument("--fault-on-signal", action="store_true",
+                   help="the fault begins when this process gets SIGUSR1 (instead of --fault-start), for "
+                        "--fault-duration")
     p.set_defaults(func=run)
 
 
@@ -122,6 +125,17 @@ def run(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
+    if args.fault_on_signal:
+        fault.start_s = float("inf")
+
+        def on_fault_signal(signum: int, frame: Any) -> None:
+            now = emu.clock()
+            if link.t0 > now:          # no host command yet: the fault clock starts now
+                link.t0 = now
+            fault.start_s = now - link.t0
+            stop["fault_started"] = True
+
+        signal.signal(signal.SIGUSR1, on_fault_signal)
     rt = realtime_priority()
     gc.collect()
     gc.freeze()
@@ -135,6 +149,8 @@ def run(args: argparse.Namespace) -> int:
             if fault.mode == "crash" and fault.active(emu.clock() - link.t0):
                 raise BridgeCrash("injected crash")
             emu.poll(emu.next_timeout(emu.clock(), cap_s=0.01))
+            if stop.pop("fault_started", False):
+                _emit(event="fault_started", fault=args.fault)
             while printed < len(emu.events):
                 t, what = emu.events[printed]
                 printed += 1

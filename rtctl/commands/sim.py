@@ -1,4 +1,5 @@
-"""``rtctl sim step|sine|robustness|trajectory FILE.csv``: the paper's experiments in simulation.
+"""``rtctl sim step|sine|robustness|trajectory FILE.csv``: the paper's experiments in simulation;
+``rtctl sim faults``: the fault campaign (:mod:`rtctl.commands.sim_faults`).
 
 Offline and faster than real time, with the plant in-process. Writes to ``--out`` the traces as
 CSV, ``summary.json``, ``table.md`` and PNG figures, and prints the table.
@@ -10,6 +11,7 @@ import argparse
 from pathlib import Path
 
 from rtctl import config
+from rtctl.commands import sim_faults
 from rtctl.control.limits import ReferenceLimitError
 from rtctl.trajectory import TrajectoryError, load_csv
 
@@ -19,7 +21,7 @@ CHOICES = {"pdgc": ["pdgc"], "pid": ["pid"], "both": ["pdgc", "pid"],
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("sim", help="run the paper's experiments against the simulated plant")
-    p.add_argument("experiment", choices=["step", "sine", "robustness", "trajectory"])
+    p.add_argument("experiment", choices=["step", "sine", "robustness", "trajectory", "faults"])
     p.add_argument("file", nargs="?", help="reference CSV for 'trajectory' (t, surge, sway, heave in s and m; "
                                            "roll, pitch, yaw in degrees)")
     p.add_argument("--controller", choices=list(CHOICES), default="both",
@@ -32,6 +34,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="valve nulls from the calibration procedure run on the simulated rig (default), or "
                         "written from the plant's seeded truth (faster)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    sim_faults.add_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -45,6 +48,12 @@ def run(args: argparse.Namespace) -> int:
     from rtctl.experiments.report import markdown_table, write_all
     from rtctl.experiments.suite import Experiment
 
+    if args.experiment == "faults":
+        if args.file is not None:
+            raise UsageError("'faults' takes no reference CSV file")
+        return sim_faults.run(args)
+    if sim_faults.unused_options(args):
+        raise UsageError(f"{', '.join(sim_faults.unused_options(args))}: only with 'faults'")
     cfg = config.load(args.config)
     if args.seed < 0:
         raise UsageError(f"--seed must be a non-negative integer, got {args.seed}")

@@ -337,6 +337,11 @@ class Executive:
         if self.state is State.FAULT:
             self.fault_log.append((self.t_s, fault.name, cause))
             self._event("fault_while_faulted", level="warning", fault=fault.name, cause=cause)
+            if fault in SENSOR_FAULTS and not self._settle_open_loop and not self._settle_done:
+                # the closed-loop settle steers by the lengths this fault says are wrong (a stuck
+                # sensor found after a following-error trip): finish it open loop instead
+                self._brake_s, self._hard_brake = 0.0, False
+                self._begin_settle(fault)
             return
         self.fault, self.fault_cause = fault, cause
         self.fault_log.append((self.t_s, fault.name, cause))
@@ -651,6 +656,9 @@ class Executive:
                           f"frames within {self.config.executive.powerup_timeout_s:g} s (last: {frame_fault.name} {cause})")
         elif frame_fault is not _F_NONE and st is not _S_FAULT:
             self.trip(frame_fault, cause)
+        elif st is _S_FAULT and frame_fault is not _F_NONE and not self._settle_open_loop and \
+                not self._settle_done and frame_fault in SENSOR_FAULTS:
+            self.trip(frame_fault, cause)   # logged; the closed-loop settle goes on open loop
         st = self.state
         if fused:
             self._finish_fused(err, fk_status, out_ok)

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["COLUMNS", "Ring", "EventLog", "TelemetryWriter", "load_recording", "column_slices"]
+__all__ = ["COLUMNS", "Ring", "EventLog", "TelemetryWriter", "load_recording", "load_blackbox", "column_slices"]
 
 #: Column groups of a ring row: (name, width). Units: s, m, rad, Pa, mA, µs.
 COLUMNS: tuple[tuple[str, int], ...] = (
@@ -326,3 +326,17 @@ def load_recording(path: str | Path) -> dict[str, np.ndarray]:
         out[name] = data[:, k] if w == 1 else data[:, k:k + w]
         k += w
     return out
+
+
+def load_blackbox(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """A black box as (``{column: array}`` like :func:`load_recording`, its meta: fault, cause,
+    t_s, state, cycle of the cycle that detected the fault)."""
+    with np.load(Path(path)) as z:
+        rows = z["rows"]
+        columns = [tuple(c) for c in json.loads(str(z["columns"]))]
+        meta = json.loads(str(z["meta"]))
+    out, k = {}, 0
+    for name, w in columns:
+        out[name] = rows[:, k] if w == 1 else rows[:, k:k + w]
+        k += w
+    return out, meta

@@ -1,0 +1,181 @@
+"""The fault campaign's cases: one small record per injected fault.
+
+A case names its runner family (``virtual``: the simulated plant in-process, in virtual time;
+``process``: ``rtctl serve`` and, over a bridge, ``rtctl bridge-sim`` as subprocesses), the
+backends it runs on (the first is its default), how the fault is injected (``inject(handle)``,
+called once at the injection time with the runner's handle: see :mod:`.virtual` and
+:mod:`.process` for what a handle offers), the executive faults that are the expected detection
+(empty: no fault is expected, the run ends with a PARK) and the safe end the checker requires.
+
+Every case runs the same motion: :data:`MOTION`, a six-axis sum of sines faded in over 1 s, and is
+injected :data:`INJECT_AFTER_S` after ENGAGED, with the legs moving at up to ~0.15 m/s.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from rtctl.trajectory import SineComponent, SumOfSines
+
+__all__ = ["Case", "CASES", "MOTION", "INJECT_AFTER_S", "motion", "select"]
+
+#: (axis, amplitude m or rad, frequency Hz, phase rad) of the campaign's motion
+MOTION = ((0, 0.08, 0.50, 0.0), (1, 0.05, 0.35, 1.0), (2, 0.04, 0.60, 2.0),
+          (3, math.radians(4.0), 0.45, 0.5), (4, math.radians(3.0), 0.55, 1.5), (5, math.radians(3.0), 0.30, 2.5))
+MOTION_RAMP_S = 1.0
+#: seconds of motion (from ENGAGED) before the fault is injected
+INJECT_AFTER_S = 2.5
+
+
+def motion(duration_s: float) -> SumOfSines:
+    """The campaign's multi-axis sine (m, rad) for ``duration_s`` seconds."""
+    return SumOfSines([SineComponent(a, amp, f, ph) for a, amp, f, ph in MOTION], duration_s, ramp_s=MOTION_RAMP_S)
+
+
+SENSOR = ("SENSOR_RANGE", "SENSOR_RATE", "SENSOR_STUCK")
+WIRE = ("DRIVER", "STALE_FRAMES")
+#: frames lost in motion: the command runs on from the last frame, so a following error may come first
+WIRE_MOVING = WIRE + ("FOLLOWING_ERROR",)
+
+
+@dataclass(frozen=True)
+class Case:
+    """One campaign case. ``end``: the safe end the checker requires:
+
+    * ``settle``: FAULT latched, the settle run to its end, valves disabled;
+    * ``park``: no fault; PARK after the observation time lands in IDLE;
+    * ``null``: FAULT latched, valves held enabled at their null current (``estop_action: null``);
+    * ``bridge_null``: the daemon is gone; the bridge's watchdog nulled and disabled the valves.
+    """
+
+    name: str
+    family: str                      # "virtual" | "process"
+    backends: tuple[str, ...]        # the first is the default
+    what: str                        # the injection, in words
+    inject: Callable[[Any], None]
+    expect: tuple[str, ...]          # executive fault names that are the expected detection; () none
+    end: str = "settle"
+    ci: bool = False                 # in the test suite's subset
+    override: dict[str, Any] = field(default_factory=dict)   # config override for this case
+    options: dict[str, Any] = field(default_factory=dict)    # runner options (bridge fault, timings)
+    note: str = ""                   # what is known about the outcome (documented limits)
+
+
+def _plant(fault: Any) -> Callable[[Any], None]:
+    return lambda h: h.plant.inject(fault)
+
+
+def _cases() -> list[Case]:
+    from sim_backend.faults import Fault as F
+
+    out: list[Case] = []
+    v, sim = "virtual", ("sim",)
+    for ch in ("length", "pressure"):
+        leg = 2 if ch == "length" else 4
+        sensor_fault = SENSOR if ch == "length" else ()
+        note = "" if ch == "length" else "no plausibility check watches the pressure channels"
+        stuck_note = note or ("in motion the following error trips first; the stuck check then finds the frozen "
+                              "reading and the settle goes on open loop")
+        out += [
+            Case(f"{ch}-stuck", v, sim, f"{ch} sensor {leg} repeats its last code", _plant(F.sensor_stuck(ch, leg)),
+                 sensor_fault + ("FOLLOWING_ERROR",) if sensor_fault else (), "settle" if sensor_fault else "park",
+                 ci=ch == "length", note=stuck_note),
+            Case(f"{ch}-drop-zero", v, sim, f"{ch} sensor {leg} reads code 0 (bottom rail)",
+                 _plant(F.sensor_dropped(ch, leg, "zero")), sensor_fault, "settle" if sensor_fault else "park",
+                 note=note),
+            Case(f"{ch}-drop-full", v, sim, f"{ch} sensor {leg} reads the top code (top rail)",
+                 _plant(F.sensor_dropped(ch, leg, "full")), sensor_fault, "settle" if sensor_fault else "park",
+                 ci=ch == "pressure", note=note),
+            Case(f"{ch}-spike", v, sim, f"{ch} sensor {leg} spikes ({'20 mm' if ch == 'length' else '50 bar'}, "
+                 "5 % of samples)",
+                 _plant(F.sensor_spiking(ch, leg, 0.02 if ch == "length" else 50e5, probability=0.05)),
+                 sensor_fault, "settle" if sensor_fault else "park", note=note),
+        ]
+    out += [
+        Case("valve-stuck-open", v, sim, "valve 1's spool held fully open (extending)",
+             _plant(F.valve_stuck_open(1, 1.0)), ("FOLLOWING_ERROR", "HARD_LIMIT", "SENSOR_RATE"),
+             options={"known_failures": ("leg speed",)},
+             note="no current stops a stuck-open spool: the leg runs onto its end cushion (only the supply's "
+                  "dump valve, outside the executive, can stop it)"),
+        Case("supply-loss", v, sim, "supply pressure drops to 0", _plant(F.supply_loss(0.0)),
+             ("FOLLOWING_ERROR",), note="nothing can hold a platform without supply: it sinks onto the end-stop "
+             "cushions; the check is detection and a valve-off end"),
+        Case("external-leak", v, sim, "leg 3 leaks externally (2e-11 m³/(s·Pa), ~3 L/min at 150 bar)",
+             _plant(F.external_leak(3, 2e-11)), (), "park",
+             note="the loop compensates a leak within its capacity: no fault is expected"),
+        Case("payload+30%", v, sim, "payload mass × 1.3", _plant(F.payload_change(1.3)), (), "park",
+             note="no fault expected: the loop tracks the heavier platform"),
+        Case("frames-stale", v, sim, "the driver gets no fresh frame for 0.1 s (100 reads)",
+             lambda h: h.driver.inject_stale_frames(100), WIRE, ci=True),
+        Case("bridge-supply-low", v, sim, "the bridge reports SUPPLY_LOW", lambda h: h.set_status("SUPPLY_LOW"),
+             ("BRIDGE",)),
+        Case("bridge-fault-flag", v, sim, "the bridge reports BRIDGE_FAULT", lambda h: h.set_status("BRIDGE_FAULT"),
+             ("BRIDGE",)),
+        Case("host-garbage-pose", v, sim, "the setpoint jumps to a far pose (what a garbage pose would ask)",
+             lambda h: h.jump_source((0.25, -0.25, 0.25, 0.3, -0.3, 0.4)), (), "park",
+             note="the reference limiter ramps to the clipped pose at the track limits: no fault"),
+        Case("overrun-storm", v, sim, "every cycle's compute takes 1.6 ms for 0.5 s", lambda h: h.overrun_storm(0.5),
+             ("OVERRUN",), ci=True, override={"executive": {"overrun_fault_count": 5}}),
+        Case("estop-settle", v, sim, "e-stop input (estop_action: settle)", lambda h: h.estop(),
+             ("ESTOP",), ci=True, override={"executive": {"estop_action": "settle"}}),
+        Case("estop-null", v, sim, "e-stop input (estop_action: null)", lambda h: h.estop(),
+             ("ESTOP",), "null", override={"executive": {"estop_action": "null"}},
+             note="valves held at their null current, enabled: the platform creeps by leakage only"),
+        Case("estop-disable", v, sim, "e-stop input (estop_action: disable)", lambda h: h.estop(),
+             ("ESTOP",), override={"executive": {"estop_action": "disable"}}),
+    ]
+    p, br, all_b = "process", ("can", "serial"), ("sim", "can", "serial")
+    wire = {"drop": "frames dropped", "delay": "frames delayed 10 ms", "corrupt": "frames corrupted",
+            "wrong_id": "foreign frames (unknown id / type)", "silent": "bridge silent"}
+    for mode, words in wire.items():
+        out.append(Case(f"wire-{mode}", p, br, f"{words} (bridge-sim --fault {mode}, all frames)", lambda h: None,
+                        WIRE_MOVING, options={"bridge_fault": mode}, ci=mode == "silent"))
+    out += [
+        Case("bridge-killed", p, br, "bridge-sim SIGKILLed", lambda h: h.kill_bridge(), WIRE_MOVING,
+             note="no bridge: the amplifiers are the bridge's; the daemon faults and stops commanding"),
+        Case("bridge-watchdog", p, br, "the daemon is stopped (SIGSTOP) for 0.6 s: the bridge watchdog trips",
+             lambda h: h.pause_daemon(0.6), ("BRIDGE",) + WIRE + ("OVERRUN",)),
+        Case("daemon-sigkill", p, br, "rtctl serve SIGKILLed", lambda h: h.signal_daemon(signal.SIGKILL), (),
+             "bridge_null"),
+        Case("sigterm", p, all_b, "SIGTERM to rtctl serve mid-motion", lambda h: h.signal_daemon(signal.SIGTERM), (),
+             "park", options={"exit_code": 0}),
+        Case("sigterm-twice", p, all_b, "SIGTERM, then SIGTERM again 0.2 s later",
+             lambda h: h.signal_daemon(signal.SIGTERM, again_after_s=0.2), ("REQUESTED",),
+             options={"exit_code": 3}),
+        Case("host-garbage", p, all_b, "500 garbage datagrams (random bytes, bad CRC, out-of-range pose)",
+             lambda h: h.host_garbage(500), (), "park"),
+        Case("host-flood", p, all_b, "20 000 valid datagrams as fast as possible", lambda h: h.host_flood(20000), (),
+             "park"),
+        Case("host-silence", p, all_b, "the host stream stops", lambda h: h.host_silence(), (), "park",
+             note="stream_timeout_s: hold, then the receiver parks the platform"),
+        Case("socket-garbage", p, all_b, "control socket: binary garbage and bad JSON lines",
+             lambda h: h.socket_garbage(), (), "park"),
+        Case("socket-stalled", p, all_b, "control socket: 5 clients that send status requests and never read",
+             lambda h: h.socket_stalled(), (), "park"),
+    ]
+    return out
+
+
+CASES: tuple[Case, ...] = tuple(_cases())
+
+
+def select(names: list[str] | None = None, backend: str | None = None, ci: bool = False) -> list[tuple[Case, str]]:
+    """(case, backend) pairs to run: ``names`` (fnmatch patterns; None: all), on ``backend`` where
+    the case supports it (None: each case on its own first backend), ``ci``: the test subset only."""
+    from fnmatch import fnmatch
+
+    out = []
+    for c in CASES:
+        if names and not any(fnmatch(c.name, n) for n in names):
+            continue
+        if ci and not c.ci:
+            continue
+        if backend is None:
+            out.append((c, c.backends[0]))
+        elif backend in c.backends:
+            out.append((c, backend))
+    return out
