@@ -14,6 +14,7 @@ BENCH_MODULES = [
     "rtctl.commands.bench_plant",
     "rtctl.commands.bench_driver",
     "rtctl.commands.bench_control",
+    "rtctl.commands.bench_soak",
 ]
 
 

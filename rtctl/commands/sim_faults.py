@@ -15,6 +15,20 @@ from pathlib import Path
 BACKENDS = ("sim", "can", "serial")
 
 
+def crashed(case, backend: str, exc: BaseException):
+    """The row of a case whose runner raised (the campaign goes on)."""
+    import traceback
+
+    from rtctl.experiments.campaign.check import Row
+
+    tb = "".join(traceback.format_exception(exc))
+    return Row(case=case.name, backend=backend, what=case.what, expected=", ".join(case.expect) or "no fault",
+               fault="-", detection_s=None, speed_source="-", worst_speed_mps=None, speed_limit_mps=None,
+               stroke_kept=None, stroke_range_m=None, tilt_max_rad=None, blackbox="-", record="-",
+               end="runner crashed", traceback=True, verdict="FAIL",
+               reasons=[f"the runner raised {type(exc).__name__}: {exc}"], note=tb.strip().splitlines()[-1])
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("faults (the fault campaign)")
     g.add_argument("--backend", choices=BACKENDS, default=None,
@@ -52,15 +66,18 @@ def run(args: argparse.Namespace) -> int:
         if not args.no_progress:
             print(f"[{len(rows) + 1}/{len(pairs)}] {c.name} on {b} ...", end="", file=sys.stderr, flush=True)
         t0 = time.perf_counter()
-        if c.family == "virtual":
-            from rtctl.experiments.campaign.virtual import run_virtual
+        try:
+            if c.family == "virtual":
+                from rtctl.experiments.campaign.virtual import run_virtual
 
-            data = run_virtual(c, where, seed=args.seed, config_path=args.config)
-        else:
-            from rtctl.experiments.campaign.process import run_process
+                data = run_virtual(c, where, seed=args.seed, config_path=args.config)
+            else:
+                from rtctl.experiments.campaign.process import run_process
 
-            data = run_process(c, b, where, config_path=args.config)
-        row = check(data)
+                data = run_process(c, b, where, config_path=args.config)
+            row = check(data)
+        except Exception as exc:  # noqa: BLE001 - a runner's crash is this case's FAIL row, not the campaign's end
+            row = crashed(c, b, exc)
         rows.append(row)
         if not args.no_progress:
             print(f" {row.verdict} ({row.fault}, {time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)

@@ -31,9 +31,10 @@ MOTION_RAMP_S = 1.0
 INJECT_AFTER_S = 2.5
 
 
-def motion(duration_s: float) -> SumOfSines:
-    """The campaign's multi-axis sine (m, rad) for ``duration_s`` seconds."""
-    return SumOfSines([SineComponent(a, amp, f, ph) for a, amp, f, ph in MOTION], duration_s, ramp_s=MOTION_RAMP_S)
+def motion(duration_s: float, scale: float = 1.0) -> SumOfSines:
+    """The campaign's multi-axis sine (m, rad) for ``duration_s`` seconds, amplitudes times ``scale``."""
+    return SumOfSines([SineComponent(a, scale * amp, f, ph) for a, amp, f, ph in MOTION], duration_s,
+                      ramp_s=MOTION_RAMP_S)
 
 
 SENSOR = ("SENSOR_RANGE", "SENSOR_RATE", "SENSOR_STUCK")
@@ -86,10 +87,10 @@ def _cases() -> list[Case]:
                  ci=ch == "length", note=stuck_note),
             Case(f"{ch}-drop-zero", v, sim, f"{ch} sensor {leg} reads code 0 (bottom rail)",
                  _plant(F.sensor_dropped(ch, leg, "zero")), sensor_fault, "settle" if sensor_fault else "park",
-                 note=note),
+                 ci=ch == "length", note=note),
             Case(f"{ch}-drop-full", v, sim, f"{ch} sensor {leg} reads the top code (top rail)",
                  _plant(F.sensor_dropped(ch, leg, "full")), sensor_fault, "settle" if sensor_fault else "park",
-                 ci=ch == "pressure", note=note),
+                 note=note),
             Case(f"{ch}-spike", v, sim, f"{ch} sensor {leg} spikes ({'20 mm' if ch == 'length' else '50 bar'}, "
                  "5 % of samples)",
                  _plant(F.sensor_spiking(ch, leg, 0.02 if ch == "length" else 50e5, probability=0.05)),
@@ -133,7 +134,7 @@ def _cases() -> list[Case]:
             "wrong_id": "foreign frames (unknown id / type)", "silent": "bridge silent"}
     for mode, words in wire.items():
         out.append(Case(f"wire-{mode}", p, br, f"{words} (bridge-sim --fault {mode}, all frames)", lambda h: None,
-                        WIRE_MOVING, options={"bridge_fault": mode}, ci=mode == "silent"))
+                        WIRE_MOVING, options={"bridge_fault": mode}))
     out += [
         Case("bridge-killed", p, br, "bridge-sim SIGKILLed", lambda h: h.kill_bridge(), WIRE_MOVING,
              note="no bridge: the amplifiers are the bridge's; the daemon faults and stops commanding"),
@@ -144,7 +145,7 @@ def _cases() -> list[Case]:
         Case("sigterm", p, all_b, "SIGTERM to rtctl serve mid-motion", lambda h: h.signal_daemon(signal.SIGTERM), (),
              "park", options={"exit_code": 0}),
         Case("sigterm-twice", p, all_b, "SIGTERM, then SIGTERM again 0.2 s later",
-             lambda h: h.signal_daemon(signal.SIGTERM, again_after_s=0.2), ("REQUESTED",),
+             lambda h: h.signal_daemon(signal.SIGTERM, again_after_s=0.2), ("REQUESTED",), ci=True,
              options={"exit_code": 3}),
         Case("host-garbage", p, all_b, "500 garbage datagrams (random bytes, bad CRC, out-of-range pose)",
              lambda h: h.host_garbage(500), (), "park"),

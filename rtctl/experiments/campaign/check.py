@@ -113,6 +113,9 @@ def check(run: RunData) -> Row:
               speed_limit_mps=None, stroke_kept=None, stroke_range_m=None, tilt_max_rad=None, blackbox="-",
               record="-", end="-", traceback=bool(run.traceback), verdict="FAIL", reasons=reasons, note=case.note,
               wall_s=run.wall_s)
+    if run.extra.get("setup_failures"):
+        row.note = (row.note + "; " if row.note else "") + "start-up tried again after: " + \
+            " / ".join(run.extra["setup_failures"])
     if run.traceback:
         reasons.append("traceback: " + run.traceback.strip().splitlines()[-1][:200])
     if case.end == "bridge_null":

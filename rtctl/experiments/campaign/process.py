@@ -97,13 +97,14 @@ class Daemon:
     """``rtctl serve`` (and ``rtctl bridge-sim`` for a bridge backend) as child processes."""
 
     def __init__(self, backend: str, work: Path, config_path: Path, over: dict,
-                 bridge_args: tuple[str, ...] = ()) -> None:
+                 bridge_args: tuple[str, ...] = (), launcher: list[str] | None = None,
+                 env: dict[str, str] | None = None) -> None:
         self.backend, self.work, self.config_path, self.over = backend, work, config_path, over
         self.sock = over["service"]["socket_path"]
         self.port = over["service"]["host"]["port"]
         self.bridge: subprocess.Popen | None = None
         self.bridge_lines: list[dict] = []
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        env = dict(os.environ, PYTHONUNBUFFERED="1", **(env or {}))
         if backend != "sim":
             self._bridge_out = open(work / "bridge.jsonl", "w", encoding="utf-8")
             self.bridge = subprocess.Popen(_cli("bridge-sim", "--transport", backend, "--config", str(config_path),
@@ -113,12 +114,18 @@ class Daemon:
             end = time.monotonic() + 60
             while not any(d.get("event") == "ready" for d in self.bridge_lines):
                 if self.bridge.poll() is not None or time.monotonic() > end:
-                    raise RuntimeError(f"bridge-sim did not start: {(work / 'bridge.err').read_text()[-2000:]}")
+                    code = self.bridge.poll()
+                    if code is None:
+                        self.bridge.kill()
+                        self.bridge.wait()
+                    self._bridge_out.close()
+                    raise RuntimeError(f"bridge-sim did not start ({'exit ' + str(code) if code is not None else 'no ready in 60 s'}): "
+                                       f"{(work / 'bridge.err').read_text()[-500:]}")
                 time.sleep(0.05)
         self._out = open(work / "daemon.jsonl", "w", encoding="utf-8")
         self._err = open(work / "daemon.err", "w", encoding="utf-8")
-        self.proc = subprocess.Popen(_cli("serve", "--config", str(config_path)), stdout=self._out, stderr=self._err,
-                                     cwd=work, env=env)
+        argv = (launcher or _cli()) + ["serve", "--config", str(config_path)]
+        self.proc = subprocess.Popen(argv, stdout=self._out, stderr=self._err, cwd=work, env=env)
 
     def _read_bridge(self) -> None:
         assert self.bridge is not None and self.bridge.stdout is not None
@@ -187,11 +194,12 @@ class Daemon:
 
 
 class HostStream:
-    """The host: streams the campaign motion (from ``start()``) at ``HOST_RATE_HZ`` on a thread."""
+    """The host: streams the campaign motion (times ``scale``; from when ``t0`` is set) at
+    ``HOST_RATE_HZ`` on a thread."""
 
-    def __init__(self, port: int, duration_s: float = 600.0) -> None:
+    def __init__(self, port: int, duration_s: float = 600.0, scale: float = 1.0) -> None:
         self.sender = HostSender("127.0.0.1", port)
-        self.traj = motion(duration_s)
+        self.traj = motion(duration_s, scale)
         self.t0: float | None = None      # motion time 0 (monotonic); None: hold pose 0
         self.paused = False
         self.stop_flag = threading.Event()
@@ -200,6 +208,10 @@ class HostStream:
         self._thread.start()
 
     def _run(self) -> None:
+        from sim_backend.bridge_harness import realtime_priority
+
+        # this thread only (Linux): a real host is another machine, not a thread starved on this one
+        self.realtime = realtime_priority(30) is None
         period, t_next = 1.0 / HOST_RATE_HZ, time.monotonic()
         tt = np.zeros(1)
         while not self.stop_flag.is_set():
@@ -329,22 +341,55 @@ def run_process(case: Case, backend: str, out_dir: Path, config_path: str | None
     exit_code = None
     bridge_report = None
     records_lost = 0
-    d = Daemon(backend, out_dir, cfg_path, over, bridge_args)
-    host = HostStream(d.port)
-    h = Handle(d, host)
+    setup_failures: list[str] = []
+    while True:   # the start-up (before any injection) is tried again once if it failed
+        try:
+            d = Daemon(backend, out_dir, cfg_path, over, bridge_args)
+        except RuntimeError as exc:
+            d, why = None, str(exc)
+        else:
+            host = HostStream(d.port)
+            h = Handle(d, host)
+            why = ""
+        if d is None:
+            pass
+        elif d.wait(lambda s: s["state"] == "IDLE" and s["settled"], 120.0) is None:
+            a = d.status()
+            why = f"the daemon did not reach IDLE settled within 120 s ({a['status'] if a else 'no status'})"
+        else:
+            t_req = time.monotonic()
+            a = d.command({"cmd": "record", "action": "start", "path": str(rec_path)})
+            t_rec = 0.5 * (t_req + time.monotonic())
+            if not a.get("ok"):
+                why = f"record start refused: {a}"
+            else:
+                host.send(hp.CMD_ENGAGE)
+                if d.wait(lambda s: s["state"] == "ENGAGED", 30.0, poll_s=0.01) is None:
+                    a = d.status()
+                    why = f"the daemon did not reach ENGAGED ({a['status']['faults'] if a else 'no status'})"
+                else:
+                    host.t0 = time.monotonic()
+                    time.sleep(INJECT_AFTER_S)
+                    a = d.status()
+                    if a is None or a["status"]["state"] != "ENGAGED":
+                        why = (f"not ENGAGED at the injection time: {a['status']['state']} "
+                               f"{a['status']['fault_cause']}" if a else "no status at the injection time")
+        if not why:
+            break
+        setup_failures.append(why)
+        if d is not None:
+            host.close()
+            d.stop(10.0)
+            d.stop_bridge()
+            d.close()
+        if len(setup_failures) == 2:
+            problems.append("start-up failed twice: " + " / ".join(setup_failures))
+            return RunData(case=case, backend=backend, config=cfg, recording=rec_path,
+                           blackbox_dir=out_dir / "blackbox", t_inject_s=None, problems=problems,
+                           wall_s=time.perf_counter() - wall0, extra={"setup_failures": setup_failures})
+        fresh_dir(out_dir)
+        cfg_path, over = daemon_config(backend, out_dir.resolve(), merge(file_override(config_path), case.override))
     try:
-        if d.wait(lambda s: s["state"] == "IDLE" and s["settled"], 120.0) is None:
-            raise RuntimeError("the daemon did not reach IDLE settled within 120 s")
-        t_req = time.monotonic()
-        a = d.command({"cmd": "record", "action": "start", "path": str(rec_path)})
-        t_rec = 0.5 * (t_req + time.monotonic())
-        if not a.get("ok"):
-            raise RuntimeError(f"record start refused: {a}")
-        host.send(hp.CMD_ENGAGE)
-        if d.wait(lambda s: s["state"] == "ENGAGED", 30.0, poll_s=0.01) is None:
-            raise RuntimeError("the daemon did not reach ENGAGED")
-        host.t0 = time.monotonic()
-        time.sleep(INJECT_AFTER_S)
         t_inj_wall = time.monotonic()
         if "bridge_fault" in case.options:
             assert d.bridge is not None
@@ -426,4 +471,4 @@ def run_process(case: Case, backend: str, out_dir: Path, config_path: str | None
     return RunData(case=case, backend=backend, config=cfg, recording=rec_path, blackbox_dir=out_dir / "blackbox",
                    t_inject_s=t_inj_s, t_park_s=t_park_s, traceback=tb, problems=problems, records_lost=records_lost,
                    wall_s=time.perf_counter() - wall0, exit_code=exit_code if case.end != "bridge_null" else None,
-                   bridge=bridge)
+                   bridge=bridge, extra={"setup_failures": setup_failures})

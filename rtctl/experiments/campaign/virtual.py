@@ -53,28 +53,20 @@ class VirtualClock:
             self.t += s
 
 
-class _CampaignDriver(SimDriver):
-    """SimDriver on the virtual clock; ``slow_until_s``: reads until then take ``slow_s`` (a storm)."""
-
-    slow_until_s = -1.0
-    slow_s = 1.6e-3
-
-    def _do_read(self, out: Any, timeout_s: float) -> bool:
-        ok = super()._do_read(out, timeout_s)
-        if self.clock() < self.slow_until_s:
-            self.clock.sleep(self.slow_s)   # the cycle's own compute is late: a compute overrun
-        return ok
-
-
 class _Source:
     """The campaign motion (a trajectory sampled each cycle); ``jump(pose)`` replaces it by a
     constant far pose."""
 
-    def __init__(self, traj: Any, period_s: float) -> None:
-        self.period_s, self.far = period_s, None
+    slow_until_s = -1.0   # until then (on ``clock``) each sample takes ``slow_s``: an overrun storm
+    slow_s = 1.6e-3
+
+    def __init__(self, traj: Any, period_s: float, clock: VirtualClock) -> None:
+        self.period_s, self.far, self.clock = period_s, None, clock
         self.poses = traj.euler(np.arange(int(traj.duration_s / period_s) + 1) * period_s)[0]
 
     def sample(self, t_s: float, out: np.ndarray) -> bool:
+        if self.clock() < self.slow_until_s:
+            self.clock.sleep(self.slow_s)   # this cycle's own compute is late: a compute overrun
         if self.far is not None:
             out[:] = self.far
             return True
@@ -88,7 +80,7 @@ class _Source:
 class Handle:
     """What a virtual case's ``inject`` may touch."""
 
-    def __init__(self, ex: Any, plant: Any, driver: _CampaignDriver, source: _Source) -> None:
+    def __init__(self, ex: Any, plant: Any, driver: SimDriver, source: _Source) -> None:
         self.ex, self.plant, self.driver, self.source = ex, plant, driver, source
 
     def set_status(self, flag: str) -> None:
@@ -101,7 +93,7 @@ class Handle:
         self.source.far = np.array(pose, dtype=float)
 
     def overrun_storm(self, duration_s: float) -> None:
-        self.driver.slow_until_s = self.driver.clock() + duration_s
+        self.source.slow_until_s = self.source.clock() + duration_s
 
 
 def run_virtual(case: Case, out_dir: Path, seed: int = 0, config_path: str | None = None) -> RunData:
@@ -118,9 +110,9 @@ def run_virtual(case: Case, out_dir: Path, seed: int = 0, config_path: str | Non
     plant = HydraulicPlant(cfg, seed=seed)
     plant.reset()
     clock = VirtualClock()
-    driver = _CampaignDriver(cfg, plant, realtime=True, clock=clock)
+    driver = SimDriver(cfg, plant, realtime=True, clock=clock)
     controller = make_controller(cfg, platform=platform, valve_null_ma=plant.truth.valve_null_bias_ma)
-    src = _Source(motion(INJECT_AFTER_S + LIMIT_S + 60.0), cfg.executive.period_s)
+    src = _Source(motion(INJECT_AFTER_S + LIMIT_S + 60.0), cfg.executive.period_s, clock)
     events = io.StringIO()
     ex = Executive(cfg, driver, controller, platform, source=src, clock=clock, sleep=clock.sleep,
                    blackbox_dir=str(out_dir / "blackbox"), log_stream=events)
