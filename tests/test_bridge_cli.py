@@ -113,3 +113,35 @@ def test_wire_fault_under_rtctl_run_ends_in_fault_with_valves_off(tmp_path: Path
         assert summary["driver_health"]["crc_errors"] >= 2
     stopped = [json.loads(x) for x in b_out.splitlines() if '"stopped"' in x][0]
     assert not stopped["valves_enabled"] and stopped["currents_ma"] == [0.0] * 6
+
+
+def test_a_wire_fault_on_signal_begins_at_sigusr1(tmp_path: Path) -> None:
+    """``--fault-on-signal``: the fault waits (here a crash: the bridge keeps serving commands) until
+    SIGUSR1, then begins at once."""
+    import signal
+    import time
+
+    from drivers import create_driver
+    from rtctl.config import load
+
+    link = tmp_path / "bridge.pty"
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text(yaml.safe_dump({"driver": {"backend": "serial", "serial": {"port": str(link)}}}))
+    bridge = _rtctl("bridge-sim", "--transport", "serial", "--config", str(cfg), "--fault", "crash",
+                    "--fault-on-signal", "--duration", "60", stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        _wait_line(bridge, '"ready"', 60.0)
+        drv = create_driver(load(cfg))
+        drv.open()
+        drv.configure()                  # the first command: without the flag the fault would begin now
+        time.sleep(1.0)
+        assert bridge.poll() is None, "the fault began before the signal"
+        bridge.send_signal(signal.SIGUSR1)
+        code = bridge.wait(timeout=20)
+        drv.close()
+    finally:
+        if bridge.poll() is None:
+            bridge.kill()
+        out, _ = bridge.communicate(timeout=10)
+    events = [json.loads(x)["event"] for x in out.splitlines() if x.startswith("{")]
+    assert code == 70 and events[-1] == "crash", events

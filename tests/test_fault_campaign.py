@@ -82,3 +82,16 @@ def test_the_checker_fails_a_black_box_not_written(tmp_path, monkeypatch) -> Non
     monkeypatch.setattr(TelemetryWriter, "_save", refuse)
     row = check(run_virtual(_estop(), tmp_path))
     assert row.verdict == "FAIL" and row.blackbox == "none", (row.blackbox, row.reasons)
+
+
+def test_the_command_lists_the_cases_and_refuses_bad_options(capsys) -> None:
+    from rtctl.cli import main
+
+    assert main(["sim", "faults", "--list", "--backend", "can"]) == 0
+    listed = capsys.readouterr().out.splitlines()
+    assert listed and all(line.split()[1] == "can" for line in listed)
+    assert {line.split()[0] for line in listed} == {c.name for c in CASES if "can" in c.backends}
+    assert main(["sim", "faults", "--case", "no-such-case", "--list"]) == 2
+    assert "no campaign case matches --case ['no-such-case']" in capsys.readouterr().err
+    assert main(["sim", "step", "--ci"]) == 2
+    assert "--ci: only with 'faults'" in capsys.readouterr().err

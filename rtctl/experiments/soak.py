@@ -11,7 +11,9 @@ whether anything grows.
 * a dashboard-sized reader: status at 20 Hz on one connection, and each finished recording read
   back whole with :func:`~rtctl.executive.telemetry.load_recording`, as a dashboard plotting it would.
 
-Every ``sample_s`` the daemon's RSS (``/proc/PID/status`` VmRSS) and open file descriptors
+A fault (or a PARK the daemon did by itself, e.g. its host-stream timeout) during the soak is
+counted with its cause (``fault_recoveries``), then the soak resets and engages again and goes on
+under its load. Every ``sample_s`` the daemon's RSS (``/proc/PID/status`` VmRSS) and open file descriptors
 (``/proc/PID/fd``) are read; its Python heap (``sys.getallocatedblocks()``, live blocks of the
 interpreter's allocator) is written once a second by a probe thread inside the daemon
 (:func:`daemon_main`, the child's entry point, then ``rtctl serve`` as usual). Growth is the slope
@@ -178,6 +180,7 @@ def soak(duration_s: float, backend: str = "sim", work: Path | None = None, samp
     readers: list[_Reader] = []
     samples: list[tuple[float, int, int]] = []
     t0_mono = {"t": float("inf")}
+    recoveries: list[dict[str, Any]] = []   # faults during the soak, each followed by reset + engage
     exit_code = None
     final: dict[str, Any] = {}
     try:
@@ -204,18 +207,37 @@ def soak(duration_s: float, backend: str = "sim", work: Path | None = None, samp
             r.start()
         t0 = time.monotonic()
         t0_mono["t"] = t0
-        next_sample, next_rec, rec_stop, rec_path = t0, t0 + 1.0, None, None
+        next_check, next_rec, rec_stop, rec_path = t0 + 5.0, t0 + 1.0, None, None
+
+        def sample() -> None:
+            samples.append((time.monotonic() - t0, _rss_bytes(d.proc.pid), _fds(d.proc.pid)))
+            if progress is not None:
+                progress(samples[-1][0], samples[-1])
+
+        sampler = _Reader("sampler", sample_s, sample)
+        sampler.start()
+        readers.append(sampler)
         while True:
             now = time.monotonic()
             if now - t0 >= duration_s:
                 break
             if d.proc.poll() is not None:
                 raise RuntimeError(f"the daemon exited ({d.proc.returncode}) during the soak")
-            if now >= next_sample:
-                samples.append((now - t0, _rss_bytes(d.proc.pid), _fds(d.proc.pid)))
-                next_sample += sample_s
-                if progress is not None:
-                    progress(now - t0, samples[-1])
+            if now >= next_check:   # the sampler thread takes the figures; here faults are looked for
+                next_check += 5.0
+                a = d.status()
+                st = a["status"] if a else {}
+                down = st.get("state") in ("FAULT", "IDLE") and st.get("settled")
+                if down:
+                    # a fault (or a park: the host stream timed out): counted with its cause; reset and
+                    # engage again so that the soak goes on under its load rather than idling
+                    recoveries.append({"t_s": round(now - t0, 1), "state": st.get("state"),
+                                       "faults": st.get("faults"), "cause": st.get("fault_cause")})
+                    if st.get("state") == "IDLE" or _command(d, {"cmd": "reset"}, problems).get("ok"):
+                        host.t0 = None
+                        host.send(hp.CMD_ENGAGE)
+                        if d.wait(lambda s: s["state"] == "ENGAGED", 60.0, poll_s=0.05) is not None:
+                            host.t0 = time.monotonic()
             if rec_stop is None and now >= next_rec:
                 p = work / "recordings" / f"soak-{counts['recordings']:04d}"
                 a = _command(d, {"cmd": "record", "action": "start", "path": str(p)}, problems)
@@ -276,7 +298,8 @@ def soak(duration_s: float, backend: str = "sim", work: Path | None = None, samp
     else:
         ht = hb = np.zeros(0)
     timing = final.get("timing", {}) if final else {}
-    faults = list(final.get("faults", [])) if final else []
+    faults = [f for r in recoveries for f in (r["faults"] or [])] + (list(final.get("faults", [])) if final else [])
+    parks = sum(r["state"] == "IDLE" for r in recoveries)
     report = {
         "duration_s": duration_s, "backend": backend, "motion_scale": motion_scale, "samples": len(samples), "exit_code": exit_code,
         "rss_mib": {k: (v / 2**20 if k not in ("growing", "samples") else v)
@@ -290,9 +313,9 @@ def soak(duration_s: float, backend: str = "sim", work: Path | None = None, samp
         "control_socket": final_service.get("control_socket"),
         "readers": {r.name: {"calls": r.calls, "errors": r.errors, "last_error": r.last_error,
                              "period_s": r.period_s, "max_call_s": round(r.max_s, 4)} for r in readers},
-        **counts, "problems": problems,
+        "fault_recoveries": recoveries, "unexpected_parks": parks, **counts, "problems": problems,
     }
     g = [report["rss_mib"].get("growing"), report["heap_blocks"].get("growing"), report["fds"].get("growing")]
-    report["ok"] = bool(not problems and not faults and report["state"] == "ENGAGED" and not any(g)
+    report["ok"] = bool(not problems and not faults and not parks and report["state"] == "ENGAGED" and not any(g)
                         and all(r["errors"] == 0 for r in report["readers"].values()) and exit_code == 0)
     return report

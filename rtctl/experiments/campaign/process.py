@@ -37,6 +37,7 @@ from .virtual import file_override, fresh_dir, merge
 __all__ = ["run_process", "Daemon", "daemon_config", "HostStream", "free_udp_port"]
 
 HOST_RATE_HZ = 200.0
+START_S = 240.0      # a process's start-up (imports, compiled kernels from the cache) on a loaded machine
 OBSERVE_S = 3.0
 SETTLE_WAIT_S = 30.0
 
@@ -111,7 +112,7 @@ class Daemon:
                                                 *bridge_args), stdout=subprocess.PIPE, stderr=open(work / "bridge.err", "w"),
                                            text=True, env=env)
             threading.Thread(target=self._read_bridge, daemon=True).start()
-            end = time.monotonic() + 60
+            end = time.monotonic() + START_S
             while not any(d.get("event") == "ready" for d in self.bridge_lines):
                 if self.bridge.poll() is not None or time.monotonic() > end:
                     code = self.bridge.poll()
@@ -119,7 +120,7 @@ class Daemon:
                         self.bridge.kill()
                         self.bridge.wait()
                     self._bridge_out.close()
-                    raise RuntimeError(f"bridge-sim did not start ({'exit ' + str(code) if code is not None else 'no ready in 60 s'}): "
+                    raise RuntimeError(f"bridge-sim did not start ({'exit ' + str(code) if code is not None else f'no ready in {START_S:g} s'}): "
                                        f"{(work / 'bridge.err').read_text()[-500:]}")
                 time.sleep(0.05)
         self._out = open(work / "daemon.jsonl", "w", encoding="utf-8")
@@ -353,9 +354,9 @@ def run_process(case: Case, backend: str, out_dir: Path, config_path: str | None
             why = ""
         if d is None:
             pass
-        elif d.wait(lambda s: s["state"] == "IDLE" and s["settled"], 120.0) is None:
+        elif d.wait(lambda s: s["state"] == "IDLE" and s["settled"], START_S) is None:
             a = d.status()
-            why = f"the daemon did not reach IDLE settled within 120 s ({a['status'] if a else 'no status'})"
+            why = f"the daemon did not reach IDLE settled within {START_S:g} s ({a['status'] if a else 'no status'})"
         else:
             t_req = time.monotonic()
             a = d.command({"cmd": "record", "action": "start", "path": str(rec_path)})
