@@ -130,7 +130,7 @@ def test_a_wire_fault_on_signal_begins_at_sigusr1(tmp_path: Path) -> None:
     bridge = _rtctl("bridge-sim", "--transport", "serial", "--config", str(cfg), "--fault", "crash",
                     "--fault-on-signal", "--duration", "60", stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
-        _wait_line(bridge, '"ready"', 60.0)
+        _wait_line(bridge, '"ready"', 180.0)   # start-up: over 60 s measured at a load average of 25
         drv = create_driver(load(cfg))
         drv.open()
         drv.configure()                  # the first command: without the flag the fault would begin now

@@ -61,6 +61,7 @@ def run(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise UsageError(f"--out {out}: cannot create: {exc.strerror or exc}") from None
     rows = []
+    header = f"Fault campaign, {time.strftime('%Y-%m-%d', time.gmtime())}, seed {args.seed}\n"
     for c, b in pairs:
         where = out / "cases" / f"{c.name}-{b}"
         if not args.no_progress:
@@ -79,9 +80,9 @@ def run(args: argparse.Namespace) -> int:
         except Exception as exc:  # noqa: BLE001 - a runner's crash is this case's FAIL row, not the campaign's end
             row = crashed(c, b, exc)
         rows.append(row)
+        report.write(rows, out, header)   # the table so far: an interrupted campaign keeps its rows
         if not args.no_progress:
             print(f" {row.verdict} ({row.fault}, {time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
-    header = f"Fault campaign, {time.strftime('%Y-%m-%d', time.gmtime())}, seed {args.seed}\n"
     md, js = report.write(rows, out, header)
     if args.json:
         print(js.read_text(encoding="utf-8"), end="")

@@ -163,7 +163,7 @@ def soak(duration_s: float, backend: str = "sim", work: Path | None = None, samp
     from rtctl.service import hostproto as hp
     from rtctl.service.client import request
 
-    from .campaign.process import Daemon, HostStream, daemon_config
+    from .campaign.process import START_S, Daemon, HostStream, daemon_config
 
     work = Path(work) if work is not None else Path(tempfile.mkdtemp(prefix="rtctl-soak-"))
     work.mkdir(parents=True, exist_ok=True)
@@ -184,8 +184,8 @@ def soak(duration_s: float, backend: str = "sim", work: Path | None = None, samp
     exit_code = None
     final: dict[str, Any] = {}
     try:
-        if d.wait(lambda s: s["state"] == "IDLE" and s["settled"], 120.0) is None:
-            raise RuntimeError("the daemon did not reach IDLE settled within 120 s")
+        if d.wait(lambda s: s["state"] == "IDLE" and s["settled"], START_S) is None:
+            raise RuntimeError(f"the daemon did not reach IDLE settled within {START_S:g} s")
         host.send(hp.CMD_ENGAGE)
         if d.wait(lambda s: s["state"] == "ENGAGED", 60.0, poll_s=0.02) is None:
             raise RuntimeError("the daemon did not reach ENGAGED")

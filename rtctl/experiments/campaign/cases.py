@@ -117,8 +117,9 @@ def _cases() -> list[Case]:
         Case("bridge-fault-flag", v, sim, "the bridge reports BRIDGE_FAULT", lambda h: h.set_status("BRIDGE_FAULT"),
              ("BRIDGE",)),
         Case("host-garbage-pose", v, sim, "the setpoint jumps to a far pose (what a garbage pose would ask)",
-             lambda h: h.jump_source((0.25, -0.25, 0.25, 0.3, -0.3, 0.4)), (), "park",
-             note="the reference limiter ramps to the clipped pose at the track limits: no fault"),
+             lambda h: h.jump_source((0.25, -0.25, 0.25, 0.3, -0.3, 0.4)), ("FOLLOWING_ERROR",),
+             note="the reference limiter ramps to the clipped pose at the track limits, faster than the "
+                  "valves can follow: a following error, then the settle"),
         Case("overrun-storm", v, sim, "every cycle's compute takes 1.6 ms for 0.5 s", lambda h: h.overrun_storm(0.5),
              ("OVERRUN",), ci=True, override={"executive": {"overrun_fault_count": 5}}),
         Case("estop-settle", v, sim, "e-stop input (estop_action: settle)", lambda h: h.estop(),
