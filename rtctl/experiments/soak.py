@@ -247,6 +247,8 @@ def soak(duration_s: float, backend: str = "sim", work: Path | None = None, samp
                     rec_stop = now + record_s
                 elif "error" in a:
                     problems.append(f"record start refused: {a.get('error')}")
+                    if "already recording" in a["error"]:   # a start whose answer came too late
+                        _command(d, {"cmd": "record", "action": "stop"}, problems)
                 next_rec += record_every_s
             if rec_stop is not None and now >= rec_stop:
                 if _command(d, {"cmd": "record", "action": "stop"}, problems).get("ok"):
