@@ -239,8 +239,8 @@ def soak(duration_s: float, backend: str = "sim", work: Path | None = None, samp
                         if d.wait(lambda s: s["state"] == "ENGAGED", 60.0, poll_s=0.05) is not None:
                             host.t0 = time.monotonic()
             if rec_stop is None and now >= next_rec:
-                p = work / "recordings" / f"soak-{counts['recordings']:04d}"
-                a = _command(d, {"cmd": "record", "action": "start", "path": str(p)}, problems)
+                p = work / f"soak-{counts['recordings']:04d}"   # the daemon's telemetry.record_dir
+                a = _command(d, {"cmd": "record", "action": "start", "path": p.name}, problems)
                 if a.get("ok"):
                     rec_path = p
                     counts["recordings"] += 1

@@ -80,12 +80,14 @@ class Row:
         return dict(self.__dict__)
 
 
-def _speeds(lengths: np.ndarray, dt: float) -> np.ndarray:
-    """|d length / dt| by central differences over 10 ms (measured lengths are noisy)."""
+def _speeds(lengths: np.ndarray, t_s: np.ndarray, dt: float) -> np.ndarray:
+    """|d length / dt| by central differences over 10 rows (measured lengths are noisy), divided by
+    the rows' own time span (a late real-time loop skips periods between rows)."""
     k = max(1, int(round(0.005 / dt)))
     v = np.zeros_like(lengths)
     if lengths.shape[0] > 2 * k:
-        v[k:-k] = (lengths[2 * k:] - lengths[:-2 * k]) / (2 * k * dt)
+        span = np.maximum(t_s[2 * k:] - t_s[:-2 * k], 2 * k * dt)
+        v[k:-k] = (lengths[2 * k:] - lengths[:-2 * k]) / span[:, None]
     return np.abs(v)
 
 
@@ -159,7 +161,7 @@ def check(run: RunData) -> Row:
         lengths, speeds = run.truth_lengths_m[idx], np.abs(run.truth_velocities_mps[idx])
     else:
         lengths = rec["meas_lengths_m"]
-        speeds = _speeds(lengths, dt)
+        speeds = _speeds(lengths, t, dt)
     # the window: from the fault (or the PARK) to the end of the settle (valves off)
     if k_fault is not None:
         k0, limit = k_fault, sf.settle_velocity_mps

@@ -61,7 +61,7 @@ def daemon_config(backend: str, work: Path, base: dict | None = None) -> tuple[P
     over = merge(base or {}, FAST)
     over = merge(over, {"service": {"socket_path": str(sock_dir / "ctl.sock"),
                                     "host": {"enabled": True, "port": free_udp_port()}},
-                        "telemetry": {"blackbox_dir": str(work / "blackbox")}})
+                        "telemetry": {"blackbox_dir": str(work / "blackbox"), "record_dir": str(work)}})
     if backend == "can":
         over = merge(merge(over, HIL), {"driver": {"backend": "can", "can": {
             "interface": "udp_multicast", "channel": "239.74.163.2", "udp_port": random.randrange(20000, 60000),
@@ -359,7 +359,7 @@ def run_process(case: Case, backend: str, out_dir: Path, config_path: str | None
             why = f"the daemon did not reach IDLE settled within {START_S:g} s ({a['status'] if a else 'no status'})"
         else:
             t_req = time.monotonic()
-            a = d.command({"cmd": "record", "action": "start", "path": str(rec_path)})
+            a = d.command({"cmd": "record", "action": "start", "path": rec_path.name})   # in telemetry.record_dir
             t_rec = 0.5 * (t_req + time.monotonic())
             if not a.get("ok"):
                 why = f"record start refused: {a}"
