@@ -45,6 +45,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "executive.cpu_affinity leaves free, if it pins the loop; else no pinning)")
     p.add_argument("--truth", help="write the emulated rig's true pose every 10 ms to this .npz at the end "
                    "(t_monotonic_s, pose_m_rad): for tests and reports")
+    p.add_argument("--fault-on-signal", action="store_true",
+                   help="the fault begins when this process gets SIGUSR1 (instead of --fault-start), for "
+                        "--fault-duration")
     p.set_defaults(func=run)
 
 
@@ -138,6 +141,17 @@ def run(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
+    if args.fault_on_signal:
+        fault.start_s = float("inf")
+
+        def on_fault_signal(signum: int, frame: Any) -> None:
+            now = emu.clock()
+            if link.t0 > now:          # no host command yet: the fault clock starts now
+                link.t0 = now
+            fault.start_s = now - link.t0
+            stop["fault_started"] = True
+
+        signal.signal(signal.SIGUSR1, on_fault_signal)
     pinned = pin_cpus(cpus)
     if pinned is not None:
         raise UsageError(f"--cpus: {pinned}")
@@ -161,6 +175,8 @@ def run(args: argparse.Namespace) -> int:
                 next_truth = emu.clock() + 0.01
                 truth_t.append(emu.clock())
                 truth_pose.append(plant.truth.pose)
+            if stop.pop("fault_started", False):
+                _emit(event="fault_started", fault=args.fault)
             while printed < len(emu.events):
                 t, what = emu.events[printed]
                 printed += 1

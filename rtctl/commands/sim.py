@@ -1,4 +1,5 @@
-"""``rtctl sim step|sine|robustness|trajectory FILE.csv``: the paper's experiments in simulation.
+"""``rtctl sim step|sine|robustness|trajectory FILE.csv``: the paper's experiments in simulation;
+``rtctl sim faults``: the fault campaign (:mod:`rtctl.commands.sim_faults`).
 
 Offline and faster than real time, with the plant in-process. Writes to ``--out`` the traces as
 CSV, ``summary.json``, ``table.md`` and PNG figures, and prints the table.
@@ -10,6 +11,7 @@ import argparse
 from pathlib import Path
 
 from rtctl import config
+from rtctl.commands import sim_faults
 from rtctl.control.limits import ReferenceLimitError
 from rtctl.trajectory import INTERPOLATIONS, TrajectoryError, load_csv
 
@@ -20,11 +22,12 @@ CHOICES = {"pdgc": ["pdgc"], "pid": ["pid"], "both": ["pdgc", "pid"], "default":
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("sim", help="run the paper's experiments against the simulated plant")
     p.add_argument("experiment", choices=["step", "sine", "robustness", "trajectory", "motion", "sweep",
-                                          "decompose"],
+                                          "decompose", "faults"],
                    help="the paper's step, sine, robustness; trajectory FILE.csv; motion: generated smooth "
                         "multi-axis test motions (--shapes, --seeds, --speed); sweep: the frequency response of "
                         "every DOF to --max-frequency; decompose: where the motion error comes from (each "
-                        "effect of the simulated rig idealised in turn, then each feed-forward term)")
+                        "effect of the simulated rig idealised in turn, then each feed-forward term); faults: the fault "
+                        "campaign (docs/fault-campaign.md)")
     p.add_argument("file", nargs="?", help="reference CSV for 'trajectory' (t, surge, sway, heave in s and m; "
                                            "roll, pitch, yaw in degrees)")
     p.add_argument("--controller", choices=list(CHOICES), default="both",
@@ -46,6 +49,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="motion: scale of the speed caps (1.0: 0.25 m/s and 0.3 rad/s per DOF), in (0, 2]")
     p.add_argument("--max-frequency", type=float, default=3.0, help="sweep: highest frequency in Hz (0.5 to 5)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    sim_faults.add_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -79,6 +83,12 @@ def run(args: argparse.Namespace) -> int:
     from rtctl.experiments.motions import sweep_frequencies_hz
     from rtctl.experiments.suite import Experiment
 
+    if args.experiment == "faults":
+        if args.file is not None:
+            raise UsageError("'faults' takes no reference CSV file")
+        return sim_faults.run(args)
+    if sim_faults.unused_options(args):
+        raise UsageError(f"{', '.join(sim_faults.unused_options(args))}: only with 'faults'")
     cfg = config.load(args.config)
     if args.seed < 0:
         raise UsageError(f"--seed must be a non-negative integer, got {args.seed}")

@@ -26,7 +26,8 @@ import numpy as np
 
 from .recording import Recording, RecordingFile, load_recording, write_blackbox
 
-__all__ = ["COLUMNS", "Ring", "EventLog", "TelemetryWriter", "load_recording", "Recording", "column_slices"]
+__all__ = ["COLUMNS", "Ring", "EventLog", "TelemetryWriter", "load_recording", "load_blackbox", "Recording",
+           "column_slices"]
 
 #: Column groups of a ring row: (name, width). Units: s, m, rad, Pa, mA, µs.
 COLUMNS: tuple[tuple[str, int], ...] = (
@@ -362,3 +363,10 @@ class TelemetryWriter:
         p = self._close_recording_file()
         self._rec_base = None
         return p
+
+
+def load_blackbox(path: str | Path) -> tuple[Recording, dict[str, Any]]:
+    """A black box as (its columns like :func:`load_recording`, its meta: fault, cause, t_s, state,
+    cycle of the cycle that detected the fault): the one loader, read for the campaign's checker."""
+    rec = load_recording(path)
+    return rec, dict(rec.meta)
