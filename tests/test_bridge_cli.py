@@ -139,7 +139,7 @@ def test_a_wire_fault_on_signal_begins_at_sigusr1(tmp_path: Path) -> None:
     import signal
     import time
 
-    from drivers import create_driver
+    from rtctl.backends import create_driver
     from rtctl.config import load
 
     link = tmp_path / "bridge.pty"

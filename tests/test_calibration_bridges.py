@@ -23,6 +23,7 @@ import yaml
 
 from rtctl import cli, config
 from rtctl.calibration import load_calibration
+from rtctl.executive.telemetry import load_recording
 from sim_backend.bridge_faults import WireFault
 from sim_backend.bridge_harness import EmulatedBridge, hil_override
 from sim_backend.plant import HydraulicPlant
@@ -139,7 +140,7 @@ def test_calibrate_over_emulated_bridge(transport, tmp_path, capsys) -> None:
     # the executive ran it: engaged, parked, back in IDLE, no fault and no black box
     assert _states(events) == [("POWER_UP", "IDLE"), ("IDLE", "ENGAGING"), ("ENGAGING", "ENGAGED"),
                                ("ENGAGED", "PARKING"), ("PARKING", "IDLE")], _states(events)
-    assert not list((out / "bb").glob("*.npz"))
+    assert not list((out / "bb").glob("blackbox-*"))
     cal = load_calibration(out / "cal.yaml", config.load(out / "rig.yaml"))
     truth = HydraulicPlant(config.load_dict(SHORT), seed=SEED).truth.valve_null_bias_ma
     err_ma = cal.valve_null_ma - truth
@@ -210,10 +211,9 @@ def test_wire_fault_during_calibration_ends_in_a_controlled_settle(transport, tm
     assert [e for e in events if e["event"] == "settled"], states
     assert not after["enabled"] and after["currents_ma"] == pytest.approx([0.0] * 6), after
     # one black box, named on stderr, holding the calibration cycles up to the fault
-    boxes = sorted((out / "bb").glob("blackbox-*.npz"))
+    boxes = sorted((out / "bb").glob("blackbox-*.parquet"))
     assert len(boxes) == 1 and f"black box {boxes[0]}" in err, (boxes, err[-2000:])
-    with np.load(boxes[0]) as bb:
-        meta = json.loads(str(bb["meta"]))
-        rows = bb["rows"]
+    bb = load_recording(boxes[0])
+    meta, rows = bb.meta, bb.rows
     assert meta["state"] == "ENGAGED" and meta["fault"] == faults[0]["fault"]
     assert rows.shape[0] > 1000
