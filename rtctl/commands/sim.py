@@ -15,8 +15,8 @@ from rtctl.commands import sim_faults
 from rtctl.control.limits import ReferenceLimitError
 from rtctl.trajectory import INTERPOLATIONS, TrajectoryError, load_csv
 
-CHOICES = {"pdgc": ["pdgc"], "pid": ["pid"], "both": ["pdgc", "pid"], "default": ["default"],
-           "all": ["pdgc", "pid", "pdgc_id", "pdgc_payload", "pdgc_id_payload", "default"]}
+CHOICES = {"pdgc": ["pdgc"], "pid": ["pid"], "both": ["pdgc", "pid"], "default": ["default"], "ff": ["pdgc_ff"],
+           "all": ["pdgc", "pid", "pdgc_id", "pdgc_payload", "pdgc_id_payload", "pdgc_ff"]}
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -32,8 +32,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                                            "roll, pitch, yaw in degrees)")
     p.add_argument("--controller", choices=list(CHOICES), default="both",
                    help="pdgc (the paper's), pid, both (default), default (the controller as the config sets "
-                        "it: rtctl's defaults) or all (adds PDGC with inverse dynamics, with payload estimation, "
-                        "with both, and default)")
+                        "it), ff (PDGC with inverse dynamics, friction and payload estimation) or all (adds PDGC "
+                        "with inverse dynamics, with payload estimation, with both, and ff)")
     p.add_argument("--seed", type=int, default=0, help="plant seed (hidden null bias, scatter, noise)")
     p.add_argument("--out", default="sim-out", help="output directory (default: sim-out)")
     p.add_argument("--config", default=None, help="rig config file merged over the built-in default")

@@ -32,7 +32,7 @@ PAPER = {
 }
 
 _COLOURS = {"pdgc": "tab:blue", "pid": "tab:red", "pdgc_id": "tab:green", "pdgc_payload": "tab:purple",
-            "pdgc_id_payload": "tab:orange", "pdgc_friction": "tab:brown", "default": "tab:olive"}
+            "pdgc_id_payload": "tab:orange", "pdgc_friction": "tab:brown", "pdgc_ff": "tab:olive", "default": "tab:gray"}
 
 
 def _scale(axis: int) -> tuple[float, str]:

@@ -309,7 +309,7 @@ DECOMPOSITION_PLANTS: dict[str, dict] = {
                                               "length_noise_m": 0.0, "pressure_noise_pa": 0.0}},
     "no leakage scatter": {"sim": {"leakage_scatter": 0.0, "friction_scatter": 0.0}},
 }
-DECOMPOSITION_VARIANTS = ("pdgc_id", "pdgc_friction", "default")
+DECOMPOSITION_VARIANTS = ("pdgc_id", "pdgc_friction", "pdgc_ff")
 
 
 def _merged(config: RigConfig, over: dict) -> RigConfig:
