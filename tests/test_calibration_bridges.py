@@ -101,10 +101,16 @@ def _rig_file(bridge: EmulatedBridge, tmp_path: Path) -> Path:
 
 
 def _calibrate(rig: Path, tmp_path: Path, capsys) -> tuple[int, str, list[dict]]:
-    """``rtctl calibrate`` in this process: (exit code, stderr, the executive's JSON events)."""
-    with _realtime_host():
-        code = cli.main(["calibrate", "--config", str(rig), "--out", str(tmp_path / "cal.yaml"),
-                         "--previous", str(tmp_path / "none.yaml"), "--blackbox-dir", str(tmp_path / "bb")])
+    """``rtctl calibrate`` in this process: (exit code, stderr, the executive's JSON events). The
+    executive runs its loop on this thread and leaves it pinned at its priority (the real-time setup
+    does not undo the loop thread's own settings): put them back for the tests that follow."""
+    mask = os.sched_getaffinity(0)
+    try:
+        with _realtime_host():
+            code = cli.main(["calibrate", "--config", str(rig), "--out", str(tmp_path / "cal.yaml"),
+                             "--previous", str(tmp_path / "none.yaml"), "--blackbox-dir", str(tmp_path / "bb")])
+    finally:
+        os.sched_setaffinity(0, mask)
     err = capsys.readouterr().err
     return code, err, [json.loads(x) for x in err.splitlines() if x.startswith('{"logger": "rtctl.executive"')]
 
