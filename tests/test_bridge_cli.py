@@ -119,7 +119,9 @@ def test_wire_fault_under_rtctl_run_ends_in_fault_with_valves_off(tmp_path: Path
         assert why is not None, attempts
     print(f"\nwire fault: {len(attempts) + 1} attempt(s) {attempts}; first fault {summary['faults'][0]}, "
           f"{first['t_monotonic_s'] - wire_fault_s:.3f} s after the wire fault began")
-    assert first["fault"] in ("DRIVER", "OVERRUN"), summary["faults"]
+    # STALE_FRAMES too: every garbled answer is a read without a fresh frame, and with the HIL limits
+    # 40 of them in a row can come just before the 40th overrun or the 80th CRC error
+    assert first["fault"] in ("DRIVER", "OVERRUN", "STALE_FRAMES"), summary["faults"]
     assert 0.0 <= first["t_monotonic_s"] - wire_fault_s <= 0.5, (first, wire_fault_s)
     health = summary["driver_health"]
     # a corrupted answer at every cycle since the wire fault began (none before: the fault comes from it)
