@@ -103,3 +103,17 @@ def test_start_compiles_every_kernel_the_loop_calls(tmp_path) -> None:
     called, cold = r.stdout.strip().splitlines()
     assert {"engaged_pdgc", "brake_packed", "sense_packed", "record_packed"} <= set(called.split(","))
     assert cold == "cold:", f"kernels the loop calls that start() left cold: {cold[5:]}"
+
+
+def test_the_loop_threads_policy_and_cpus_are_restored_when_it_stops() -> None:
+    """A loop run on a thread that goes on (``rtctl calibrate`` in-process, a test) must leave it as it
+    was: pinned to CPU 0 at SCHED_FIFO during the loop, back to all CPUs and its policy after."""
+    if len(os.sched_getaffinity(0)) < 2:
+        pytest.skip("needs two CPUs to see the pinning undone")
+    before = os.sched_getscheduler(0), os.sched_getaffinity(0)
+    res = timing.setup_realtime(10, (0,), False, False, 0, sys.getswitchinterval())
+    assert os.sched_getaffinity(0) == {0}
+    if "SCHED_FIFO priority 10" in res.applied:
+        assert os.sched_getscheduler(0) == os.SCHED_FIFO
+    timing.restore_realtime(res)
+    assert (os.sched_getscheduler(0), os.sched_getaffinity(0)) == before

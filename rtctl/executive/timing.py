@@ -147,6 +147,9 @@ class RtSetup:
     switch_interval_s: float = 0.005
     qos_fd: int | None = None  # the open PM QoS request (/dev/cpu_dma_latency); closing it ends the request
     helpers: list[tuple[Any, ...]] = field(default_factory=list)  # (tid, policy, param, CPUs) to restore
+    # the calling (loop) thread's policy, param and CPUs before the setup: restored when the loop stops,
+    # so that a loop run on a thread that goes on (rtctl calibrate in-process, a test) leaves it as it was
+    thread_before: tuple[Any, ...] | None = None
 
 
 _PR_SET_TIMERSLACK = 29
@@ -198,6 +201,8 @@ def setup_realtime(priority: int, cpus: tuple[int, ...] | None, lock_memory: boo
     ``cpu_latency_us`` None leaves the CPU idle states alone; else see :func:`request_cpu_latency`.
     """
     res = RtSetup(gc_was_enabled=gc.isenabled(), switch_interval_s=sys.getswitchinterval())
+    with contextlib.suppress(OSError, AttributeError):
+        res.thread_before = (os.sched_getscheduler(0), os.sched_getparam(0), os.sched_getaffinity(0))
     libc = _libc()
     if cpu_latency_us is not None:
         request_cpu_latency(cpu_latency_us, res, qos_path)
@@ -303,8 +308,15 @@ def setup_realtime_for(executive_config: Any) -> RtSetup:
 
 
 def restore_realtime(res: RtSetup) -> None:
-    """Undo what affects the whole process (gc, switch interval, PM QoS) when the loop stops."""
+    """Undo the setup when the loop stops: what affects the whole process (gc, switch interval, PM
+    QoS), the helper threads, and the calling thread's own policy and CPUs (call it on that thread)."""
     sys.setswitchinterval(res.switch_interval_s)
+    if res.thread_before is not None:
+        policy, param, mask = res.thread_before
+        res.thread_before = None
+        with contextlib.suppress(OSError, ValueError):
+            os.sched_setaffinity(0, mask)
+            os.sched_setscheduler(0, policy, param)
     for tid, policy, param, mask in res.helpers:
         with contextlib.suppress(OSError, ValueError):   # the thread may have ended
             os.sched_setaffinity(tid, mask)
