@@ -128,7 +128,7 @@ def test_calibrate_over_emulated_bridge(transport, tmp_path, capsys) -> None:
     # take a leg out of the calibration window, as on a real rig. Such a session says nothing about
     # the software: it is run again (at most twice more) only when the probe saw the freeze.
     attempts = []
-    for attempt in range(3):
+    for attempt in range(1):   # no retry: a probe inside this process cannot explain a stall (issue 15); its figure is only reported
         out = tmp_path / f"attempt-{attempt}"
         out.mkdir()
         with EmulatedBridge({**RELAXED, **SHORT}, transport, _plant) as bridge:
@@ -170,7 +170,7 @@ def test_wire_fault_during_calibration_ends_in_a_controlled_settle(transport, tm
     # A run that faulted before the bridge fell silent says nothing about the fault: it is run again
     # (at most twice more) only when the probe saw this process frozen (late frames fill the bucket).
     attempts = []
-    for attempt in range(3):
+    for attempt in range(1):   # no retry: a probe inside this process cannot explain a stall (issue 15); its figure is only reported
         out = tmp_path / f"attempt-{attempt}"
         out.mkdir()
         with EmulatedBridge({**RELAXED, **SHORT}, transport, _plant) as bridge:
