@@ -149,7 +149,7 @@ def run(args: argparse.Namespace) -> int:
             if link.t0 > now:          # no host command yet: the fault clock starts now
                 link.t0 = now
             fault.start_s = now - link.t0
-            stop["fault_started"] = True
+            stop["fault_started"] = now
 
         signal.signal(signal.SIGUSR1, on_fault_signal)
     pinned = pin_cpus(cpus)
@@ -175,8 +175,8 @@ def run(args: argparse.Namespace) -> int:
                 next_truth = emu.clock() + 0.01
                 truth_t.append(emu.clock())
                 truth_pose.append(plant.truth.pose)
-            if stop.pop("fault_started", False):
-                _emit(event="fault_started", fault=args.fault)
+            if "fault_started" in stop:
+                _emit(event="fault_started", fault=args.fault, t_monotonic_s=stop.pop("fault_started"))
             while printed < len(emu.events):
                 t, what = emu.events[printed]
                 printed += 1
@@ -198,6 +198,9 @@ def run(args: argparse.Namespace) -> int:
           # each stall over 1 ms: [start on CLOCK_MONOTONIC s, length ms] (the newest 4096)
           stall_log=[[round(t, 6), round(d * 1e3, 3)] for t, d in emu.stall_log],
           fault_t0_monotonic_s=link.t0 if link.t0 != float("inf") else None,
+          # when the wire fault began (CLOCK_MONOTONIC s), None if it never did
+          fault_start_monotonic_s=link.t0 + fault.start_s if fault.start_s != float("inf") and link.t0 != float("inf")
+          else None,
           valves_enabled=emu.enabled, currents_ma=[round(float(c), 4) for c in emu.currents_ma])
     link.close()
     return code

@@ -356,7 +356,8 @@ class Executive:
         meta = {"fault": fault.name, "cause": cause, "t_s": self.t_s, "state": self.state.name, "cycle": self.cycle}
         self._run_handlers((("black box", lambda: self._blackbox(self.ring.head, meta)),
                             ("state", lambda: self._goto(State.FAULT, f"{fault.name}: {cause}")),
-                            ("event", lambda: self._event("fault", level="error", fault=fault.name, cause=cause)),
+                            ("event", lambda: self._event("fault", level="error", fault=fault.name, cause=cause,
+                                                                  during=meta["state"])),
                             ("settle", lambda: self._begin_settle(fault))))
 
     def _blackbox(self, end: int, meta: dict[str, Any]) -> None:
