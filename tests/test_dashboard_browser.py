@@ -1,6 +1,7 @@
-"""The dashboard in a real browser: ``rtctl serve --http`` on the simulated rig, the page in headless
-Chromium (Debian's chromium and chromium-driver, driven by selenium), engage clicked, ENGAGED seen,
-the pose numbers and the plots seen to change, a screenshot saved.
+"""The dashboard in a real browser: ``rtctl serve --http`` on the simulated rig and over the emulated
+CAN bridge (``rtctl bridge-sim``, a process of its own), the page in headless Chromium (Debian's
+chromium and chromium-driver, driven by selenium), engage clicked, ENGAGED seen, the pose numbers and
+the plots seen to change, park clicked, a screenshot saved; a command without the token refused.
 
 Skipped, saying why, without chromium, chromium-driver or selenium (``make test`` installs them
 where it may). ``RTCTL_DASHBOARD_SCREENSHOT=FILE`` saves the screenshot there too (docs/figures).
@@ -16,12 +17,17 @@ import socket
 import subprocess
 import sys
 import time
+import urllib.error
 import urllib.request
 from pathlib import Path
 
 import pytest
 
+import numpy as np
+
 from rtctl.service.web import read_token
+from sim_backend.stall_watch import StallWatch
+from test_bridge_e2e import ROOT, RTCTL, _wait_line
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 CHROMEDRIVER = shutil.which("chromedriver")
@@ -50,15 +56,37 @@ def _get(url: str) -> dict:
 
 
 class Daemon:
-    def __init__(self, tmp_path: Path) -> None:
+    """``rtctl serve --http`` on the simulated rig (``backend="sim"``) or over the emulated CAN bridge
+    (``"can"``: ``rtctl bridge-sim`` first, the daemon with the example HIL config on a bus of its
+    own and a calibration of the emulated rig's true valve nulls, as `rtctl calibrate` would find)."""
+
+    def __init__(self, tmp_path: Path, backend: str = "sim") -> None:
+        import yaml
+
         self.port = _free_port()
         self.token_file = tmp_path / "http-token"
+        self.bridge: subprocess.Popen | None = None
+        cfg_doc: dict = {"service": {"socket_path": str(tmp_path / "ctl.sock"),
+                                     "http": {"token_file": str(self.token_file)}}}
+        extra: list[str] = []
+        if backend == "can":
+            from bridge_rig import need_multicast
+
+            need_multicast()
+            hil = yaml.safe_load((ROOT / "deploy" / "examples" / "hil-can.yaml").read_text())
+            hil["driver"]["can"]["udp_port"] = 20000 + (os.getpid() + 11) % 40000   # a bus of its own
+            cfg_doc = {**hil, **cfg_doc}
         cfg = tmp_path / "rig.yaml"
-        cfg.write_text(f"service:\n  socket_path: {tmp_path / 'ctl.sock'}\n  http:\n    token_file: {self.token_file}\n")
+        cfg.write_text(yaml.safe_dump(cfg_doc))
+        if backend == "can":
+            extra = ["--calibration", str(_true_null_calibration(cfg, tmp_path / "cal.yaml"))]
+            self.bridge = subprocess.Popen([*RTCTL, "bridge-sim", "--transport", "can", "--config", str(cfg),
+                                            "--duration", "600"], cwd=ROOT, stdout=subprocess.PIPE,
+                                           stderr=subprocess.PIPE, text=True)
+            _wait_line(self.bridge, '"ready"', 180.0)
         self.base = f"http://127.0.0.1:{self.port}"
-        self.p = subprocess.Popen([sys.executable, "-m", "rtctl.cli", "serve", "--config", str(cfg),
-                                   "--http", str(self.port)], cwd=tmp_path, stdout=subprocess.DEVNULL,
-                                  stderr=subprocess.PIPE, text=True)
+        self.p = subprocess.Popen([*RTCTL, "serve", "--config", str(cfg), "--http", str(self.port), *extra],
+                                  cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 
     def wait_idle(self, timeout_s: float = 180.0) -> dict:
         end = time.monotonic() + timeout_s
@@ -75,13 +103,30 @@ class Daemon:
         raise AssertionError(f"the daemon did not reach IDLE within {timeout_s:g} s: {last}")
 
     def stop(self) -> None:
-        if self.p.poll() is None:
-            self.p.terminate()
-            try:
-                self.p.wait(timeout=60)
-            except subprocess.TimeoutExpired:
-                self.p.kill()
-                self.p.wait()
+        for proc in (self.p, self.bridge):
+            if proc is not None and proc.poll() is None:
+                proc.terminate()
+                try:
+                    proc.wait(timeout=60)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait()
+
+
+def _true_null_calibration(cfg_path: Path, out: Path) -> Path:
+    """A calibration file of the emulated rig's true valve nulls (bridge-sim's plant, seed 0)."""
+    import datetime as dt
+
+    from rtctl.calibration import Calibration, save_calibration
+    from rtctl.config import load
+    from sim_backend.plant import HydraulicPlant
+
+    cfg = load(cfg_path)
+    null = HydraulicPlant(cfg, seed=0).truth.valve_null_bias_ma
+    return save_calibration(Calibration(rig_id=cfg.rig_id, created_utc=dt.datetime.now(dt.timezone.utc),
+                                        valve_null_ma=np.array(null, dtype=float),
+                                        valve_null_uncertainty_ma=np.full(6, 0.01),
+                                        method="the emulated rig's true nulls (test)", backend="can"), out)
 
 
 def _browser():
@@ -114,49 +159,23 @@ _PIXELS = "return document.getElementById(arguments[0]).toDataURL()"
 _COUNT = "return [window.rtctl.frames, performance.now()]"
 
 
-class StallProbe:
-    """A thread that sleeps 1 ms at a time and records how late it wakes: how long this machine kept
-    a runnable process of the test's own priority (as the browser's) off the CPU."""
-
-    def __init__(self) -> None:
-        import threading
-
-        self.worst_s = 0.0
-        self._stop = threading.Event()
-        self._t = threading.Thread(target=self._run, daemon=True)
-        self._t.start()
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            t = time.monotonic()
-            time.sleep(0.001)
-            self.worst_s = max(self.worst_s, time.monotonic() - t - 0.001)
-
-    def take(self) -> float:
-        worst, self.worst_s = self.worst_s, 0.0
-        return worst
-
-    def stop(self) -> None:
-        self._stop.set()
-        self._t.join()
-
-
-def _page_rate(driver, probe: StallProbe, base: str, window_s: float = 3.0) -> tuple[float, list[str]]:
+def _page_rate(driver, base: str, window_s: float = 3.0) -> tuple[float, list[str]]:
     """Frames per second the page took in over ``window_s``. Measured again (at most twice more) only
-    when it is below 20/s and the probe saw this process kept off the CPU for more than 50 ms
-    meanwhile (the shared machine starved the browser); the attempts are returned for the report."""
+    when it is below 20/s and a stall watcher (a process of its own, at the browser's priority, not
+    pinned) was kept off the CPU for more than 50 ms in the window: the shared machine starved
+    every ordinary process, the browser among them; the attempts are returned for the report."""
     attempts: list[str] = []
     for _ in range(3):
-        probe.take()
-        sent0, t0 = _get(base + "/api/status")["service"]["http"]["frames"], time.monotonic()
-        f0, ms0 = driver.execute_script(_COUNT)
-        time.sleep(window_s)
-        f1, ms1 = driver.execute_script(_COUNT)
-        sent1, t1 = _get(base + "/api/status")["service"]["http"]["frames"], time.monotonic()
+        with StallWatch(priority=0, threshold_ms=10.0) as watch:
+            sent0, t0 = _get(base + "/api/status")["service"]["http"]["frames"], time.monotonic()
+            f0, ms0 = driver.execute_script(_COUNT)
+            time.sleep(window_s)
+            f1, ms1 = driver.execute_script(_COUNT)
+            sent1, t1 = _get(base + "/api/status")["service"]["http"]["frames"], time.monotonic()
         rate = (f1 - f0) / ((ms1 - ms0) / 1000)
-        stall = probe.take()  # the daemon's own rate tells whether it or the browser fell short
-        attempts.append(f"{rate:.1f}/s (daemon sent {(sent1 - sent0) / (t1 - t0):.1f}/s; worst stall "
-                        f"{stall * 1e3:.0f} ms)")
+        stall = max((d for _, d in watch.overlapping(t0, t1)), default=0.0)
+        attempts.append(f"{rate:.1f}/s (daemon sent {(sent1 - sent0) / (t1 - t0):.1f}/s; worst stall of an "
+                        f"ordinary process {stall * 1e3:.0f} ms)")
         if rate >= 20.0 or stall <= 0.050:
             break
     return rate, attempts
@@ -166,10 +185,10 @@ def _digest(driver, canvas: str) -> str:
     return hashlib.sha256(driver.execute_script(_PIXELS, canvas).encode()).hexdigest()
 
 
-def test_dashboard_in_chromium_engage_live_pose_and_plots(tmp_path) -> None:
-    d = Daemon(tmp_path)
+@pytest.mark.parametrize("backend", ["sim", "can"])
+def test_dashboard_in_chromium_engage_live_pose_and_plots(tmp_path, backend: str) -> None:
+    d = Daemon(tmp_path, backend)
     driver = None
-    probe = StallProbe()
     try:
         d.wait_idle()
         token = read_token(str(d.token_file))
@@ -194,15 +213,15 @@ def test_dashboard_in_chromium_engage_live_pose_and_plots(tmp_path) -> None:
         _wait(driver, "ENGAGED on the page", lambda: state() == "ENGAGED", 60.0)
         shot = tmp_path / "dashboard.png"  # at once: the rise to neutral is still on the plots
         driver.save_screenshot(str(shot))
-        if os.environ.get("RTCTL_DASHBOARD_SCREENSHOT"):
+        if os.environ.get("RTCTL_DASHBOARD_SCREENSHOT") and backend == "sim":
             shutil.copy(shot, os.environ["RTCTL_DASHBOARD_SCREENSHOT"])
         t_engaged = time.monotonic()
         _wait(driver, "1 s more of frames", lambda: time.monotonic() - t_engaged > 1.0, 5.0)
         f1, _ = driver.execute_script(_COUNT)
         z_after = driver.find_element("id", "pose-2").text
         after = {c: _digest(driver, c) for c in plots}
-        rate_hz, attempts = _page_rate(driver, probe, d.base)
-        print(f"dashboard: page DOMContentLoaded {nav[0]:.0f} ms, load {nav[1]:.0f} ms; frames {f0} -> {f1} "
+        rate_hz, attempts = _page_rate(driver, d.base)
+        print(f"dashboard ({backend}): page DOMContentLoaded {nav[0]:.0f} ms, load {nav[1]:.0f} ms; frames {f0} -> {f1} "
               f"over the engage; stream rate seen by the page: {', '.join(attempts)}; drawn "
               f"{driver.execute_script('return window.rtctl.drawn')}; z {z_before} -> {z_after} mm")
         # the platform rose from park to neutral: the z the page shows moved by at least 100 mm
@@ -212,10 +231,24 @@ def test_dashboard_in_chromium_engage_live_pose_and_plots(tmp_path) -> None:
         assert f1 > f0
         assert rate_hz >= 20.0, f"the page saw {', '.join(attempts)} updates"
         assert shot.stat().st_size > 20_000
-        # and the daemon agrees with the page
-        assert _get(d.base + "/api/status")["status"]["state"] == "ENGAGED"
+        # and the daemon agrees with the page; the page says which rig it drives
+        st = _get(d.base + "/api/status")["status"]
+        assert st["state"] == "ENGAGED" and st["backend"] == backend
+        assert driver.find_element("id", "backend").text == backend
+        if backend == "can":   # the link probe's round trip, shown beside the read budget it was checked against
+            assert 0 < st["link"]["rtt_p99_us"] and st["link"]["read_budget_ms"] > 0, st["link"]
+            assert "rtt p99 us" in driver.find_element("id", "link").text
+        # a command without the token is refused and changes nothing
+        with pytest.raises(urllib.error.HTTPError) as refused:
+            urllib.request.urlopen(urllib.request.Request(d.base + "/api/command/park", method="POST"), timeout=5)
+        assert refused.value.code == 403
+        time.sleep(0.5)
+        assert state() == "ENGAGED" and _get(d.base + "/api/status")["status"]["state"] == "ENGAGED"
+        # park from the page: the platform settles and the page shows it
+        driver.find_element("id", "btn-park").click()
+        _wait(driver, "IDLE after the park", lambda: state() == "IDLE", 60.0)
+        assert _get(d.base + "/api/status")["status"]["settled"]
     finally:
-        probe.stop()
         if driver is not None:
             driver.quit()
         d.stop()

@@ -43,6 +43,7 @@ _S_FAULT = State.FAULT
 _S_IDLE = State.IDLE
 _S_PARKING = State.PARKING
 _S_POWER_UP = State.POWER_UP
+_NO_LINK: dict[str, Any] = {}   # drivers without a link probe (simulated)
 
 # The internal script (engage once settled, park once the source is done) decides nothing that is
 # time-critical: polled every 10th cycle it costs ~0.2 µs a cycle instead of ~2 µs.
@@ -876,7 +877,8 @@ class Executive:
             fault_cause=self.fault_cause, pose=tuple(self.pose), cycle=self.cycle, uptime_s=self.t_s,
             timing=_TimingView(self), health=self.driver.health.as_dict(), warnings=tuple(self.warnings),
             recording=str(self.writer.recording) if self.writer.recording else None,
-            setpoint_source=type(self.source).__name__ if self.source is not None else ""))
+            setpoint_source=type(self.source).__name__ if self.source is not None else "",
+            backend=self.config.driver.backend, link=getattr(self.driver, "link", _NO_LINK)))
 
     # ------------------------------------------------------------------ real time
     def run(self, duration_s: float | None = None, until: Callable[["Executive"], bool] | None = None) -> None:

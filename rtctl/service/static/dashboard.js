@@ -279,6 +279,10 @@ function showStatus(answer) {
     }
   }
   kvTable($("service"), s);
+  $("backend").textContent = st.backend || "-";
+  const link = {};   // the bridge's start-up link probe: round trip and the read budget it was checked against
+  for (const k of ["rtt_p50_us", "rtt_p99_us", "read_budget_ms"]) if (st.link && k in st.link) link[k] = st.link[k];
+  kvTable($("link"), link);
   $("calibration").textContent = st.calibration || (svc.daemon && svc.daemon.calibration) || "none";
   $("warnings").textContent = (st.warnings && st.warnings.length) ? st.warnings.join("; ") : "none";
 }
