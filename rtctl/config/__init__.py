@@ -8,11 +8,12 @@ naming the key path and the allowed range. ``discover(path)`` says which file a 
 
 from __future__ import annotations
 
+import copy
+import functools
+import os
 from importlib import resources
 from pathlib import Path
 from typing import Any
-
-import os
 
 import yaml
 
@@ -58,7 +59,11 @@ def discover(explicit: str | Path | None = None) -> tuple[Path | None, str]:
     return None, "built-in default"
 
 
-class _Loader(yaml.SafeLoader):
+# libyaml's parser where PyYAML was built with it (~10x faster; the same marks and constructors)
+_SafeLoaderBase = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
+class _Loader(_SafeLoaderBase):  # type: ignore[valid-type,misc]
     """PyYAML's safe loader, refusing a key given twice and reporting a bad scalar as a YAML error.
 
     PyYAML keeps the last of duplicate keys (the first value would be ignored silently) and lets a
@@ -99,10 +104,15 @@ def _read_yaml(text: str, source: str) -> Any:
         raise ConfigError("", f"{source}: not valid YAML{where}: {getattr(exc, 'problem', exc)}") from exc
 
 
-def default_dict() -> dict[str, Any]:
-    """The built-in default configuration as a plain mapping (a fresh copy)."""
+@functools.lru_cache(maxsize=1)
+def _default_parsed() -> dict[str, Any]:
     text = resources.files("rtctl").joinpath("defaults/rig.yaml").read_text(encoding="utf-8")
     return _read_yaml(text, "built-in rig.yaml")
+
+
+def default_dict() -> dict[str, Any]:
+    """The built-in default configuration as a plain mapping (a fresh copy; parsed once)."""
+    return copy.deepcopy(_default_parsed())
 
 
 def load_dict(override: dict[str, Any] | None = None) -> RigConfig:
