@@ -72,9 +72,9 @@ def test_sense_matches_checks_and_fk_on_good_and_bad_frames() -> None:
         if k == 12:
             lengths[4] += 0.1            # rate
         t += DT
-        code, settled = kc.sense(A, B, lengths, t, checks_k.lim, checks_k.state, checks_k.stuck_count,
-                                 checks_k.quiet_count, z, z, FKP, pose_k, s["guess"], s["work"], park, 0.005,
-                                 np.zeros(6))
+        code, settled = kc.sense(A, B, lengths, z, t, checks_k.lim, checks_k.state, checks_k.stuck_count,
+                                 checks_k.quiet_count, checks_k.rail_count, z, z, FKP, pose_k, s["guess"], s["work"],
+                                 park, 0.005, np.zeros(6))
         fault, _ = checks_p.check(lengths, t, z, z)
         assert settled == (np.max(np.abs(lengths - park)) <= 0.005)
         if fault.name != "NONE":
@@ -89,13 +89,40 @@ def test_sense_matches_checks_and_fk_on_good_and_bad_frames() -> None:
         np.testing.assert_array_equal(checks_k.state, checks_p.state)
 
 
+def test_a_load_pressure_reading_on_a_rail_trips_when_it_stays_there() -> None:
+    """The rails as the bridge's own scaling decodes them (code 0, the top code) trip SENSOR_RANGE,
+    naming the leg and the pressure, at the ``safety.pressure_rail_time_s``-th frame in a row (a
+    real pressure peak past the range passes); the codes next to them, and live readings, never."""
+    from drivers.scaling import Scaling
+    from rtctl.executive.states import Fault
+
+    sc = Scaling.from_config(CFG)
+    n = round(CFG.safety.pressure_rail_time_s / DT)
+    assert n >= 2
+    rails = (sc.code_to_pressure(0, 3), sc.code_to_pressure(sc.pressure_top, 3), float("nan"))
+    inside = (sc.code_to_pressure(1, 3), sc.code_to_pressure(sc.pressure_top - 1, 3), 12.3e6, -4e6)
+    for value in rails + inside:
+        checks = SensorChecks(CFG, DT)
+        p = np.full(6, 5e6)
+        for k in range(1, 3 * n):
+            p[3] = value if k % (n + 1) else 5e6   # a rail for n frames, one good frame, a rail again
+            fault, msg = checks.check(L0, k * DT, np.zeros(6), np.zeros(6), p)
+            if fault is not Fault.NONE:
+                break
+        if value in inside:
+            assert fault is Fault.NONE, (value, msg)
+        else:
+            assert fault is Fault.SENSOR_RANGE and msg.startswith("leg 3 load pressure reading"), (value, msg)
+            assert k == n, (value, k, n)   # the n-th frame in a row, not before
+
+
 def test_sense_reports_fk_failure_and_leaves_the_pose() -> None:
     checks = SensorChecks(CFG, DT)
     s = _scratch()
     lengths = L0 + 0.25 * np.array([1, -1, 1, -1, 1, -1.0])  # in the stroke, no pose near pose 0 has them
     pose = np.zeros(6)
-    code, _ = kc.sense(A, B, lengths, DT, checks.lim, checks.state, checks.stuck_count, checks.quiet_count,
-                       np.zeros(6), np.zeros(6), FKP, pose, s["guess"], s["work"], L0, 0.005, np.zeros(6))
+    code, _ = kc.sense(A, B, lengths, np.zeros(6), DT, checks.lim, checks.state, checks.stuck_count, checks.quiet_count,
+                       checks.rail_count, np.zeros(6), np.zeros(6), FKP, pose, s["guess"], s["work"], L0, 0.005, np.zeros(6))
     assert code // 256 == kc.FK_CODE and code % 256 != mk.FK_OK
     assert np.all(pose == 0.0)
 
@@ -292,8 +319,8 @@ def test_packed_entry_points_match_the_kernels() -> None:
     chk = SensorChecks(CFG, DT)
     r_p = kc.sense_packed(geo, vec, prm, DT, chk.lim, chk.state, chk.counts, mk.new_work())
     chk2, pose, s = SensorChecks(CFG, DT), np.zeros(6), _scratch()
-    r_k = kc.sense(A, B, vec[kc.V_MEAS], DT, chk2.lim, chk2.state, chk2.stuck_count, chk2.quiet_count, vec[kc.V_CUR],
-                   vec[kc.V_NULL], FKP, pose, s["guess"], s["work"], vec[kc.V_PARK], 0.005, vec[kc.V_HOME])
+    r_k = kc.sense(A, B, vec[kc.V_MEAS], vec[kc.V_PRESS], DT, chk2.lim, chk2.state, chk2.stuck_count,
+                   chk2.quiet_count, chk2.rail_count, vec[kc.V_CUR], vec[kc.V_NULL], FKP, pose, s["guess"], s["work"], vec[kc.V_PARK], 0.005, vec[kc.V_HOME])
     assert r_p == r_k and np.array_equal(vec[kc.V_POSE], pose)
     (pl_p, ll_p), (pl_k, ll_k) = _limiters(), _limiters()
     ref, leg_target, scr = np.zeros((3, 6)), np.zeros(6), np.zeros(kc.TRACK_SCRATCH)

@@ -29,7 +29,8 @@ def _check_fault(rig: Rig, fault: Fault | tuple[Fault, ...], words: str = "", in
     faults = fault if isinstance(fault, tuple) else (fault,)
     assert rig.ex.state is State.FAULT and rig.ex.fault in faults, (rig.ex.state, rig.ex.fault_log)
     assert words in rig.ex.fault_cause
-    rig.run(12.0, until=lambda ex: not ex.driver.valves_enabled)
+    # the open-loop settle from neutral: 0.4 m at 0.7 x 0.05 m/s at most (safety.open_loop_settle_fraction)
+    rig.run(15.0, until=lambda ex: not ex.driver.valves_enabled)
     assert not rig.driver.valves_enabled, "the settle did not finish"
     lengths, vel = _fault_rows(rig)
     g = rig.cfg.geometry
@@ -152,7 +153,10 @@ class _OffsetDriver(SimDriver):
 
 
 def test_hard_limit_on_a_reading_beyond_the_stroke(tmp_path) -> None:
-    rig = Rig(tmp_path, {"safety": {"following_error_max_m": 0.9}})
+    # the drifting reading makes the loop pull its leg against the others: their load pressures pass
+    # the default transducer's 25 MPa (its rail: SENSOR_RANGE, 0.54 s in); a wider transducer leaves
+    # the hard limit to trip
+    rig = Rig(tmp_path, {"safety": {"following_error_max_m": 0.9}, "sensors": {"pressure_full_scale_pa": 100e6}})
     try:
         drv = _OffsetDriver(rig.cfg, rig.plant)
         rig.ex.driver = rig.driver = drv

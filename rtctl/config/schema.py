@@ -738,6 +738,15 @@ class SafetyConfig:
     settle_brake_deceleration_mps2: float = num(
         0.0, 1000.0, lo_open=True, unit="m/s²",
         doc="... longer if the brake's peak deceleration would pass this")
+    pressure_rail_time_s: float = num(
+        0.0, 1.0, lo_open=True, unit="s",
+        doc="a load pressure reading on a rail of its transducer (sensors.pressure_full_scale_pa) this long is a "
+            "failed sensor: SENSOR_RANGE (a real pressure peak past the range lasts a few ms)")
+    open_loop_settle_fraction: float = num(
+        0.0, 1.0, lo_open=True, unit="",
+        doc="open-loop settle (sensors not trusted): its retract current lets no leg's valve flow pass this "
+            "fraction of settle_velocity_mps; the rest is left for the legs' coupling through the platform "
+            "(the legs come down unsynchronised, and each one that lands jolts the others)")
     following_error_max_m: float = num(
         0.0, 1.0, lo_open=True, unit="m",
         doc="|commanded - measured| leg length allowed while engaged")

@@ -241,6 +241,10 @@ safety:                        # the supervisor (rtctl/executive/safety.py)
                                # which an abrupt stop rings at 2.6 x the settle speed) ...
   settle_brake_deceleration_mps2: 1.5   # ... and longer if its peak deceleration would pass this
                                # (0.6 m/s: 0.63 s); shorter only where the soft stroke needs it
+  pressure_rail_time_s: 0.1    # a load pressure on its transducer's rail this long: SENSOR_RANGE (a jump
+                               # of the host target drove one past 25 MPa for 26 ms: real, not a failure)
+  open_loop_settle_fraction: 0.7  # open-loop settle: valve flow for at most 0.7 x the settle speed (a leg
+                               # landing jolted the others 12-15 mm/s above their ~40 mm/s descent at 1.0)
   following_error_max_m: 0.01  # |commanded - measured| leg length while engaged
   length_rate_max_mps: 1.5     # a reading moving faster than this is implausible
   stuck_time_s: 0.2            # a reading frozen this long ...

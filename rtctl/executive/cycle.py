@@ -86,8 +86,8 @@ def clip_finite(x: np.ndarray, lim: float, out: np.ndarray) -> bool:
 
 
 @njit(cache=True)
-def sense(A, B, lengths, t_s, lim, chk_state, stuck_count, quiet_count, cmd_ma, null_ma, fkp, pose, guess, work,
-          park_lengths, settled_tol, home):
+def sense(A, B, lengths, pressures, t_s, lim, chk_state, stuck_count, quiet_count, rail_count, cmd_ma, null_ma, fkp,
+          pose, guess, work, park_lengths, settled_tol, home):
     """Checks, FK and the settled test of one fresh frame: (code, settled).
 
     code 0: good, ``pose`` updated to FK(lengths), warm-started from ``pose`` and, if that fails,
@@ -95,7 +95,7 @@ def sense(A, B, lengths, t_s, lim, chk_state, stuck_count, quiet_count, cmd_ma, 
     ``check_frame`` code, or ``FK_CODE * 256 + status`` when FK failed (``pose`` untouched).
     """
     settled = settled_on(lengths, park_lengths, settled_tol)
-    r = check_frame(lengths, t_s, lim, chk_state, stuck_count, quiet_count, cmd_ma, null_ma)
+    r = check_frame(lengths, pressures, t_s, lim, chk_state, stuck_count, quiet_count, rail_count, cmd_ma, null_ma)
     if r != 0:
         return r, settled
     _, _, status = mk.fk_into(A, B, lengths, pose, fkp[0], fkp[1], fkp[2], int(fkp[3]), fkp[4], guess, work)
@@ -390,8 +390,9 @@ N_PRM = 9
 
 @njit(cache=True)
 def sense_packed(geo, vec, prm, t_s, lim, chk_state, counts, work):
-    """:func:`sense` on the loop's packed arrays (``counts`` rows: stuck, quiet)."""
-    return sense(geo[G_A:G_A + 3], geo[G_B:G_B + 3], vec[V_MEAS], t_s, lim, chk_state, counts[0], counts[1],
+    """:func:`sense` on the loop's packed arrays (``counts`` rows: stuck, quiet, pressure rail)."""
+    return sense(geo[G_A:G_A + 3], geo[G_B:G_B + 3], vec[V_MEAS], vec[V_PRESS], t_s, lim, chk_state, counts[0], counts[1],
+                 counts[2],
                  vec[V_CUR], vec[V_NULL], prm[0:5], vec[V_POSE], vec[V_GUESS], work, vec[V_PARK],
                  prm[P_SETTLED_TOL], vec[V_HOME])
 

@@ -201,6 +201,8 @@ class Executive:
         self.valve_null_ma = vec[kc.V_NULL]
         self.valve_null_ma[:] = 0.0 if null is None else np.asarray(null, dtype=float)
         self._settle_open_loop = False
+        self._open_i0_ma = np.zeros(6)  # open-loop settle: the valve current (off null) its brake starts from
+        self._open_brake_s = 0.0        # ... and the brake's length, s
         self._settle_done = False
         self._null_hold = False       # estop_action null: the valves get their null every cycle until reset
         self._park_stopping = False   # PARKING from ENGAGED: the commanded pose is first brought to rest
@@ -350,7 +352,7 @@ class Executive:
                 # the closed-loop settle steers by the lengths this fault says are wrong (a stuck
                 # sensor found after a following-error trip): finish it open loop instead
                 self._brake_s, self._hard_brake = 0.0, False
-                self._begin_settle(fault)
+                self._begin_settle(fault, from_closed_loop_settle=True)
             return
         self.fault, self.fault_cause = fault, cause
         self.fault_log.append((self.t_s, fault.name, cause))
@@ -383,7 +385,7 @@ class Executive:
             return controller.kernel_arrays()
         return None
 
-    def _begin_settle(self, fault: Fault) -> None:
+    def _begin_settle(self, fault: Fault, from_closed_loop_settle: bool = False) -> None:
         self._source_active = False
         self._settle_done = False
         self._null_hold = False
@@ -399,14 +401,41 @@ class Executive:
             self._null_hold = True
         elif fault in SENSOR_FAULTS or not self.sensors_trusted:
             self._settle_open_loop = True
-            drop = float(np.max(self.leg_limiter.x - self.park_lengths))
-            self._settle_t0_s = self.t_s
-            self._settle_until_s = self.t_s + 0.125 + max(drop, 0.0) / self.config.safety.settle_velocity_mps
+            self._plan_open_loop_brake(from_closed_loop_settle)
         else:
             self._settle_open_loop = False
             self._set_leg_mode("settle")
             self.leg_target[:] = self.park_lengths
             self._plan_brake()
+
+    def _plan_open_loop_brake(self, from_closed_loop_settle: bool) -> None:
+        """The open-loop settle (the sensors are not trusted): every valve current goes on a raised
+        cosine from the current the legs were moving with to the retract current
+        (:func:`safety.open_loop_settle_current_ma`), over the closed-loop settle's brake time
+        (:meth:`_brake_time_s`, from the commanded legs; at least 0.25 s, several periods of the
+        ~14 Hz oil-column mode); then the retract current holds until the highest leg can have
+        come down to its park length (at the speed the retract current allows at most). A valve's flow is about proportional to its current, so
+        the legs slow down on the same raised cosine instead of stopping at once (a step to null
+        rang the platform at 1.1-1.2x the settle speed). The start current is the last command;
+        when the settle was already running closed loop on a reading this fault says is wrong,
+        that command may be wound up, so the start is the current the commanded leg velocity
+        needs by the rated-flow law at the no-load valve drop instead."""
+        lim, sf, v, h = self.leg_limiter, self.config.safety, self.config.valve, self.config.hydraulics
+        i0 = self._open_i0_ma
+        if from_closed_loop_settle:
+            flow_per_ma = v.rated_flow_m3ps / v.rated_current_ma * math.sqrt(
+                (h.supply_pressure_pa - h.return_pressure_pa) / v.rated_drop_pa)
+            i0[:] = lim.v * h.piston_area_m2 / flow_per_ma
+        else:
+            i0[:] = self.currents_ma - self.valve_null_ma
+        np.clip(i0, -v.rated_current_ma, v.rated_current_ma, out=i0)
+        brake_s = max(0.25, self._brake_time_s(lim.x, lim.v))
+        self._open_brake_s = brake_s
+        # the legs travel about half their speed times the brake before the retract descent
+        drop = float(np.max(lim.x + 0.5 * brake_s * np.maximum(lim.v, 0.0) - self.park_lengths))
+        self._settle_t0_s = self.t_s
+        self._settle_until_s = self.t_s + brake_s + max(drop, 0.0) / (sf.open_loop_settle_fraction *
+                                                                      sf.settle_velocity_mps)
 
     def _plan_brake(self) -> None:
         """The closed-loop settle's stop: the legs come to rest together over
@@ -703,7 +732,7 @@ class Executive:
         code, detail = divmod(int(r), 256)
         if code == kc.FK_CODE:
             return Fault.FK, f"forward kinematics failed: {mk.FK_STATUS_NAMES[detail]}"
-        return self.checks.describe(r, self.meas_lengths, dt, self.currents_ma)
+        return self.checks.describe(r, self.meas_lengths, dt, self.currents_ma, self.meas_pressures)
 
     def _sample_source(self, t_s: float) -> None:
         """The setpoint source's pose target for this cycle (held where the pose is if it has none)."""
@@ -736,9 +765,13 @@ class Executive:
             if t_s >= self._settle_until_s:
                 self._finish_settle()
                 return
-            # ramp in over 0.25 s (several periods of the ~14 Hz oil-column mode): a step would overshoot
-            ramp = min(1.0, (t_s - self._settle_t0_s) / 0.25)
-            self.currents_ma[:] = self.valve_null_ma + ramp * self.retract_ma
+            # from the legs' current to the retract current on a raised cosine (_plan_open_loop_brake)
+            u = min(1.0, (t_s - self._settle_t0_s) / self._open_brake_s)
+            w = 0.5 * (1.0 + math.cos(math.pi * u))
+            out = self.currents_ma
+            np.multiply(self._open_i0_ma, w, out=out)
+            out += self.valve_null_ma
+            out += (1.0 - w) * self.retract_ma
             return
         if st is _S_ENGAGED or (st is _S_PARKING and self._park_stopping):
             self._sample_source(t_s)

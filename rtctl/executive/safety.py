@@ -1,5 +1,5 @@
-"""The safety supervisor's per-cycle checks: sensor plausibility (range, rate, stuck), hard stroke
-limits, following error, and the open-loop settle current. One compiled kernel per cycle; a message
+"""The safety supervisor's per-cycle checks: sensor plausibility (length range, rate, stuck; load
+pressure range), hard stroke limits, following error, and the open-loop settle current. One compiled kernel per cycle; a message
 is built only when a check trips.
 
 Pure: times and periods are arguments.
@@ -17,12 +17,12 @@ from .states import Fault
 __all__ = ["SensorChecks", "open_loop_settle_current_ma", "check_frame", "quiet_frames"]
 
 # kernel result codes (leg index in the low byte)
-_OK, _RANGE, _RATE, _STUCK, _HARD, _QUIET = 0, 1, 2, 3, 4, 5
+_OK, _RANGE, _RATE, _STUCK, _HARD, _QUIET, _PRANGE = 0, 1, 2, 3, 4, 5, 6
 _CODE_TO_FAULT = {_RANGE: Fault.SENSOR_RANGE, _RATE: Fault.SENSOR_RATE, _STUCK: Fault.SENSOR_STUCK,
-                  _HARD: Fault.HARD_LIMIT, _QUIET: Fault.SENSOR_STUCK}
+                  _HARD: Fault.HARD_LIMIT, _QUIET: Fault.SENSOR_STUCK, _PRANGE: Fault.SENSOR_RANGE}
 
 #: Layout of the check limits ``SensorChecks.lim``.
-L_SENS_LO, L_SENS_HI, L_STROKE_LO, L_STROKE_HI, L_RATE, L_STUCK_MA, L_STUCK_N, L_QUIET_N = range(8)
+L_SENS_LO, L_SENS_HI, L_STROKE_LO, L_STROKE_HI, L_RATE, L_STUCK_MA, L_STUCK_N, L_QUIET_N, L_PRESS_LO, L_PRESS_HI, L_RAIL_N = range(11)
 #: Layout of the check state ``SensorChecks.state``: previous frame's time, have-previous flag, lengths.
 S_PREV_T, S_HAVE, S_PREV = 0, 1, 2
 
@@ -31,8 +31,14 @@ QUIET_FALSE_ALARM = 1e-12
 
 
 @njit(cache=True)
-def check_frame(lengths, t_s, lim, state, stuck_count, quiet_count, cmd_ma, null_ma):
+def check_frame(lengths, pressures, t_s, lim, state, stuck_count, quiet_count, rail_count, cmd_ma, null_ma):
     """Plausibility and hard limits of one frame at time ``t_s``; returns ``code * 256 + leg`` (0: good).
+
+    A load pressure reading (Pa) outside (``L_PRESS_LO``, ``L_PRESS_HI``), the transducer's range
+    less its two rail codes, for ``L_RAIL_N`` frames in a row (``rail_count``, int (6,), updated in
+    place) trips: a sensor that failed open or shorted stays on a rail, and PDGC's pressure terms
+    would steer the legs by it; a real pressure peak past the range (a hard stop of the platform)
+    passes within a few cycles.
 
     ``lim``: limits (L_* layout); ``state``: previous time, flag and lengths (S_* layout), updated
     when the frame is good. ``stuck_count`` / ``quiet_count`` (int (6,)), updated in place: frames a
@@ -45,6 +51,14 @@ def check_frame(lengths, t_s, lim, state, stuck_count, quiet_count, cmd_ma, null
         x = lengths[i]
         if not (x > lim[L_SENS_LO] and x < lim[L_SENS_HI]):  # NaN fails both
             return _RANGE * 256 + i
+    for i in range(6):
+        p = pressures[i]
+        if p > lim[L_PRESS_LO] and p < lim[L_PRESS_HI]:
+            rail_count[i] = 0
+        else:
+            rail_count[i] += 1
+            if rail_count[i] >= lim[L_RAIL_N]:
+                return _PRANGE * 256 + i
     if have_prev and dt_s > 0.0:
         for i in range(6):
             if abs(lengths[i] - state[S_PREV + i]) > lim[L_RATE] * dt_s:
@@ -111,9 +125,16 @@ class SensorChecks:
                                 f"{s.length_noise_m:g} m over an A/D step of {lsb:.3g} m a live reading can hold "
                                 f"one code longer than safety.stuck_quiet_time_max_s = {sf.stuck_quiet_time_max_s:g} s")
         over = sf.hard_limit_overtravel_m
+        # the pressure rails: code 0 reads -full scale, the top code full scale less one LSB; half an
+        # LSB inside each (per-leg offsets of the bridge's scaling are not taken into account)
+        p_lsb = 2.0 * s.pressure_full_scale_pa / 2.0 ** s.pressure_adc_bits
+        self.press_lo = -s.pressure_full_scale_pa + 0.5 * p_lsb
+        self.press_hi = s.pressure_full_scale_pa - 1.5 * p_lsb
+        self.rail_limit = max(1, int(math.ceil(sf.pressure_rail_time_s / period_s - 1e-9)))
         self.lim = np.array([s.length_min_m, s.length_max_m, g.length_min_m - over, g.length_max_m + over,
                              sf.length_rate_max_mps,
-                             sf.stuck_current_ma, self.stuck_limit, self.quiet_limit], dtype=float)
+                             sf.stuck_current_ma, self.stuck_limit, self.quiet_limit, self.press_lo, self.press_hi,
+                             self.rail_limit], dtype=float)
         self.sens_lo, self.sens_hi = s.length_min_m, s.length_max_m
         self.stroke_lo, self.stroke_hi = g.length_min_m, g.length_max_m
         self.overtravel_m = over
@@ -121,25 +142,37 @@ class SensorChecks:
         self.stuck_ma = sf.stuck_current_ma
         self.state = np.zeros(S_PREV + 6)
         self.prev = self.state[S_PREV:]
-        self.counts = np.zeros((2, 6), dtype=np.int64)  # frames frozen: under command, under any command
-        self.stuck_count, self.quiet_count = self.counts[0], self.counts[1]
+        # frames frozen: under command, under any command; frames a pressure read a rail
+        self.counts = np.zeros((3, 6), dtype=np.int64)
+        self.stuck_count, self.quiet_count, self.rail_count = self.counts[0], self.counts[1], self.counts[2]
 
     def reset(self) -> None:
         self.state[S_HAVE] = 0.0
         self.counts[:] = 0
 
-    def check(self, lengths: np.ndarray, t_s: float, cmd_ma: np.ndarray, null_ma: np.ndarray) -> tuple[Fault, str]:
-        """(Fault.NONE, "") or the first failed check with a message naming the leg and the limit."""
+    def check(self, lengths: np.ndarray, t_s: float, cmd_ma: np.ndarray, null_ma: np.ndarray,
+              pressures_pa: np.ndarray | None = None) -> tuple[Fault, str]:
+        """(Fault.NONE, "") or the first failed check with a message naming the leg and the limit
+        (``pressures_pa`` None: zero load pressures)."""
         dt = t_s - self.state[S_PREV_T]
-        r = check_frame(lengths, t_s, self.lim, self.state, self.stuck_count, self.quiet_count, cmd_ma, null_ma)
+        p = np.zeros(6) if pressures_pa is None else pressures_pa
+        r = check_frame(lengths, p, t_s, self.lim, self.state, self.stuck_count, self.quiet_count, self.rail_count,
+                        cmd_ma, null_ma)
         if r == 0:
             return Fault.NONE, ""
-        return self.describe(r, lengths, dt, cmd_ma)
+        return self.describe(r, lengths, dt, cmd_ma, p)
 
-    def describe(self, r: int, lengths: np.ndarray, dt: float, cmd_ma: np.ndarray) -> tuple[Fault, str]:
-        """The fault and message of ``check_frame``'s result ``r`` (not 0) for these lengths."""
+    def describe(self, r: int, lengths: np.ndarray, dt: float, cmd_ma: np.ndarray,
+                 pressures_pa: np.ndarray | None = None) -> tuple[Fault, str]:
+        """The fault and message of ``check_frame``'s result ``r`` (not 0) for these readings."""
         code, leg = divmod(int(r), 256)
         x = float(lengths[leg])
+        if code == _PRANGE:
+            pr = float("nan") if pressures_pa is None else float(pressures_pa[leg])
+            return _CODE_TO_FAULT[code], (
+                f"leg {leg} load pressure reading {pr!r} Pa has not been inside the transducer range less its "
+                f"rails ({self.press_lo:.6g}, {self.press_hi:.6g}) Pa for {self.rail_limit} cycles "
+                f"(sensors.pressure_full_scale_pa, pressure_adc_bits; safety.pressure_rail_time_s)")
         if code == _RANGE:
             msg = (f"leg {leg} length reading {x!r} m is not inside the transducer range "
                    f"({self.sens_lo:g}, {self.sens_hi:g}) m (sensors.length_min_m/length_max_m)")
@@ -161,13 +194,14 @@ class SensorChecks:
 
 
 def open_loop_settle_current_ma(config) -> float:
-    """Retract current (mA, negative) whose flow cannot move a leg faster than the settle velocity.
+    """Retract current (mA, negative) whose flow cannot move a leg faster than
+    ``safety.open_loop_settle_fraction`` of the settle velocity.
 
     Rated-flow law: q = q_N·(i/i_N)·√(Δp/Δp_N). Retracting a leg that carries load, the valve drop
     is at most p_s + p_L ≤ 2·p_s, so |i| = v·A·i_N / (q_N·√(2·p_s/Δp_N)) keeps |v_leg| ≤ v for any
     load pressure up to the supply (eq. 9 with the rated-flow parametrisation).
     """
-    v, h = config.valve, config.hydraulics
+    v, h, sf = config.valve, config.hydraulics, config.safety
     worst_drop = 2.0 * (h.supply_pressure_pa - h.return_pressure_pa)
     flow_per_ma = v.rated_flow_m3ps / v.rated_current_ma * math.sqrt(worst_drop / v.rated_drop_pa)
-    return -config.safety.settle_velocity_mps * h.piston_area_m2 / flow_per_ma
+    return -sf.open_loop_settle_fraction * sf.settle_velocity_mps * h.piston_area_m2 / flow_per_ma

@@ -78,7 +78,12 @@ def _cases() -> list[Case]:
     for ch in ("length", "pressure"):
         leg = 2 if ch == "length" else 4
         sensor_fault = SENSOR if ch == "length" else ()
-        note = "" if ch == "length" else "no plausibility check watches the pressure channels"
+        # a pressure reading at a rail is out of range (a failed sensor); a stuck or spiking one within
+        # the range is not detected: the loop tracks and parks with it
+        rail_fault = SENSOR if ch == "length" else ("SENSOR_RANGE",)
+        note = "" if ch == "length" else ("only a reading at a rail is checked on the pressure channels; "
+                                          "the loop tracks and parks with this one")
+        rail_note = "" if ch == "length" else "a pressure reading at a rail is out of range: open-loop settle"
         stuck_note = note or ("in motion the following error trips first; the stuck check then finds the frozen "
                               "reading and the settle goes on open loop")
         out += [
@@ -86,11 +91,9 @@ def _cases() -> list[Case]:
                  sensor_fault + ("FOLLOWING_ERROR",) if sensor_fault else (), "settle" if sensor_fault else "park",
                  ci=ch == "length", note=stuck_note),
             Case(f"{ch}-drop-zero", v, sim, f"{ch} sensor {leg} reads code 0 (bottom rail)",
-                 _plant(F.sensor_dropped(ch, leg, "zero")), sensor_fault, "settle" if sensor_fault else "park",
-                 ci=ch == "length", note=note),
+                 _plant(F.sensor_dropped(ch, leg, "zero")), rail_fault, "settle", ci=True, note=rail_note),
             Case(f"{ch}-drop-full", v, sim, f"{ch} sensor {leg} reads the top code (top rail)",
-                 _plant(F.sensor_dropped(ch, leg, "full")), sensor_fault, "settle" if sensor_fault else "park",
-                 note=note),
+                 _plant(F.sensor_dropped(ch, leg, "full")), rail_fault, "settle", note=rail_note),
             Case(f"{ch}-spike", v, sim, f"{ch} sensor {leg} spikes ({'20 mm' if ch == 'length' else '50 bar'}, "
                  "5 % of samples)",
                  _plant(F.sensor_spiking(ch, leg, 0.02 if ch == "length" else 50e5, probability=0.05)),
