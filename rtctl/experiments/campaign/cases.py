@@ -93,7 +93,8 @@ def _cases() -> list[Case]:
             Case(f"{ch}-drop-zero", v, sim, f"{ch} sensor {leg} reads code 0 (bottom rail)",
                  _plant(F.sensor_dropped(ch, leg, "zero")), rail_fault, "settle", ci=True, note=rail_note),
             Case(f"{ch}-drop-full", v, sim, f"{ch} sensor {leg} reads the top code (top rail)",
-                 _plant(F.sensor_dropped(ch, leg, "full")), rail_fault, "settle", note=rail_note),
+                 _plant(F.sensor_dropped(ch, leg, "full")), rail_fault, "settle", ci=ch == "pressure",
+                 note=rail_note),
             Case(f"{ch}-spike", v, sim, f"{ch} sensor {leg} spikes ({'20 mm' if ch == 'length' else '50 bar'}, "
                  "5 % of samples)",
                  _plant(F.sensor_spiking(ch, leg, 0.02 if ch == "length" else 50e5, probability=0.05)),
