@@ -9,14 +9,17 @@
   a leg out of its window, the time bound, a too uncertain result), or the daemon latched a fault on
   its way out (a second signal, no park within ``service.shutdown_timeout_s``).
 * 130: interrupted (Ctrl-C).
+* 141: the reader of standard output went away (``rtctl status --json | head``): 128 + SIGPIPE, as
+  a shell pipeline's program killed by it; no traceback.
 """
 
 from __future__ import annotations
 
-__all__ = ["OK", "FAILED", "USAGE", "ABORTED", "INTERRUPTED"]
+__all__ = ["OK", "FAILED", "USAGE", "ABORTED", "INTERRUPTED", "BROKEN_PIPE"]
 
 OK = 0
 FAILED = 1
 USAGE = 2
 ABORTED = 3
 INTERRUPTED = 130
+BROKEN_PIPE = 141

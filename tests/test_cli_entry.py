@@ -25,5 +25,17 @@ def test_version_prints_the_package_version_and_exits_0() -> None:
 
 
 def test_exit_codes_are_distinct() -> None:
-    codes = [exitcodes.OK, exitcodes.FAILED, exitcodes.USAGE, exitcodes.ABORTED, exitcodes.INTERRUPTED]
+    codes = [exitcodes.OK, exitcodes.FAILED, exitcodes.USAGE, exitcodes.ABORTED, exitcodes.INTERRUPTED,
+             exitcodes.BROKEN_PIPE]
     assert len(set(codes)) == len(codes) and exitcodes.USAGE == 2   # argparse's own usage errors exit 2
+
+
+def test_a_closed_stdout_exits_141_without_a_traceback() -> None:
+    """``rtctl dbc | head -c0``: the reader is gone before the DBC is written; the command says
+    nothing on stderr and exits 128 + SIGPIPE, as a pipeline's program killed by it would."""
+    p = subprocess.Popen([sys.executable, "-m", "rtctl", "dbc"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         cwd=ROOT)
+    p.stdout.close()          # before the interpreter has even started: every write fails
+    err = p.stderr.read().decode()
+    assert p.wait(timeout=60) == exitcodes.BROKEN_PIPE == 141, err
+    assert "Traceback" not in err and "BrokenPipe" not in err, err
