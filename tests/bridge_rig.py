@@ -107,3 +107,21 @@ def rt_host():
     finally:
         gc.unfreeze()
         os.sched_setscheduler(0, policy, param)
+
+
+def true_null_calibration(cfg_path, out, backend: str = "bridge"):
+    """A calibration file of the emulated rig's true valve nulls (bridge-sim's plant, seed 0), what
+    `rtctl calibrate` finds to within 0.003 mA (tests/test_calibration_bridges.py): the rig a
+    daemon drives is calibrated."""
+    import datetime as dt
+
+    from rtctl.calibration import Calibration, save_calibration
+    from rtctl.config import load
+    from sim_backend.plant import HydraulicPlant
+
+    cfg = load(cfg_path)
+    null = HydraulicPlant(cfg, seed=0).truth.valve_null_bias_ma
+    return save_calibration(Calibration(rig_id=cfg.rig_id, created_utc=dt.datetime.now(dt.timezone.utc),
+                                        valve_null_ma=np.array(null, dtype=float),
+                                        valve_null_uncertainty_ma=np.full(6, 0.01),
+                                        method="the emulated rig's true nulls (test)", backend=backend), out)

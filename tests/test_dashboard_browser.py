@@ -23,8 +23,6 @@ from pathlib import Path
 
 import pytest
 
-import numpy as np
-
 from rtctl.service.web import read_token
 from sim_backend.stall_watch import StallWatch
 from test_bridge_e2e import ROOT, RTCTL, _wait_line
@@ -79,7 +77,9 @@ class Daemon:
         cfg = tmp_path / "rig.yaml"
         cfg.write_text(yaml.safe_dump(cfg_doc))
         if backend == "can":
-            extra = ["--calibration", str(_true_null_calibration(cfg, tmp_path / "cal.yaml"))]
+            from bridge_rig import true_null_calibration
+
+            extra = ["--calibration", str(true_null_calibration(cfg, tmp_path / "cal.yaml", "can"))]
             self.bridge = subprocess.Popen([*RTCTL, "bridge-sim", "--transport", "can", "--config", str(cfg),
                                             "--duration", "600"], cwd=ROOT, stdout=subprocess.PIPE,
                                            stderr=subprocess.PIPE, text=True)
@@ -111,22 +111,6 @@ class Daemon:
                 except subprocess.TimeoutExpired:
                     proc.kill()
                     proc.wait()
-
-
-def _true_null_calibration(cfg_path: Path, out: Path) -> Path:
-    """A calibration file of the emulated rig's true valve nulls (bridge-sim's plant, seed 0)."""
-    import datetime as dt
-
-    from rtctl.calibration import Calibration, save_calibration
-    from rtctl.config import load
-    from sim_backend.plant import HydraulicPlant
-
-    cfg = load(cfg_path)
-    null = HydraulicPlant(cfg, seed=0).truth.valve_null_bias_ma
-    return save_calibration(Calibration(rig_id=cfg.rig_id, created_utc=dt.datetime.now(dt.timezone.utc),
-                                        valve_null_ma=np.array(null, dtype=float),
-                                        valve_null_uncertainty_ma=np.full(6, 0.01),
-                                        method="the emulated rig's true nulls (test)", backend="can"), out)
 
 
 def _browser():

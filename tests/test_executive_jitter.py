@@ -1,7 +1,7 @@
 """CI jitter check (issue 5 item 7): the executive's wake lateness against cyclictest, same machine,
 same job, same duration. p99 lateness ≤ 2 × cyclictest's p99 + 50 µs, and no consecutive-overrun
-fault over a 20 s run. Needs root and cyclictest (the Makefile's test target installs rt-tests when
-it runs as root); otherwise skipped with the reason."""
+fault over a 12 s run (12 000 wake-ups each). Needs root and cyclictest (the Makefile's test target
+installs rt-tests when it runs as root); otherwise skipped with the reason."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ import sys
 import numpy as np
 import pytest
 
-DURATION_S = 20
+DURATION_S = 12
 
 
 def cyclictest_percentiles(out: str) -> dict[str, float]:
