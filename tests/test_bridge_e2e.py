@@ -22,8 +22,8 @@ from sim_backend.stall_watch import StallWatch, overlapping
 ROOT = Path(__file__).resolve().parents[1]
 # steady-state bounds on the emulated rig's true pose: measured over the emulated CAN and serial
 # bridges (deploy/examples/hil-*.yaml, seeded valve null biases, no calibration: the uncorrected
-# null bias is most of it) 0.70-0.745 mm and 0.053° with the default controller and the paper's
-# PDGC alike (docs/hil.md); the bounds are about 2x that
+# null bias is most of it) 0.742-0.745 mm and 0.053° with the paper's PDGC (the default), 0.70 mm
+# with the feed-forwards (docs/tracking.md); the bounds are about 2x that
 LINEAR_BOUND_M = 1.5e-3
 ANGULAR_BOUND_RAD = np.radians(0.1)
 

@@ -15,10 +15,6 @@ from rtctl.experiments.campaign.check import check
 from rtctl.experiments.campaign.virtual import run_virtual
 
 SUBSET = [c for c, _ in select(ci=True)]
-#: settles that run open loop (the lengths are not trusted): from motion their true leg speed
-#: rings above the settle limit for ~0.1 s after the brake window (a finding the campaign's table
-#: reports as FAIL); the test holds every other property of these rows
-OPEN_LOOP = {"length-stuck", "length-drop-zero", "length-drop-full", "length-spike"}
 
 
 def test_the_campaign_covers_the_issue() -> None:
@@ -44,10 +40,8 @@ def _assert_safe(row, case) -> None:
     assert row.stroke_kept, row.stroke_range_m
     assert row.record == "complete"
     assert row.blackbox == ("ok" if case.expect else "-"), row.blackbox
-    if case.name in OPEN_LOOP:
-        assert all(r.startswith("leg speed") for r in row.reasons), row.reasons
-    else:
-        assert row.verdict == "PASS", row.reasons
+    # the open-loop settles too, since their brake (they rang at 55-60 mm/s against the 50 allowed)
+    assert row.verdict == "PASS", row.reasons
 
 
 @pytest.mark.parametrize("case", [c for c in SUBSET if c.family == "virtual"], ids=lambda c: c.name)
