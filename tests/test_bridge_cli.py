@@ -6,7 +6,10 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
+import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -92,6 +95,43 @@ def test_injected_crash_exits_70_after_the_first_command(tmp_path: Path) -> None
     assert code == 70 and json.loads(out.splitlines()[-1])["event"] == "crash"
 
 
+def _run_with_wire_fault_when_engaging(cfg: Path, out_dir: Path, duration_s: float, after_s: float):
+    """`rtctl bridge-sim --fault corrupt --fault-on-signal` and `rtctl run` against it; the wire
+    fault begins (SIGUSR1 to the bridge) ``after_s`` after the daemon logs IDLE -> ENGAGING, i.e. by
+    the daemon's own progress, not a time after its first command: how long the start-up takes
+    (handshake, link probe, loading compiled kernels) depends on the machine's load that minute, and
+    a wire fault that began during POWER_UP would test POWER_UP instead. Returns (summary, run's
+    returncode, run's stdout, run's stderr, bridge's stdout)."""
+    bridge = _rtctl("bridge-sim", "--transport", "serial", "--config", str(cfg), "--duration", "150",
+                    "--fault", "corrupt", "--fault-on-signal", stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    lines: list[str] = []
+    engaging = threading.Event()
+    try:
+        _wait_line(bridge, '"ready"', 60.0)
+        run = _rtctl("run", "--config", str(cfg), "--allow-uncalibrated", "--duration", str(duration_s), "--out",
+                     str(out_dir), "--no-plots", "--json", stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+
+        def read_stdout() -> None:
+            for line in run.stdout:
+                lines.append(line)
+                if '"event": "state"' in line and '"new": "ENGAGING"' in line:
+                    engaging.set()
+
+        reader = threading.Thread(target=read_stdout, daemon=True)
+        reader.start()
+        assert engaging.wait(120.0), f"the daemon never began to engage: {''.join(lines)[-2000:]}"
+        time.sleep(after_s)
+        bridge.send_signal(signal.SIGUSR1)
+        err = run.stderr.read()
+        run.wait(timeout=150)
+        reader.join(timeout=10)
+    finally:
+        bridge.terminate()
+        b_out, _ = bridge.communicate(timeout=10)
+    summary = json.loads((out_dir / "summary.json").read_text())
+    return summary, run.returncode, "".join(lines), err, b_out
+
+
 def test_wire_fault_under_rtctl_run_ends_in_fault_with_valves_off(tmp_path: Path) -> None:
     """Every frame of the bridge corrupted from 1 s after the daemon began to engage: the daemon's
     first fault comes after the wire fault began (by the emulator's clock, CLOCK_MONOTONIC like the
@@ -105,11 +145,8 @@ def test_wire_fault_under_rtctl_run_ends_in_fault_with_valves_off(tmp_path: Path
     attempts: list[str] = []
     for attempt in range(3):      # again only for a fault before the wire fault that a measured stall explains
         with StallWatch(cpu=hil["executive"]["cpu_affinity"][0]) as watch:
-            # the wire fault begins by the daemon's progress: one that began during POWER_UP would
-            # test POWER_UP instead
-            summary, code, out, err, b_out, _ = run_against_bridge(cfg, "serial", 8.0, tmp_path / f"run{attempt}",
-                                                                   "--fault", "corrupt", "--fault-on-signal",
-                                                                   signal_after_engaging_s=1.0)
+            summary, code, out, err, b_out = _run_with_wire_fault_when_engaging(cfg, tmp_path / f"run{attempt}",
+                                                                                8.0, 1.0)
         stopped = [json.loads(x) for x in b_out.splitlines() if '"stopped"' in x][0]
         assert code == 1 and summary["final_state"] == "FAULT" and summary["fault_events"], summary["faults"]
         first = summary["fault_events"][0]

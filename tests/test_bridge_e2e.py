@@ -7,10 +7,8 @@ from __future__ import annotations
 import json
 import os
 import select
-import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -50,42 +48,16 @@ def _wait_line(proc: subprocess.Popen, word: str, timeout_s: float) -> str:
     raise AssertionError(f"bridge-sim did not print {word!r} within {timeout_s} s (exit {proc.poll()})")
 
 
-def run_against_bridge(cfg: Path, transport: str, duration_s: float, out_dir: Path, *bridge_args: str,
-                       signal_after_engaging_s: float | None = None):
+def run_against_bridge(cfg: Path, transport: str, duration_s: float, out_dir: Path, *bridge_args: str):
     """`rtctl bridge-sim` in the background, `rtctl run --duration` against it; returns (summary,
-    run's returncode, stdout, stderr, bridge's stdout, bridge's stderr).
-
-    ``signal_after_engaging_s``: SIGUSR1 to the bridge (``--fault-on-signal`` begins its fault) that
-    long after the daemon logs IDLE -> ENGAGING, i.e. by the daemon's own progress, not a time after
-    its first command: how long the start-up takes (handshake, link probe, loading compiled
-    kernels) depends on the machine's load that minute."""
+    run's returncode, stdout, stderr, bridge's stdout, bridge's stderr)."""
     bridge = _rtctl("bridge-sim", "--transport", transport, "--config", str(cfg), "--duration", "150", *bridge_args,
                     stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
         _wait_line(bridge, '"ready"', 60.0)
         run = _rtctl("run", "--config", str(cfg), "--allow-uncalibrated", "--duration", str(duration_s), "--out",
                      str(out_dir), "--no-plots", "--json", stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-        if signal_after_engaging_s is None:
-            out, err = run.communicate(timeout=150)
-        else:
-            lines: list[str] = []
-            engaging = threading.Event()
-
-            def read_stdout() -> None:
-                for line in run.stdout:
-                    lines.append(line)
-                    if '"event": "state"' in line and '"new": "ENGAGING"' in line:
-                        engaging.set()
-
-            reader = threading.Thread(target=read_stdout, daemon=True)
-            reader.start()
-            assert engaging.wait(120.0), f"the daemon never began to engage: {''.join(lines)[-2000:]}"
-            time.sleep(signal_after_engaging_s)
-            bridge.send_signal(signal.SIGUSR1)
-            err = run.stderr.read()
-            run.wait(timeout=150)
-            reader.join(timeout=10)
-            out = "".join(lines)
+        out, err = run.communicate(timeout=150)
     finally:
         bridge.terminate()
         b_out, b_err = bridge.communicate(timeout=10)

@@ -27,7 +27,7 @@ from rtctl.trajectory import Reference
 
 from . import cycle as kc
 from .limits import Limiter, stop_distance
-from .safety import SensorChecks, open_loop_settle_current_ma, rated_flow_current_ma
+from .safety import SensorChecks, open_loop_settle_current_ma
 from .states import SENSOR_FAULTS, TRANSITIONS, Fault, State
 from .telemetry import EventLog, Ring, TelemetryWriter
 from .timing import Histogram, PeriodTimer, RtSetup, realtime_section, restore_realtime, setup_realtime_for
@@ -197,8 +197,6 @@ class Executive:
         if self.checks.warning:
             self.warnings.append(self.checks.warning)
         self.retract_ma = open_loop_settle_current_ma(config)
-        h = config.hydraulics   # mA per m/s of leg speed at the no-load valve drop (the open-loop brake)
-        self._ma_per_mps_no_load = rated_flow_current_ma(config, 1.0, h.supply_pressure_pa - h.return_pressure_pa)
         null = getattr(controller, "valve_null_ma", None)
         self.valve_null_ma = vec[kc.V_NULL]
         self.valve_null_ma[:] = 0.0 if null is None else np.asarray(null, dtype=float)
@@ -416,19 +414,21 @@ class Executive:
         (:func:`safety.open_loop_settle_current_ma`), over the closed-loop settle's brake time
         (:meth:`_brake_time_s`, from the commanded legs; at least 0.25 s, several periods of the
         ~14 Hz oil-column mode); then the retract current holds until the highest leg can have
-        come down to its park length (at the speed the retract current allows at most). A valve's
-        flow is about proportional to its current, so the legs slow down on the same raised cosine
-        instead of stopping at once (a step to null rang the platform at 1.1-1.2x the settle speed). The start current is the last command;
+        come down to its park length (at the speed the retract current allows at most). A valve's flow is about proportional to its current, so
+        the legs slow down on the same raised cosine instead of stopping at once (a step to null
+        rang the platform at 1.1-1.2x the settle speed). The start current is the last command;
         when the settle was already running closed loop on a reading this fault says is wrong,
         that command may be wound up, so the start is the current the commanded leg velocity
         needs by the rated-flow law at the no-load valve drop instead."""
-        lim, sf, rated_ma = self.leg_limiter, self.config.safety, self.config.valve.rated_current_ma
+        lim, sf, v, h = self.leg_limiter, self.config.safety, self.config.valve, self.config.hydraulics
         i0 = self._open_i0_ma
         if from_closed_loop_settle:
-            np.multiply(lim.v, self._ma_per_mps_no_load, out=i0)
+            flow_per_ma = v.rated_flow_m3ps / v.rated_current_ma * math.sqrt(
+                (h.supply_pressure_pa - h.return_pressure_pa) / v.rated_drop_pa)
+            i0[:] = lim.v * h.piston_area_m2 / flow_per_ma
         else:
-            np.subtract(self.currents_ma, self.valve_null_ma, out=i0)
-        np.clip(i0, -rated_ma, rated_ma, out=i0)
+            i0[:] = self.currents_ma - self.valve_null_ma
+        np.clip(i0, -v.rated_current_ma, v.rated_current_ma, out=i0)
         brake_s = max(0.25, self._brake_time_s(lim.x, lim.v))
         self._open_brake_s = brake_s
         # the legs travel about half their speed times the brake before the retract descent

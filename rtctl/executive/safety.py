@@ -14,8 +14,7 @@ from numba import njit
 
 from .states import Fault
 
-__all__ = ["SensorChecks", "open_loop_settle_current_ma", "rated_flow_current_ma", "check_frame",
-           "quiet_frames"]
+__all__ = ["SensorChecks", "open_loop_settle_current_ma", "check_frame", "quiet_frames"]
 
 # kernel result codes (leg index in the low byte)
 _OK, _RANGE, _RATE, _STUCK, _HARD, _QUIET, _PRANGE = 0, 1, 2, 3, 4, 5, 6
@@ -194,21 +193,15 @@ class SensorChecks:
         return _CODE_TO_FAULT[code], msg
 
 
-def rated_flow_current_ma(config, leg_velocity_mps: float, valve_drop_pa: float) -> float:
-    """Current (mA) whose flow moves a leg at ``leg_velocity_mps`` across a valve drop of
-    ``valve_drop_pa``, by the rated-flow law q = q_N·(i/i_N)·√(Δp/Δp_N) (eq. 9)."""
-    v, h = config.valve, config.hydraulics
-    return leg_velocity_mps * h.piston_area_m2 / (v.flow_per_ma_at_rated_drop *
-                                                  math.sqrt(valve_drop_pa / v.rated_drop_pa))
-
-
 def open_loop_settle_current_ma(config) -> float:
     """Retract current (mA, negative) whose flow cannot move a leg faster than
     ``safety.open_loop_settle_fraction`` of the settle velocity.
 
-    Retracting a leg that carries load, the valve drop is at most p_s + p_L ≤ 2·p_s, so this
-    current keeps |v_leg| within that for any load pressure up to the supply.
+    Rated-flow law: q = q_N·(i/i_N)·√(Δp/Δp_N). Retracting a leg that carries load, the valve drop
+    is at most p_s + p_L ≤ 2·p_s, so |i| = v·A·i_N / (q_N·√(2·p_s/Δp_N)) keeps |v_leg| ≤ v for any
+    load pressure up to the supply (eq. 9 with the rated-flow parametrisation).
     """
-    h, sf = config.hydraulics, config.safety
+    v, h, sf = config.valve, config.hydraulics, config.safety
     worst_drop = 2.0 * (h.supply_pressure_pa - h.return_pressure_pa)
-    return -rated_flow_current_ma(config, sf.open_loop_settle_fraction * sf.settle_velocity_mps, worst_drop)
+    flow_per_ma = v.rated_flow_m3ps / v.rated_current_ma * math.sqrt(worst_drop / v.rated_drop_pa)
+    return -sf.open_loop_settle_fraction * sf.settle_velocity_mps * h.piston_area_m2 / flow_per_ma
