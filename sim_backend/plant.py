@@ -267,6 +267,13 @@ class HydraulicPlant:
         return m
 
     # --- truth and energy -------------------------------------------------------------------
+    def true_legs(self) -> tuple[np.ndarray, np.ndarray]:
+        """The true leg lengths (m) and velocities (m/s) now, as views that the next call overwrites
+        (cheaper than :attr:`truth` for a per-cycle check)."""
+        kn.legs_into(self._y, self._hp, self._gp, self._dyn, self._A, self._B, self._w,
+                     self._legs[0], self._legs[1], self._legs[2])
+        return self._legs[0], self._legs[1]
+
     @property
     def truth(self) -> PlantTruth:
         kn.legs_into(self._y, self._hp, self._gp, self._dyn, self._A, self._B, self._w,

@@ -17,6 +17,10 @@ from rtctl.model import Platform
 from sim_backend.driver import SimDriver
 from sim_backend.plant import HydraulicPlant
 
+#: The motion generator off: a source's raw targets go straight to the limiters, as before it, for
+#: the tests of what the supervisor does once a host jump *has* tripped the following error.
+RAW_REFERENCES = {"control": {"motion": {"enabled": False}}}
+
 #: Faster engage/park than the default so that tests stay short.
 FAST = {"safety": {"engage_velocity_mps": 0.35, "engage_acceleration_mps2": 1.5},
         "executive": {"powerup_frames": 20}}

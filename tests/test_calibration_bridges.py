@@ -27,6 +27,7 @@ from rtctl.executive.telemetry import load_recording
 from sim_backend.bridge_faults import WireFault
 from sim_backend.bridge_harness import EmulatedBridge, hil_override
 from sim_backend.plant import HydraulicPlant
+from sim_backend.stall_watch import StallWatch
 
 SEED = 7
 SHORT = {"calibration": {"move_time_s": 2.0, "settle_s": 0.3, "measure_s": 2.0, "max_uncertainty_ma": 0.05,
@@ -167,10 +168,12 @@ def test_wire_fault_during_calibration_ends_in_a_controlled_settle(transport, tm
     """The bridge falls silent during the calibration: the supervisor trips (stale frames, or the
     driver's error bucket), settles, writes a black box; exit 3 (an abort) and no calibration file."""
     _need(transport)
-    # A run that faulted before the bridge fell silent says nothing about the fault: it is run again
-    # (at most twice more) only when the probe saw this process frozen (late frames fill the bucket).
+    # One named retry: a following-error or overrun trip is what a frozen loop gets while the emulated
+    # rig runs on; the run is made once more only when a stall watcher (a process of its own)
+    # measured a stall of more than 50 ms in the half second before that fault. Any other first
+    # fault, or one without such a stall, fails at once.
     attempts = []
-    for attempt in range(1):   # no retry: a probe inside this process cannot explain a stall (issue 15); its figure is only reported
+    for attempt in range(2):
         out = tmp_path / f"attempt-{attempt}"
         out.mkdir()
         with EmulatedBridge({**RELAXED, **SHORT}, transport, _plant) as bridge:
@@ -178,7 +181,7 @@ def test_wire_fault_during_calibration_ends_in_a_controlled_settle(transport, tm
             injector = threading.Thread(target=_fault_when_calibrating, args=(bridge, stop, fired), daemon=True)
             injector.start()
             try:
-                with _FreezeProbe() as probe:
+                with StallWatch(priority=0, threshold_ms=10.0) as watch:
                     code, err, events = _calibrate(_rig_file(bridge, out), out, capsys)
             finally:
                 stop.set()
@@ -190,8 +193,13 @@ def test_wire_fault_during_calibration_ends_in_a_controlled_settle(transport, tm
             while after["enabled"] and time.monotonic() < deadline:
                 time.sleep(0.05)
                 after = bridge.state()
-        attempts.append((fired.is_set(), _states(events)[-1:], f"longest freeze {probe.longest_s * 1e3:.1f} ms"))
-        if fired.is_set() or probe.longest_s <= _FREEZE_S:
+        first = next((e for e in events if e["event"] == "fault"), None)
+        stall = 0.0
+        if first is not None and first.get("t_monotonic_s") is not None:
+            t_f = first["t_monotonic_s"]
+            stall = max((d for _, d in watch.overlapping(t_f - 0.5, t_f)), default=0.0)
+        attempts.append((fired.is_set(), first and first["fault"], f"stall before it {stall * 1e3:.0f} ms"))
+        if not (first is not None and first["fault"] in ("FOLLOWING_ERROR", "OVERRUN") and stall > 0.050):
             break
     print(f"{transport}: attempts {attempts}")
     assert fired.is_set(), (attempts, err[-3000:])

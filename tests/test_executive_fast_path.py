@@ -13,7 +13,7 @@ import pytest
 from rtctl.control.pdgc import PDGC
 from rtctl.executive.states import Fault, State
 from sim_backend.faults import Fault as PlantFault
-from tests.executive_rig import Rig, Sine
+from tests.executive_rig import RAW_REFERENCES, Rig, Sine
 
 _TIMING = ("lateness_us", "compute_us", "plant_us")
 
@@ -35,8 +35,9 @@ class _StepAt:
 
 
 def _run(tmp_path, fast_path: bool, scenario: str) -> tuple[Rig, np.ndarray, np.ndarray]:
-    rig = Rig(tmp_path / ("fast" if fast_path else "separate"), source=_StepAt(1.5 if scenario == "step" else 1e9),
-              fast_path=fast_path)
+    # the step trips the following error only as a raw reference: the motion generator would shape it
+    rig = Rig(tmp_path / ("fast" if fast_path else "separate"), RAW_REFERENCES if scenario == "step" else None,
+              source=_StepAt(1.5 if scenario == "step" else 1e9), fast_path=fast_path)
     terms = []
     rig.engage()
     k0 = rig.k

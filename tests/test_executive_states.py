@@ -69,6 +69,7 @@ def test_engage_timeout_faults_and_settles(tmp_path) -> None:
         # the rising legs (0.35 m/s) first come to rest over the 0.4 s brake, then descend at 0.04 m/s
         rig.run(6.0, until=lambda ex: not ex.driver.valves_enabled)
         assert not rig.driver.valves_enabled and rig.ex.settled
+        rig.ex.writer.flush()   # the writer thread may not have got to it yet
         assert list(rig.bb_dir.glob("*timeout*.parquet"))
         r = rig.ex.request("reset")
         rig.run(0.01)

@@ -14,7 +14,7 @@ import pytest
 
 from rtctl.executive import cycle as kc
 from rtctl.executive.states import Fault, State
-from tests.executive_rig import JumpSource, Rig, Sine
+from tests.executive_rig import RAW_REFERENCES, JumpSource, Rig, Sine
 
 
 def _estop_after(rig: Rig, t_run_s: float | None) -> dict:
@@ -71,7 +71,7 @@ def test_a_following_error_trip_brakes_from_the_measured_legs_and_settles_under_
     (the command has lost the platform), takes longer than the minimum to keep its peak deceleration,
     and the true legs are under the settle limit once stopped."""
     tilted = [0.08, -0.05, 0.10, math.radians(6), math.radians(-4), math.radians(3)]
-    rig = Rig(tmp_path, source=JumpSource(tilted, t_jump_s=0.0))
+    rig = Rig(tmp_path, RAW_REFERENCES, source=JumpSource(tilted, t_jump_s=0.0))
     try:
         rig.engage()
         rig.run(1.0, until=lambda ex: ex.state is State.FAULT)
@@ -112,7 +112,7 @@ def test_without_the_brake_the_platform_rings_above_the_settle_speed(tmp_path) -
 def test_the_brake_is_shortened_to_keep_the_commanded_legs_in_the_soft_stroke(tmp_path, t_run_s: float) -> None:
     """Heading for a pose beyond the stroke at full leg speed: a fault with too little room for
     the full brake time stops the legs in less (all together still), on the soft limit at most."""
-    rig = Rig(tmp_path, source=JumpSource([0.0, 0.0, 0.3, 0.25, 0.0, 0.0], t_jump_s=0.0))
+    rig = Rig(tmp_path, RAW_REFERENCES, source=JumpSource([0.0, 0.0, 0.3, 0.25, 0.0, 0.0], t_jump_s=0.0))
     try:
         r = _estop_after(rig, t_run_s)
         assert 0.0 < r["brake_s"] < rig.cfg.safety.settle_brake_time_s

@@ -15,6 +15,7 @@ BENCH_MODULES = [
     "rtctl.commands.bench_driver",
     "rtctl.commands.bench_control",
     "rtctl.commands.bench_soak",
+    "rtctl.commands.bench_motion",
 ]
 
 

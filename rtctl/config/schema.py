@@ -329,6 +329,34 @@ class LimitsConfig:
         doc="reference angular acceleration limit per component")
 
 
+#: The motion generator's bounds are at most this share of control.limits (checked in ControlConfig).
+MOTION_SHARE = 0.9
+
+
+@dataclass(frozen=True)
+class MotionConfig:
+    """The pose-space motion generator between every setpoint source and the limiters
+    (rtctl.control.motion): jerk-limited, time-synchronised, bounded by what the valves deliver."""
+
+    enabled: bool = opt("shape every source's targets into motion the rig can make; false: each source's "
+                        "targets go to the limiters unshaped")
+    linear_velocity_mps: float = num(0.0, 2.0, lo_open=True, unit="m/s",
+                                     doc="nominal velocity bound per axis (surge, sway, heave)")
+    angular_velocity_radps: float = num(0.0, 5.0, lo_open=True, unit="rad/s",
+                                        doc="nominal rate bound per axis (roll, pitch, yaw)")
+    linear_acceleration_mps2: float = num(0.0, 20.0, lo_open=True, unit="m/s²",
+                                          doc="nominal acceleration bound per axis")
+    angular_acceleration_radps2: float = num(0.0, 50.0, lo_open=True, unit="rad/s²",
+                                             doc="nominal angular acceleration bound per axis")
+    linear_jerk_mps3: float = num(0.0, 2000.0, lo_open=True, unit="m/s³", doc="jerk bound per axis")
+    angular_jerk_radps3: float = num(0.0, 5000.0, lo_open=True, unit="rad/s³", doc="angular jerk bound per axis")
+    leg_acceleration_mps2: float = num(0.0, 50.0, lo_open=True, unit="m/s²",
+                                       doc="no leg is asked to accelerate faster than this")
+    valve_margin: float = num(0.0, 1.0, lo_open=True,
+                              doc="share of the leg speed the valve delivers at its load pressure (orifice law) "
+                                  "that motion may use; the rest is the position loop's authority")
+
+
 @dataclass(frozen=True)
 class ControlConfig:
     """The position controller, its calibration and the shared pressure feedback."""
@@ -338,6 +366,7 @@ class ControlConfig:
     pdgc: PdgcConfig
     pid: PidConfig
     limits: LimitsConfig
+    motion: MotionConfig
     dac_noise_shaping: bool = opt("round valve currents to the D/A grid with error diffusion (both controllers)")
     pressure_feedback_m3_per_s_pa: float = num(
         0.0, 1e-9, unit="m³/(s·Pa)",
@@ -348,6 +377,17 @@ class ControlConfig:
         doc="corner of the high-pass of the pressure feedback (the static load is left alone)")
 
     def validate(self, prefix: str) -> None:
+        m, lim = self.motion, self.limits
+        for mine, theirs in (("linear_velocity_mps", "linear_velocity_mps"),
+                             ("angular_velocity_radps", "angular_velocity_radps"),
+                             ("linear_acceleration_mps2", "linear_acceleration_mps2"),
+                             ("angular_acceleration_radps2", "angular_acceleration_radps2")):
+            # the reference limiters downstream must pass the generated motion unchanged: a limiter
+            # that chases the generator brakes the pose off its path
+            if m.enabled and getattr(m, mine) > MOTION_SHARE * getattr(lim, theirs):
+                raise ConfigError(_key(prefix, f"motion.{mine}"),
+                                  f"{getattr(m, mine):g} is above {MOTION_SHARE:g} x limits.{theirs} = "
+                                  f"{MOTION_SHARE * getattr(lim, theirs):g}: the limiters would chase the generator")
         p = self.pid
         # s² + k_p·s + k_i: an integral zero above k_p/2 makes the PI position loop oscillatory
         if p.integral_gain_per_s2 > p.proportional_gain_per_s ** 2 / 4.0:
@@ -422,7 +462,10 @@ class HostStreamConfig:
         doc="no valid pose for this long while ENGAGED: hold, then park")
     interpolation_delay_s: float = num(
         0.0, 1.0, unit="s",
-        doc="render this far behind the newest pose; at least the host's period plus jitter")
+        doc="render the poses this far behind the newest one (with adaptive_delay: at least this far)")
+    adaptive_delay: bool = opt(
+        "render as far behind as the stream needs: the 90th percentile of each pose's arrival after the "
+        "one before (its period plus its lateness) over the last 100 poses, plus 2 ms")
     max_translation_m: float = num(
         0.0, 10.0, lo_open=True, unit="m",
         doc="coarse range check of a received pose per axis (the reference limits still apply)")

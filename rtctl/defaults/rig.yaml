@@ -70,7 +70,7 @@ control:
     derivative_gain: 0.0       # k_d: commanded leg velocity per m/s of error rate (dimensionless)
     velocity_feedforward: true     # eq. 20's A*s*L term (local velocity compensation)
     leakage_compensation: true     # eq. 20's (K_c + C_te) * F/A term, from G*
-    inverse_dynamics_feedforward: false   # beyond the paper: M*, V* terms, not only G*, and the compressibility flow
+    inverse_dynamics_feedforward: true    # beyond the paper: M*, V* terms, not only G*, and the compressibility flow
     payload_estimation: false             # beyond the paper: estimate payload at rest
     derivative_filter_hz: 50.0     # first-order filter of the measured leg velocity (k_d term)
     payload_time_constant_s: 1.0   # payload estimate: averaging time constant
@@ -99,6 +99,18 @@ control:
     angular_velocity_radps: 0.5        # per component of omega (about 29 deg/s)
     linear_acceleration_mps2: 10.0     # about 1 g
     angular_acceleration_radps2: 5.0
+  motion:                      # pose-space motion generator (rtctl/control/motion.py, docs/motion.md)
+    enabled: true
+    linear_velocity_mps: 0.4   # nominal; scaled down on each plan until no leg needs more than
+    angular_velocity_radps: 0.4        # valve_margin of what its valve delivers at its load
+                               # (every bound here at most 90 % of control.limits: the limiters
+                               # downstream then pass the generated motion unchanged)
+    linear_acceleration_mps2: 4.0
+    angular_acceleration_radps2: 4.0
+    linear_jerk_mps3: 40.0     # 0 -> 4 m/s2 in 0.1 s
+    angular_jerk_radps3: 40.0
+    leg_acceleration_mps2: 6.0
+    valve_margin: 0.8
   dac_noise_shaping: true      # round to the D/A grid with error diffusion (both controllers)
   # Dynamic pressure feedback (both controllers): flow -K_pf * (p_L - p_model - lowpass). It damps
   # the 4.7 Hz oil-column modes from zeta ~ 0.05 (friction and leakage alone: loop gain at most
@@ -169,7 +181,8 @@ service:                       # operator interfaces of the daemon (rtctl/servic
     port: 7410
     source_address: 127.0.0.1  # the only sender accepted
     stream_timeout_s: 0.5      # no valid pose for this long while ENGAGED: hold, then park
-    interpolation_delay_s: 0.035   # render behind the newest pose; >= host period + jitter
+    interpolation_delay_s: 0.0     # render behind the newest pose (with adaptive_delay: at least this)
+    adaptive_delay: true           # ... as far as the stream needs: its period + lateness, measured
     max_translation_m: 0.5     # coarse range check per axis; the reference limits still apply
     max_rotation_rad: 0.6
   http:                        # web dashboard (docs/dashboard.md); rtctl serve --http [ADDR:]PORT

@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from rtctl.control.motion import MotionBounds, MotionGenerator
 from rtctl.driver import Driver, DriverError, Status
 from rtctl.model import kernels as mk
 from rtctl.trajectory import Reference
@@ -214,6 +215,10 @@ class Executive:
         self._source_t0 = 0.0
         self._source_active = False
         self._fused = self._fused_controller_arrays(controller) if fast_path else None
+        # the pose-space motion generator between the setpoint source and the limiters (None: off)
+        self.motion = MotionGenerator(platform.A, platform.B, self.period_s, MotionBounds.from_config(config)) \
+            if config.control.motion.enabled else None
+        self._raw_target = np.zeros(6)
 
         # timing and telemetry
         self._hist_bins = np.zeros((3, 20001), dtype=np.int64)
@@ -298,6 +303,15 @@ class Executive:
         ch.reset()
         kc.record_packed(np.zeros((1, self.ring.width)), 0, 0.0, 0, 0, 0, 0.0, 0.0, 0.0, True, vec, ll.buf,
                          self._hist_bins.copy(), self._hist_stats.copy())
+        if self.motion is not None:  # a throw-away generator: one jump, one followed knot, a stop
+            mg = MotionGenerator(self.platform.A, self.platform.B, self.period_s, self.motion.bounds)
+            mg.reset(self.neutral_pose)
+            mg.feed(self.neutral_pose + 1e-3, z)
+            mg.step()
+            mg.feed(self.neutral_pose + 1.001e-3, z)
+            mg.step()
+            mg.stop()
+            mg.step()
 
     def request(self, name: str, **args: Any) -> Request:
         """Queue a command for the loop (engage, park, reset, estop, fault, record); see ``Request``."""
@@ -360,8 +374,15 @@ class Executive:
         self._run_handlers((("black box", lambda: self._blackbox(self.ring.head, meta)),
                             ("state", lambda: self._goto(State.FAULT, f"{fault.name}: {cause}")),
                             ("event", lambda: self._event("fault", level="error", fault=fault.name, cause=cause,
-                                                                  during=meta["state"])),
+                                                                  during=meta["state"],
+                                                                  t_monotonic_s=self._monotonic(self.t_s))),
                             ("settle", lambda: self._begin_settle(fault))))
+
+    def _monotonic(self, t_s: float) -> float | None:
+        """Loop time ``t_s`` on CLOCK_MONOTONIC (shared by every process of the host: a stall watcher's
+        stalls can be matched to it); None in virtual time."""
+        t = self.t0_monotonic_s + t_s
+        return None if math.isnan(t) else t
 
     def _blackbox(self, end: int, meta: dict[str, Any]) -> None:
         """Hand the ring rows up to absolute row ``end`` to the writer (no copy: the ring switches
@@ -591,9 +612,12 @@ class Executive:
             # no kick), at the point its braking distance reaches; then the leg-space descent
             self._park_stopping = True
             pl = self.pose_limiter
-            self.pose_target[:] = pl.x + np.sign(pl.v) * np.array(
-                [stop_distance(float(v), float(a), self.period_s) for v, a in zip(pl.v, pl.a_max)])
-            pl.hold_target(self.pose_target)
+            if self.motion is not None:
+                self.motion.stop()   # jerk-limited, on the line it moves along
+            else:
+                self.pose_target[:] = pl.x + np.sign(pl.v) * np.array(
+                    [stop_distance(float(v), float(a), self.period_s) for v, a in zip(pl.v, pl.a_max)])
+                pl.hold_target(self.pose_target)
         else:
             self._park_stopping = False
             self._begin_park_descent()
@@ -735,10 +759,17 @@ class Executive:
         return self.checks.describe(r, self.meas_lengths, dt, self.currents_ma, self.meas_pressures)
 
     def _sample_source(self, t_s: float) -> None:
-        """The setpoint source's pose target for this cycle (held where the pose is if it has none)."""
-        if self._source_active:
-            if not self.source.sample(t_s - self._source_t0, self.pose_target):
+        """The setpoint source's pose target for this cycle (held where the pose is if it has none),
+        shaped by the motion generator when there is one (which also brings a park to rest)."""
+        mg = self.motion
+        if mg is None:
+            if self._source_active and not self.source.sample(t_s - self._source_t0, self.pose_target):
                 self.pose_target[:] = self.pose_limiter.x
+            return
+        if self._source_active and self.source.sample(t_s - self._source_t0, self._raw_target):
+            mg.feed(self._raw_target, self.meas_pressures, t_s)
+        mg.step(t_s)
+        self.pose_target[:] = mg.x
 
     def _finish_fused(self, err: float, fk_status: int, out_ok: bool) -> None:
         """The decisions of :meth:`_command` on the fused kernel's results (ENGAGED)."""
@@ -778,7 +809,7 @@ class Executive:
             _, _, err = kc.track_packed(self._geo, self._vec, self._prm, self.pose_limiter.buf, lim.buf,
                                         self._scr, self._work)
             if st is _S_PARKING and self.pose_limiter.at_rest_on(self.pose_target, 1e-9) and \
-                    kc.max_abs_diff(lim.v, self._zero6) <= 1e-6:
+                    kc.max_abs_diff(lim.v, self._zero6) <= 1e-6 and (self.motion is None or self.motion.at_rest):
                 self._park_stopping = False
                 self._begin_park_descent()
         elif st is _S_FAULT and self._brake_s > 0.0:
@@ -806,6 +837,8 @@ class Executive:
                 if st is _S_ENGAGING:
                     self.pose_limiter.reset(self.reference.pose)
                     self.pose_target[:] = self.reference.pose
+                    if self.motion is not None:
+                        self.motion.reset(self.reference.pose, t_s)
                     self._set_leg_mode("track")
                     self._source_t0 = t_s
                     self._source_active = self.source is not None
@@ -820,7 +853,10 @@ class Executive:
             else:
                 self._rest_cycles = 0
         if st is not _S_FAULT:
-            if err > self.follow_max_m:
+            # judged on a fresh, plausible frame only: against a stale one the commanded legs run away
+            # from lengths that are no longer measured, and the fault is the link's (STALE_FRAMES,
+            # after safety.stale_frames_max reads), not a following error
+            if err > self.follow_max_m and self.sensors_trusted:
                 self._trip_following(err)
                 return
             if st is not _S_ENGAGED:
@@ -898,7 +934,7 @@ class Executive:
                            "records_lost": self.writer.records_lost},
                 "link": dict(getattr(self.driver, "link", {})),
                 "warnings": list(self.warnings) + ([drift["warning"]] if drift and drift["warning"] else []),
-                "null_drift": drift, "handler_errors": list(self.handler_errors)}
+                "null_drift": drift, "handler_errors": list(self.handler_errors), "motion": self.motion_status()}
 
     def _publish(self) -> None:
         try:
@@ -911,7 +947,17 @@ class Executive:
             timing=_TimingView(self), health=self.driver.health.as_dict(), warnings=tuple(self.warnings),
             recording=str(self.writer.recording) if self.writer.recording else None,
             setpoint_source=type(self.source).__name__ if self.source is not None else "",
-            backend=self.config.driver.backend, link=getattr(self.driver, "link", _NO_LINK)))
+            backend=self.config.driver.backend, link=getattr(self.driver, "link", _NO_LINK),
+            motion=self.motion_status()))
+
+    def motion_status(self) -> dict[str, Any]:
+        """The motion generator's counters: targets brought back into the envelope (and whether the
+        newest one was), jumps, plans, plans ruckig refused; {} without a generator."""
+        mg = self.motion
+        if mg is None:
+            return {}
+        return {"envelope_limited": mg.envelope_limited, "limited_now": mg.last_limited, "jumps": mg.jumps,
+                "replans": mg.replans, "errors": mg.errors}
 
     # ------------------------------------------------------------------ real time
     def run(self, duration_s: float | None = None, until: Callable[["Executive"], bool] | None = None) -> None:

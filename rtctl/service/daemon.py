@@ -99,7 +99,7 @@ class Daemon:
         self.receiver: HostStreamReceiver | None = None
         if cfg.host.enabled:
             if self.host_source is None:
-                self.host_source = HostPoseSource(cfg.host.interpolation_delay_s)
+                self.host_source = HostPoseSource.from_config(cfg.host)
             self.receiver = HostStreamReceiver(cfg.host, link, self.host_source)
         self.calibration = calibration
         # "the platform is down": parked, or faulted with its settle finished. Default: from the

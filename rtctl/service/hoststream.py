@@ -8,7 +8,9 @@ goes silent for ``stream_timeout_s`` while the platform is engaged.
 
 :class:`HostPoseSource` (loop thread) interpolates the accepted poses linearly to the control rate,
 ``interpolation_delay_s`` behind the newest one, on the host's own timestamps mapped to the local
-monotonic clock; it never extrapolates: past the newest pose it holds it.
+monotonic clock (or as far behind as the stream needs: ``adaptive_delay``); it never extrapolates:
+past the newest pose it holds it. The executive's motion generator (rtctl.control.motion) shapes
+what it renders.
 """
 
 from __future__ import annotations
@@ -38,21 +40,61 @@ class HostPoseSource:
 
     Poses arrive through :meth:`push` (receiver thread) as ``(t_local_s, pose)`` on a bounded deque;
     the loop drains it. ``pose`` is (x, y, z, roll, pitch, yaw) in m and rad.
+
+    The render time is ``delay_s`` behind the loop's clock, or with ``adaptive`` the delay the
+    stream needs, measured by the receiver thread: the 90th percentile over the last ``window``
+    poses of how long after the pose before it each one arrived (``arrival − t_previous``: its
+    period plus its lateness), plus ``ADAPT_MARGIN_S``, never below ``delay_s``. A pose later than
+    that (a dropped or very late datagram) is held for; the delay does not follow it. The loop
+    slews to a new delay at ``DELAY_SLEW`` of real time, so that the rendered pose never jumps.
     """
 
-    def __init__(self, delay_s: float, capacity: int = 256) -> None:
+    #: Added to the measured need (s): the loop's own wake-up scatter.
+    ADAPT_MARGIN_S = 0.002
+    #: The delay changes by at most this share of the time that passes (render time runs at 0.9–1.1×).
+    DELAY_SLEW = 0.1
+    #: The delay at the start of a stream, before five poses have been measured (s).
+    START_DELAY_S = 0.05
+
+    def __init__(self, delay_s: float, capacity: int = 256, adaptive: bool = False, window: int = 100) -> None:
         self.delay_s = float(delay_s)
+        self.adaptive = bool(adaptive)
         self._incoming: deque[Any] = deque(maxlen=capacity)
         self._pending: deque[tuple[float, tuple[float, ...]]] = deque()
         self._a: tuple[float, tuple[float, ...]] | None = None
         self.holding = True  # loop-owned; true while past the newest pose (or none yet)
         self.samples_used = 0
+        # receiver thread: the adaptive delay's statistics
+        self._gaps: deque[float] = deque(maxlen=window)
+        self._prev_t: float | None = None
+        self.needed_delay_s = self.delay_s if not adaptive else max(self.delay_s, self.START_DELAY_S)
+        # loop thread: the delay in use
+        self.current_delay_s = self.needed_delay_s
+        self._target_delay_s = self.needed_delay_s
+        self._last_sample_s: float | None = None
+
+    @classmethod
+    def from_config(cls, host_cfg: Any) -> "HostPoseSource":
+        """The source ``service.host`` asks for (``interpolation_delay_s``, ``adaptive_delay``)."""
+        return cls(host_cfg.interpolation_delay_s, adaptive=host_cfg.adaptive_delay)
 
     # receiver thread
-    def push(self, t_local_s: float, pose: tuple[float, ...]) -> None:
-        self._incoming.append((t_local_s, pose))
+    def push(self, t_local_s: float, pose: tuple[float, ...], arrival_s: float | None = None) -> None:
+        if self.adaptive and arrival_s is not None:
+            if self._prev_t is not None:
+                self._gaps.append(arrival_s - self._prev_t)
+            self._prev_t = t_local_s
+            if len(self._gaps) >= 5:
+                gaps = sorted(self._gaps)
+                need = gaps[min(len(gaps) - 1, int(0.9 * len(gaps)))] + self.ADAPT_MARGIN_S
+                self.needed_delay_s = max(self.delay_s, need)
+        self._incoming.append((t_local_s, pose, self.needed_delay_s))
 
     def restart(self) -> None:
+        self._gaps.clear()
+        self._prev_t = None
+        if self.adaptive:
+            self.needed_delay_s = max(self.delay_s, self.START_DELAY_S)
         self._incoming.append(_RESET)
 
     # loop thread
@@ -64,9 +106,16 @@ class HostPoseSource:
             if item is _RESET:
                 pending.clear()
                 self._a = None
+                self.current_delay_s = self._target_delay_s = self.needed_delay_s
             else:
-                pending.append(item)
-        t_r = t_s - self.delay_s
+                pending.append((item[0], item[1]))
+                self._target_delay_s = item[2]
+        if self._last_sample_s is not None and self.current_delay_s != self._target_delay_s:
+            step = self.DELAY_SLEW * max(t_s - self._last_sample_s, 0.0)
+            d = self._target_delay_s - self.current_delay_s
+            self.current_delay_s += max(-step, min(step, d))
+        self._last_sample_s = t_s
+        t_r = t_s - self.current_delay_s
         while pending and pending[0][0] <= t_r:
             self._a = pending.popleft()
             self.samples_used += 1
@@ -174,7 +223,7 @@ class HostStreamReceiver:
         # elapsed time so that a host clock running slow is followed
         self._offset_s = cand if self._offset_s is None else min(cand, self._offset_s + 2e-4 * dt)
         if msg.command == hp.CMD_NEW_POSE:
-            self.source.push(t_host + self._offset_s, msg.pose)
+            self.source.push(t_host + self._offset_s, msg.pose, now)
         else:
             self._submit(hp.COMMAND_NAMES[msg.command], {"cause": "host command"})
         return "accepted"
@@ -197,7 +246,9 @@ class HostStreamReceiver:
     def reply(self) -> bytes:
         snap = self.link.snapshot()
         self._reply_seq += 1
-        flags = (1 if snap is not None and "host" in snap.setpoint_source.lower() else 0) | (2 if self.source.holding else 0)
+        flags = (1 if snap is not None and "host" in snap.setpoint_source.lower() else 0) | \
+            (2 if self.source.holding else 0) | \
+            (4 if snap is not None and snap.motion.get("limited_now") else 0)
         return hp.encode_reply(
             snap.state if snap else "POWER_UP", snap.faults if snap else (), self._last_seq or 0, self._reply_seq,
             int(self.clock() * 1e6), self.dropped, snap.pose if snap else (0.0,) * 6, flags)

@@ -103,6 +103,7 @@ class StatusSnapshot:
     setpoint_source: str = ""
     backend: str = ""                # driver.backend: which rig the loop drives (sim, can, serial)
     link: Mapping[str, Any] = field(default_factory=dict)   # the bridge's start-up link probe figures
+    motion: Mapping[str, Any] = field(default_factory=dict)  # the motion generator's counters (envelope_limited, ...)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-ready values; mappings (which may compute on read) are copied here, off the loop."""
