@@ -125,6 +125,8 @@ def test_the_full_step_and_back_within_one_second_and_two_millimetres(tmp_path, 
             # overshoot: beyond the goal along each axis's own direction of travel
             sign = np.sign(goal - start)
             over = np.max((seg - goal) * sign, axis=0)
+            print(f"to {np.round(goal, 4).tolist()}: reached in {reach_s:.3f} s, overshoot "
+                  f"{over[:3].max() * 1e3:.2f} mm / {np.degrees(over[3:].max()):.3f} deg")
             assert over[:3].max() <= 2e-3 and over[3:].max() <= 0.1 * DEG, (over[:3], np.degrees(over[3:]))
         rig.assert_true_legs_in_stroke()
     finally:

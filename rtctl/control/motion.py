@@ -136,18 +136,26 @@ def box_scale(A: np.ndarray, B: np.ndarray, pose: np.ndarray, v_box: np.ndarray,
     no velocity inside it, in any direction, needs a leg faster than ``v_leg`` (m/s): leg i's worst
     case is Σ_j |M_ij|·v_box_j with M = J(pose)·diag(I, T(pose)). For motion that is not a straight
     line (a moving target caught up with). ``scratch``: (SCRATCH,) floats."""
-    e = scratch[84:90]
-    col = scratch[96:102]
+    lengths = scratch[0:6]
+    units = scratch[6:24].reshape((3, 6))
+    ra = scratch[24:42].reshape((3, 6))
+    J = scratch[48:84].reshape((6, 6))
+    e = scratch[84:87]
+    omega = scratch[87:90]
     worst = scratch[102:108]
+    mk.ik_into(A, B, pose, lengths, units, ra)   # once: the columns of M from J and T(pose)
+    mk.jacobian_into(units, ra, J)
     for i in range(6):
-        worst[i] = 0.0
-    for j in range(6):
-        for m in range(6):
-            e[m] = 0.0
-        e[j] = 1.0
-        leg_rates(A, B, pose, e, scratch, col)   # column j of M
+        worst[i] = abs(J[i, 0]) * v_box[0] + abs(J[i, 1]) * v_box[1] + abs(J[i, 2]) * v_box[2]
+    for c in range(3):
+        e[0] = 0.0
+        e[1] = 0.0
+        e[2] = 0.0
+        e[c] = 1.0
+        mk.omega_into(pose, e, omega)            # column c of T: ω of a unit rate of angle c
         for i in range(6):
-            worst[i] += abs(col[i]) * v_box[j]
+            m = J[i, 3] * omega[0] + J[i, 4] * omega[1] + J[i, 5] * omega[2]
+            worst[i] += abs(m) * v_box[3 + c]
     k = 1.0
     for i in range(6):
         if worst[i] > 0.0:
@@ -406,6 +414,7 @@ def mg_feed(st: np.ndarray, sc: np.ndarray, prm: np.ndarray, A: np.ndarray, B: n
         jump = True
     # far from the knot (behind a source after a jump, or slower than it): catch up with where it
     # is, not with how it moves; following its velocity would leave the catch-up no valve to spare
+    far = False
     if not jump:
         for j in range(6):
             if abs(st[S_KP, j] - st[S_X, j]) > FAR_S * st[S_VNOM, j]:
@@ -435,6 +444,11 @@ def mg_feed(st: np.ndarray, sc: np.ndarray, prm: np.ndarray, A: np.ndarray, B: n
         for j in range(6):
             vel[j] *= s_v
             acc[j] *= s_v * s_a
+        if s_v == 1.0 and s_a == 1.0 and not far and _lands(st, vel, acc, dt):
+            # a knot the rig can follow as it is, landed on within the jerk bound: no plan, and
+            # no bounds needed (the common case of a smooth source)
+            sc[MODE] = FOLLOW
+            return LOAD_NONE
         # what the knot's own motion leaves of each valve's speed (and of the leg acceleration)
         leg_rates(A, B, st[S_X], vel, scratch, lr)
         a_used = 0.0
@@ -505,21 +519,27 @@ def mg_feed(st: np.ndarray, sc: np.ndarray, prm: np.ndarray, A: np.ndarray, B: n
                 st[S_VMAX, j] = st[S_VNOM, j] * kv
             sc[KVS] = kv
         return _load_relative(st, sc, True)
+    if _lands(st, vel, acc, dt):
+        sc[MODE] = FOLLOW
+        return LOAD_NONE
+    return _load_relative(st, sc, False)
+
+
+@njit(cache=True)
+def _lands(st: np.ndarray, vel: np.ndarray, acc: np.ndarray, dt: float) -> bool:
+    """Set the knot's velocity and acceleration (KV, KA; the acceleration, a second-difference
+    estimate, kept to half the bound: the rest is for a catch-up) and tell whether this cycle lands
+    on the knot within half the jerk bound each way (a smooth source on target): what the cycle's
+    finite differences see then stays inside the bound."""
     land = True
     for j in range(6):
         st[S_KV, j] = vel[j]
-            # an estimate (second differences): kept to half the bound, the rest is for the catch-up
         st[S_KA, j] = min(max(acc[j], -0.5 * st[S_ANOM, j]), 0.5 * st[S_ANOM, j])
-        # land on a knot that this cycle reaches within half the jerk bound each way (a smooth
-        # source on target): what the cycle's finite differences see stays inside the bound
         jdt = 0.5 * st[S_JNOM, j] * dt
         if not (abs(st[S_KA, j] - st[S_A, j]) <= jdt and abs(st[S_V, j] + st[S_A, j] * dt - st[S_KV, j]) <= jdt * dt and
                 abs(st[S_X, j] + (st[S_V, j] + 0.5 * st[S_A, j] * dt) * dt - st[S_KP, j]) <= jdt * dt * dt + 1e-12):
             land = False
-    if land:
-        sc[MODE] = FOLLOW
-        return LOAD_NONE
-    return _load_relative(st, sc, False)
+    return land
 
 
 @njit(cache=True)
@@ -556,6 +576,20 @@ def mg_follow(st: np.ndarray, sc: np.ndarray, prm: np.ndarray) -> bool:
         st[S_V, j] = st[S_KV, j] + st[S_KA, j] * tau
         st[S_A, j] = st[S_KA, j]
     return True
+
+
+#: mg_advance's code when the step is done (FOLLOW, REST); else a LOAD_* code, then a ruckig step.
+ADVANCED = -1
+
+
+@njit(cache=True)
+def mg_advance(st: np.ndarray, sc: np.ndarray, prm: np.ndarray) -> int:
+    """One step's kernel work: :func:`mg_before_step`, then :func:`mg_follow`. ADVANCED when that is
+    the whole step; else the LOAD_* code of a plan to load before ruckig's step."""
+    code = mg_before_step(st, sc, prm)
+    if mg_follow(st, sc, prm) and code == LOAD_NONE:
+        return ADVANCED
+    return code
 
 
 @njit(cache=True)
@@ -719,9 +753,11 @@ class MotionGenerator:
     def step(self, t_s: float | None = None) -> None:
         """Advance to the cycle at ``t_s`` (s; default: one period on): one period, or as many as
         the loop skipped (an overrun), so that the generator keeps the loop's time."""
-        n = 1
-        if t_s is not None:   # 0 when the generator is already there (the cycle it was reset in)
-            n = min(max(int(round((t_s - self.sc[T]) / self.dt)), 0), 100)
+        if t_s is None:
+            self._step_one()
+            return
+        # 0 steps when the generator is already there (the cycle it was reset in); more after an overrun
+        n = min(max(int((t_s - self.sc[T]) / self.dt + 0.5), 0), 100)
         for _ in range(n):
             self._step_one()
 
@@ -752,11 +788,11 @@ class MotionGenerator:
                     self._dispatch(mg_feed(st, sc, self.prm, self.A, self.B, goal, self._pressures, sc[T],
                                            self._scratch, True))
             return
-        code = mg_before_step(st, sc, self.prm)
+        code = mg_advance(st, sc, self.prm)
+        if code == ADVANCED:
+            return
         if code != LOAD_NONE:
             self._load(code)
-        if mg_follow(st, sc, self.prm):
-            return
         r = self._update()
         if r != Result.Working and r != Result.Finished:
             # ruckig refused the plan: stop where it is (a new knot plans again)
