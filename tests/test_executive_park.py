@@ -56,7 +56,10 @@ def test_park_from_a_tilted_pose_goes_down_a_straight_line(tmp_path) -> None:
         # each leg on its own (the old way) tilted the platform 4.4° in roll and moved surge 42 mm off it
         s = np.clip((pose[:, 2] - start[2]) / (end[2] - start[2]), 0.0, 1.0)
         off = np.abs(pose - (start + s[:, None] * (end - start)))
-        assert np.degrees(off[:, 3:].max()) < 0.3, np.degrees(off[:, 3:].max(axis=0))
+        # the tilt (roll, pitch) within 0.1° of the straight path (issue 13; measured 0.038° / 0.009°),
+        # yaw within 0.3° (measured 0.143°: the legs descend synchronised in leg space, not in pose space)
+        assert np.degrees(off[:, 3:5].max()) < 0.1, np.degrees(off[:, 3:].max(axis=0))
+        assert np.degrees(off[:, 5].max()) < 0.3, np.degrees(off[:, 3:].max(axis=0))
         assert off[:, :2].max() < 8e-3, off[:, :2].max(axis=0)
         # every leg starts and arrives together: the same fraction of its own move at every cycle
         frac = (legs - legs[0]) / (rig.ex.park_lengths - legs[0])
