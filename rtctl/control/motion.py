@@ -185,8 +185,9 @@ def envelope_fraction(A: np.ndarray, B: np.ndarray, start: np.ndarray, target: n
                       pose_lim: np.ndarray, scratch: np.ndarray) -> float:
     """The largest λ ∈ [0, 1] (to 1e-6) with ``start + λ·(target − start)`` inside the envelope (every
     leg in [lo, hi] m, every axis within ±``pose_lim``); 1 when the target is inside, 0 when the
-    start is not (and the target is not either). The envelope is not convex in general, so this is the first exit along the line
-    (bisection between the last inside and first outside of 16 samples)."""
+    start is not (and the target is not either). The envelope is not convex in general, so this is
+    the first exit along the line (bisection between the last inside and the first outside of 16
+    samples)."""
     lengths = scratch[0:6]
     units = scratch[6:24].reshape((3, 6))
     ra = scratch[24:42].reshape((3, 6))
@@ -195,29 +196,35 @@ def envelope_fraction(A: np.ndarray, B: np.ndarray, start: np.ndarray, target: n
         return 1.0
     if not _inside(A, B, start, lo, hi, pose_lim, lengths, units, ra):
         return 0.0   # both outside: stay (a start outside is brought in by a target inside)
-    n = 16
-    good = 0.0
-    bad = 1.0
-    for k in range(n + 1):
-        lam = k / n
-        for j in range(6):
-            p[j] = start[j] + lam * (target[j] - start[j])
-        if _inside(A, B, p, lo, hi, pose_lim, lengths, units, ra):
-            good = lam
-        else:
+    good = 0.0   # the start, inside
+    bad = 1.0    # the target, outside
+    for k in range(1, _ENVELOPE_SAMPLES):
+        lam = k / _ENVELOPE_SAMPLES
+        if not _inside_along(A, B, start, target, lam, lo, hi, pose_lim, p, lengths, units, ra):
             bad = lam
             break
-    if bad == 0.0:
-        return 0.0
+        good = lam
     for _ in range(20):
         mid = 0.5 * (good + bad)
-        for j in range(6):
-            p[j] = start[j] + mid * (target[j] - start[j])
-        if _inside(A, B, p, lo, hi, pose_lim, lengths, units, ra):
+        if _inside_along(A, B, start, target, mid, lo, hi, pose_lim, p, lengths, units, ra):
             good = mid
         else:
             bad = mid
     return good
+
+
+#: envelope_fraction samples the line this many times before it bisects.
+_ENVELOPE_SAMPLES = 16
+
+
+@njit(cache=True)
+def _inside_along(A: np.ndarray, B: np.ndarray, start: np.ndarray, target: np.ndarray, lam: float, lo: float,
+                  hi: float, pose_lim: np.ndarray, p: np.ndarray, lengths: np.ndarray, units: np.ndarray,
+                  ra: np.ndarray) -> bool:
+    """``_inside`` of the pose ``start + lam·(target − start)`` (written into ``p``)."""
+    for j in range(6):
+        p[j] = start[j] + lam * (target[j] - start[j])
+    return _inside(A, B, p, lo, hi, pose_lim, lengths, units, ra)
 
 
 @dataclass(frozen=True)
