@@ -313,6 +313,7 @@ def test_packed_entry_points_match_the_kernels() -> None:
     geo, vec, prm = np.zeros((kc.N_GEO, 6)), np.zeros((kc.N_VEC, 6)), np.zeros(kc.N_PRM)
     geo[kc.G_A:kc.G_A + 3], geo[kc.G_B:kc.G_B + 3] = A, B
     prm[0:5], prm[kc.P_DT], prm[kc.P_SOFT_LO], prm[kc.P_SOFT_HI], prm[kc.P_SETTLED_TOL] = FKP, DT, SOFT_LO, SOFT_HI, 0.005
+    prm[kc.P_ACC_SCALE] = 1.0   # a regular step (the loop sets it per cycle)
     vec[kc.V_MEAS] = PLATFORM.inverse_kinematics(np.array([0.01, 0, 0.02, 0, 0.01, 0]))
     vec[kc.V_PARK] = L0 - 0.35
     vec[kc.V_POSE_TARGET] = [0.3, -0.2, 0.1, 0.2, 0.0, -0.3]

@@ -133,6 +133,33 @@ def test_a_smooth_source_sampled_every_cycle_passes_unchanged(rig) -> None:
     assert g.jumps == 0 and g.errors == 0 and g.replans <= 3, (g.jumps, g.errors, g.replans)  # followed, not planned
 
 
+def test_a_source_sampled_by_an_overrunning_loop_stays_on_its_path(rig) -> None:
+    """A loop that overruns (a slow bridge read, a stall) skips periods: the same smooth source is
+    then sampled 1, 2 or 3 ms apart, irregularly. Each sample is at the loop's own time, so the
+    generator must take the time between them as it is, not round it to a knot period it
+    estimated: the generated pose stays on the source (no wobble, no overshoot of its stops)."""
+    g, _ = _gen(rig)
+    g.reset(np.zeros(6), 0.0)
+    rng = np.random.default_rng(3)
+    # a 20 mm heave step the script blends in over 0.5 s and back, held 0.5 s between
+    def source(t: float) -> np.ndarray:
+        u = np.clip((t % 2.0) / 0.5, 0.0, 1.0) if (t % 2.0) < 1.0 else 1.0 - np.clip(((t % 2.0) - 1.0) / 0.5, 0.0, 1.0)
+        p = np.zeros(6)
+        p[2] = 0.02 * (0.5 - 0.5 * math.cos(math.pi * u))
+        return p
+    k, worst, lo, hi = 0, 0.0, 0.0, 0.0
+    while k * DT < 6.0:
+        k += int(rng.choice([1, 1, 1, 2, 2, 3]))      # periods skipped at random, as in an overrun storm
+        t_s = k * DT
+        g.feed(source(t_s), np.full(6, STATIC_PL), t_s)
+        g.step(t_s)
+        worst = max(worst, abs(g.x[2] - source(t_s)[2]))
+        lo, hi = min(lo, g.x[2]), max(hi, g.x[2])
+    assert g.jumps == 0 and g.errors == 0, (g.jumps, g.errors)
+    assert worst < 1e-4, f"{worst * 1e3:.3f} mm off the source"   # follows it within 0.1 mm
+    assert lo > -1e-5 and hi < 0.02 + 1e-5, (lo, hi)               # never past its stops
+
+
 def test_a_60_hz_stream_is_followed_without_its_steps_and_without_delay(rig) -> None:
     """A host at 60 Hz (knots held between datagrams, one dropped in 20): the generated motion
     keeps within 1.5 mm of the continuous motion the host samples, with no step per datagram

@@ -150,6 +150,10 @@ class Controller(ABC):
                load_pressures_pa: np.ndarray | None = None, pose_m_rad: np.ndarray | None = None) -> np.ndarray:
         """Valve currents (6,) in mA for this cycle.
 
+        ``t_s``: the sample time of ``measured_lengths_m`` (s, on any clock that only moves forward):
+        the controller differentiates and filters on it, so a cycle without a fresh frame passes the
+        last frame's time again (nothing new to differentiate) and the next fresh frame spans the gap.
+
         ``pose_m_rad``: the forward kinematics of ``measured_lengths_m`` when the caller already has
         it (the executive solves it every cycle for its safety checks), used as Θ instead of solving
         it a second time; None: the controller solves it (a controller that needs no pose ignores it).

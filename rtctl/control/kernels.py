@@ -63,8 +63,10 @@ PID_PARAMS = ("kp", "ki", "kd", "area", "flow_per_ma_fixed", "rated_ma", "lpf_hz
 # [4] payload fitted once, [6:12] last measured lengths, [12:18] last F/A (Pa), [18:24] integral (PID, mA),
 # [24:30] FK pose (warm start), [30:36] D/A noise-shaping carry (mA), [36:42] low-passed
 # measured load pressure (Pa, for the dynamic pressure feedback), [42:48] online null correction
-# applied (mA), [48:54] low-passed position-term current while slow (mA): the null estimate's rest
-N_STATE = 54
+# applied (mA), [48:54] low-passed position-term current while slow (mA): the null estimate's rest,
+# [54:60] the last compressibility flow (m³/s), held over a repeated sample
+N_STATE = 60
+S_QCOMP = 54
 S_N, S_T, S_PAYLOAD, S_FA_VALID, S_PAYLOAD_SEEN = 0, 1, 2, 3, 4
 S_L, S_FA, S_INT, S_POSE, S_CARRY, S_PLP, S_NULL_CORR, S_NULL_LP = 6, 12, 18, 24, 30, 36, 42, 48
 
@@ -156,10 +158,17 @@ def _estimate_null(state, terms, ldot_des, dt, mode, tau_s, max_ma, rate_ma_per_
 
 @njit(cache=True)
 def _leg_velocity(state, lengths, dt, lpf_hz, terms):
-    """First-order filtered difference of the measured lengths (m/s) into terms[T_LVEL]."""
-    if state[S_N] < 1.0 or dt <= 0.0:
+    """First-order filtered difference of the measured lengths (m/s) into terms[T_LVEL].
+
+    ``dt`` is the time between the samples (their own times, not the loop's): a repeated sample
+    (``dt`` = 0: no fresh frame this cycle) keeps the estimate, and the next fresh one spans the
+    whole gap. Differencing a repeated sample on the loop's period would read 0 then twice the
+    speed, a velocity noise the D term turns into valve chatter at every late frame."""
+    if state[S_N] < 1.0:
         for i in range(6):
             terms[T_LVEL, i] = 0.0
+    elif dt <= 0.0:
+        return
     else:
         alpha = 1.0 - math.exp(-2.0 * math.pi * lpf_hz * dt)
         for i in range(6):
@@ -251,9 +260,12 @@ def pdgc_step(P, A, B, params, params_legs, params_unit, state, null_ma, leak, t
             q_d += pressure_feedback_flow(state, i, p_meas[i] - fa, dt, P[27], P[28])
         q_vel = area * ldot_des[i] if P[9] > 0.5 else 0.0
         q_grav = leak[i] * fa if P[10] > 0.5 else 0.0
-        if P[11] > 0.5 and state[S_FA_VALID] > 0.5 and dt > 0.0:
-            q_grav += cap * (fa - state[S_FA + i]) / dt
-        state[S_FA + i] = fa
+        if P[11] > 0.5 and state[S_FA_VALID] > 0.5:
+            if dt > 0.0:
+                state[S_QCOMP + i] = cap * (fa - state[S_FA + i]) / dt
+            q_grav += state[S_QCOMP + i]   # a repeated sample (dt = 0): the rate of the last one
+        if dt > 0.0 or state[S_FA_VALID] < 0.5:
+            state[S_FA + i] = fa   # differenced on fresh samples only, over the whole gap
         q = q_p + q_d + q_vel + q_grav
         # the valve drop from the measured load pressure when there is one: it is what the
         # metering lands see, inertial and friction loads included; else the modelled F/A

@@ -277,8 +277,8 @@ class MotionBounds:
  S_RP, S_RV, S_RA, S_RVMAX, S_RAMAX, S_RJMAX, S_TMP_V, S_TMP_A, S_LR, S_REXT, S_RRET) = range(30)
 N_ST = 30
 #: Entries of the scalars ``sc``.
-(T, KNOT_T, PERIOD, FRESH, MODE, N_ENV, N_JUMP, N_PLAN, N_ERR, KVS, KAS, LIMITED, TAU) = range(13)
-N_SC = 13
+(T, KNOT_T, PERIOD, FRESH, MODE, N_ENV, N_JUMP, N_PLAN, N_ERR, KVS, KAS, LIMITED, TAU, IN_RUN, SPAN) = range(15)
+N_SC = 15
 #: Entries of the parameters ``prm``.
 (P_DT, P_SUPPLY, P_RETURN, P_QN, P_DPN, P_AREA, P_MARGIN, P_ALEG, P_LMIN, P_LMAX, P_PAUSE, P_VCAP) = range(12)
 N_PRM = 12
@@ -353,8 +353,14 @@ def mg_feed(st: np.ndarray, sc: np.ndarray, prm: np.ndarray, A: np.ndarray, B: n
         if abs(target[j] - st[S_RAW, j]) > SAME_TARGET:
             same = False
     if same:
+        sc[IN_RUN] = 0.0
         return LOAD_NONE
     dt = prm[P_DT]
+    # a knot at each call since the last one: a source sampled at the loop's own times (a script,
+    # or a stream as fast as the loop), whose time between knots is exact even when the loop
+    # skipped periods; a stream's knots arrive on its host's clock, quantised by the loop
+    in_run = sc[IN_RUN] != 0.0
+    sc[IN_RUN] = 1.0
     elapsed = max(now - sc[KNOT_T], dt)
     on_time = elapsed <= prm[P_PAUSE] and not force_jump
     if not on_time and not force_jump:
@@ -370,22 +376,29 @@ def mg_feed(st: np.ndarray, sc: np.ndarray, prm: np.ndarray, A: np.ndarray, B: n
             elapsed = dt
             sc[PERIOD] = dt
             sc[FRESH] = 0.0
+            sc[SPAN] = 0.0
             for j in range(6):
                 st[S_RAWV, j] = 0.0
+    # a stream's dropped knots: the interval is whole periods, and the period is smoothed per knot
+    # (an interval with a dropped one in it would otherwise stretch the period of the knots after it)
+    knots = max(1.0, round(elapsed / sc[PERIOD]))
     if on_time and sc[FRESH] != 0.0:   # the first interval of a stream is its period's first estimate
         sc[PERIOD] = elapsed
     elif on_time:
-        sc[PERIOD] = 0.7 * sc[PERIOD] + 0.3 * elapsed
+        sc[PERIOD] = 0.7 * sc[PERIOD] + 0.3 * elapsed / knots
     if not force_jump:
         sc[FRESH] = 0.0 if on_time else 1.0
     period = sc[PERIOD]
-    span = max(1.0, round(elapsed / period)) * period   # a stream's dropped knots: whole periods
+    span = elapsed if in_run else max(1.0, round(elapsed / period)) * period
     vel = st[S_TMP_V]
     acc = st[S_TMP_A]
+    # the mean velocities of this span and the last are (span + last span)/2 apart
+    between = 0.5 * (span + sc[SPAN]) if sc[SPAN] > 0.0 else span
+    sc[SPAN] = span if on_time else 0.0
     for j in range(6):
         if on_time:
             mean_v = (target[j] - st[S_RAW, j]) / span     # the velocity half a span ago
-            acc[j] = (mean_v - st[S_RAWV, j]) / span
+            acc[j] = (mean_v - st[S_RAWV, j]) / between
             vel[j] = mean_v + 0.5 * span * acc[j]       # ... carried on to the knot
         else:
             mean_v = 0.0
@@ -679,6 +692,8 @@ class MotionGenerator:
         sc[KNOT_T] = sc[T]
         sc[PERIOD] = self.dt
         sc[FRESH] = 1.0
+        sc[IN_RUN] = 0.0
+        sc[SPAN] = 0.0
         sc[MODE] = REST
 
     # counters and state, read by the executive's status
@@ -742,6 +757,8 @@ class MotionGenerator:
         st[S_RAWV] = 0.0
         sc[KNOT_T] = sc[T]
         sc[FRESH] = 1.0
+        sc[IN_RUN] = 0.0
+        sc[SPAN] = 0.0
         if sc[MODE] == REST:
             return
         inp.control_interface = ControlInterface.Velocity

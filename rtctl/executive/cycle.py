@@ -384,8 +384,11 @@ N_VEC = 16
 G_A, G_B, G_UNITS, G_RA, G_J = 0, 3, 6, 9, 12
 N_GEO = 18
 #: Entries of ``prm``: the FK parameters (``fkp`` layout), then these.
-P_DT, P_SOFT_LO, P_SOFT_HI, P_SETTLED_TOL = 5, 6, 7, 8
-N_PRM = 9
+#: P_DT: this cycle's step (s: a period, more after an overrun); P_ACC_SCALE: P_DT over the mean of
+#: this step and the last, the factor that makes a limiter's velocity difference an acceleration on
+#: uneven steps (its velocities are the means over their steps, (dt_last + dt)/2 apart).
+P_DT, P_SOFT_LO, P_SOFT_HI, P_SETTLED_TOL, P_ACC_SCALE = 5, 6, 7, 8, 9
+N_PRM = 10
 
 
 @njit(cache=True)
@@ -399,10 +402,13 @@ def sense_packed(geo, vec, prm, t_s, lim, chk_state, counts, work):
 
 @njit(cache=True)
 def track_packed(geo, vec, prm, pl, ll, scr, work):
-    """:func:`track` on the loop's packed arrays."""
-    return track(geo[G_A:G_A + 3], geo[G_B:G_B + 3], pl, vec[V_POSE_TARGET], ll, vec[V_LEG_TARGET], prm[P_DT],
-                 vec[V_REF:V_REF + 3], vec[V_MEAS], prm[0:5], prm[P_SOFT_LO], prm[P_SOFT_HI], vec[V_GUESS],
-                 geo[G_UNITS:G_UNITS + 3], geo[G_RA:G_RA + 3], geo[G_J:G_J + 6], vec[V_TMP], scr, work)
+    """:func:`track` on the loop's packed arrays; the reference acceleration on the cycle's real steps."""
+    out = track(geo[G_A:G_A + 3], geo[G_B:G_B + 3], pl, vec[V_POSE_TARGET], ll, vec[V_LEG_TARGET], prm[P_DT],
+                vec[V_REF:V_REF + 3], vec[V_MEAS], prm[0:5], prm[P_SOFT_LO], prm[P_SOFT_HI], vec[V_GUESS],
+                geo[G_UNITS:G_UNITS + 3], geo[G_RA:G_RA + 3], geo[G_J:G_J + 6], vec[V_TMP], scr, work)
+    for i in range(6):
+        vec[V_REF + 2, i] *= prm[P_ACC_SCALE]
+    return out
 
 
 @njit(cache=True)
@@ -442,7 +448,8 @@ def engaged_pdgc(geo, vec, prm, frame_t_s, chk_lim, chk_state, chk_counts, pl, l
         return r, settled, err, 0, True
     for i in range(6):
         cstate[ck.S_POSE + i] = vec[V_POSE, i]
-    status = ck.pdgc_step(P, A, B, params, params_legs, params_unit, cstate, null_ma, leak, t_s, vec[V_MEAS],
+    # the controller differentiates on the frame's sample time (its velocity, its filters)
+    status = ck.pdgc_step(P, A, B, params, params_legs, params_unit, cstate, null_ma, leak, frame_t_s, vec[V_MEAS],
                           vec[V_PRESS], True, vec[V_REF], vec[V_REF + 1], vec[V_REF + 2], terms, cwork, fk_work, True)
     ok = clip_finite(terms[ck.T_OUT], max_ma, vec[V_CUR])
     return r, settled, err, status, ok

@@ -49,6 +49,8 @@ _NO_LINK: dict[str, Any] = {}   # drivers without a link probe (simulated)
 # The internal script (engage once settled, park once the source is done) decides nothing that is
 # time-critical: polled every 10th cycle it costs ~0.2 µs a cycle instead of ~2 µs.
 _SCRIPT_POLL_CYCLES = 10
+#: The longest step (s) the limiters take after an overrun (the motion generator takes up to 100 periods).
+_MAX_STEP_S = 0.1
 
 _BAD_STATUS = int(Status.BRIDGE_WATCHDOG | Status.BRIDGE_FAULT | Status.SUPPLY_LOW | Status.SENSOR_FAULT)
 
@@ -182,6 +184,7 @@ class Executive:
         self._prm[kc.P_DT], self._prm[kc.P_SOFT_LO], self._prm[kc.P_SOFT_HI] = \
             self.period_s, self._lmin + margin, self._lmax - margin
         self._prm[kc.P_SETTLED_TOL] = ex.settled_tolerance_m
+        self._prm[kc.P_ACC_SCALE] = 1.0
         self._leg_mode = "track"
         self.leg_target = vec[kc.V_LEG_TARGET]
         self.leg_target[:] = self.park_lengths
@@ -244,6 +247,7 @@ class Executive:
                                       max_file_bytes=int(tel.max_file_mb * 1e6), max_files=tel.max_files)
         self.rt: RtSetup | None = None
         self.t0_monotonic_s = float("nan")   # time.monotonic() at loop time 0 (set by run)
+        self.meas_time_s = 0.0   # the newest fresh frame's sample time (driver clock, s)
         self._shut = False
         self._started = False
 
@@ -646,6 +650,14 @@ class Executive:
     def step(self, t_s: float, lateness_s: float = 0.0) -> None:
         """One control cycle at loop time ``t_s`` (s since the loop started)."""
         t_start = self.clock()
+        # the limiters step by the time since the last cycle: a period, or more after an overrun.
+        # Stepping one period while the source and its motion generator went on by two would leave
+        # the reference behind, braking and accelerating after it: an acceleration that flips each
+        # cycle, which the inverse-dynamics feed-forward turns into valve chatter.
+        since = t_s - self.t_s if self.cycle else self.period_s
+        step_s, last_s = min(max(since, self.period_s), _MAX_STEP_S), self._prm[kc.P_DT]
+        self._prm[kc.P_DT] = step_s
+        self._prm[kc.P_ACC_SCALE] = 2.0 * step_s / (step_s + last_s)
         self.t_s = t_s
         # 1. commands
         q = self._requests
@@ -670,6 +682,8 @@ class Executive:
             frame_fault, cause = Fault.DRIVER, str(exc)
         fresh = m is not None and m.fresh
         input_fault, input_cause = _F_NONE, ""
+        if fresh:
+            self.meas_time_s = m.time_s   # the sample time the controller differentiates on
         if m is not None:
             self.meas_lengths[:] = m.lengths_m
             self.meas_pressures[:] = m.load_pressures_pa
@@ -867,7 +881,7 @@ class Executive:
                     return
         try:
             # this cycle's FK (sense) when the frame was fresh and plausible: the controller need not solve it again
-            out = self.controller.update(t_s, self.meas_lengths, self.reference, self.meas_pressures,
+            out = self.controller.update(self.meas_time_s, self.meas_lengths, self.reference, self.meas_pressures,
                                          self.pose if self.sensors_trusted else None)
         except Exception as exc:  # noqa: BLE001 - a controller bug is a fault, not a crash of the loop
             self.trip(Fault.CONTROLLER, f"controller raised {type(exc).__name__}: {exc}")
@@ -975,6 +989,7 @@ class Executive:
         timer = PeriodTimer(self.period_s, ex.spin_margin_s, clock=self.clock, sleep=self.sleep)
         t0 = self.clock()
         self.t0_monotonic_s = time.monotonic()   # loop time 0 on CLOCK_MONOTONIC, shared by processes (reports)
+        self._event("loop_clock", t0_monotonic_s=round(self.t0_monotonic_s, 6))   # lines events up with other processes
         timer.start(t0)
         try:
             while not self.stop_requested.is_set():
