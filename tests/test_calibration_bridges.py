@@ -9,9 +9,10 @@ time of the test small.
 
 from __future__ import annotations
 
-import contextlib
 import json
-import os
+import re
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -21,7 +22,7 @@ import pytest
 
 import yaml
 
-from rtctl import cli, config
+from rtctl import config
 from rtctl.calibration import load_calibration
 from rtctl.executive.telemetry import load_recording
 from sim_backend.bridge_faults import WireFault
@@ -30,6 +31,9 @@ from sim_backend.plant import HydraulicPlant
 from sim_backend.stall_watch import StallWatch
 
 SEED = 7
+#: The loop's CPU (as in deploy/examples/hil-*.yaml): the emulator runs on the others, and the stall
+#: watcher sits here above the loop's priority.
+LOOP_CPU = 0
 SHORT = {"calibration": {"move_time_s": 2.0, "settle_s": 0.3, "measure_s": 2.0, "max_uncertainty_ma": 0.05,
                          "window_m": 0.01}}
 # Timing on the shared 2-core machine: generous watchdog, error bucket and stale-frame run (timing is
@@ -37,57 +41,13 @@ SHORT = {"calibration": {"move_time_s": 2.0, "settle_s": 0.3, "measure_s": 2.0, 
 # cycles). The read budget stays below the period: the executive runs at 1 kHz.
 RELAXED = {"driver": {"hardware_watchdog_ms": 200.0, "read_budget_ms": 0.5, "error_limit": 400,
                       "reply_timeout_ms": 3000.0},
-           "executive": {"spin_margin_s": 0.0, "overrun_fault_count": 200},
+           "executive": {"spin_margin_s": 0.0, "overrun_fault_count": 200, "cpu_affinity": [LOOP_CPU],
+                         "helper_rt_priority": 1},
            "safety": {"stale_frames_max": 200}}
-
-
-@contextlib.contextmanager
-def _realtime_host():
-    """SCHED_FIFO for the host loop while it runs, when permitted (as the executive runs)."""
-    try:
-        before = os.sched_getscheduler(0), os.sched_getparam(0)
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(30))
-    except (OSError, AttributeError):
-        before = None
-    try:
-        yield
-    finally:
-        if before is not None:
-            os.sched_setscheduler(0, before[0], before[1])
 
 
 def _plant(cfg):
     return HydraulicPlant(cfg, seed=SEED)
-
-
-class _FreezeProbe(threading.Thread):
-    """Sleeps 5 ms at a time and keeps the longest gap beyond that: how long this process was not
-    scheduled (the VM's host freezes it for 10-130 ms now and then; README, Timing)."""
-
-    def __init__(self) -> None:
-        super().__init__(daemon=True)
-        self.longest_s = 0.0
-        self._done = threading.Event()
-
-    def run(self) -> None:
-        last = time.monotonic()
-        while not self._done.wait(0.005):
-            now = time.monotonic()
-            self.longest_s = max(self.longest_s, now - last - 0.005)
-            last = now
-
-    def __enter__(self) -> "_FreezeProbe":
-        self.start()
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self._done.set()
-        self.join(1.0)
-
-
-#: A process frozen longer than this (s), more than any scheduling delay of a quiet machine: a
-#: failed session may be run again (see the test).
-_FREEZE_S = 0.02
 
 
 def _need(transport: str) -> None:
@@ -108,13 +68,46 @@ def _rig_file(bridge: EmulatedBridge, tmp_path: Path) -> Path:
     return f
 
 
-def _calibrate(rig: Path, tmp_path: Path, capsys) -> tuple[int, str, list[dict]]:
-    """``rtctl calibrate`` in this process: (exit code, stderr, the executive's JSON events)."""
-    with _realtime_host():
-        code = cli.main(["calibrate", "--config", str(rig), "--out", str(tmp_path / "cal.yaml"),
-                         "--previous", str(tmp_path / "none.yaml"), "--blackbox-dir", str(tmp_path / "bb")])
-    err = capsys.readouterr().err
-    return code, err, [json.loads(x) for x in err.splitlines() if x.startswith('{"logger": "rtctl.executive"')]
+# not `python -m rtctl.cli`: run as __main__, the module's UsageError would be a second class
+_RTCTL = [sys.executable, "-c", "import sys; from rtctl.cli import main; sys.exit(main(sys.argv[1:]))"]
+_ROOT = Path(__file__).resolve().parents[1]
+
+
+def _calibrate(rig: Path, tmp_path: Path) -> tuple[int, str, list[dict]]:
+    """``rtctl calibrate`` run as the rig's owner runs it, a process of its own (none of the test's
+    threads can hold its interpreter lock): (exit code, stderr, the executive's JSON events)."""
+    run = subprocess.run([*_RTCTL, "calibrate", "--config", str(rig), "--out", str(tmp_path / "cal.yaml"),
+                          "--previous", str(tmp_path / "none.yaml"), "--blackbox-dir", str(tmp_path / "bb")],
+                         cwd=_ROOT, capture_output=True, text=True, timeout=300)
+    err = run.stderr
+    return run.returncode, err, [json.loads(x) for x in err.splitlines() if x.startswith('{"logger": "rtctl.executive"')]
+
+
+def _explaining_stall(err: str, events: list[dict], watch: StallWatch, cfg) -> str | None:
+    """Why a failed calibration session may be run again, or None: only a following-error trip or
+    a leg out of the calibration window (what a loop frozen while the emulated rig runs on gets)
+    that a stall of the loop's CPU, measured by the watcher pinned there above the loop, explains:
+    one at least as long as the error's limit takes at the fastest leg speed
+    (safety.leg_velocity_max_mps), overlapping the half second before it."""
+    t0 = next((e["t0_monotonic_s"] for e in events if e["event"] == "loop_clock"), None)
+    first = next((e for e in events if e["event"] == "fault"), None)
+    v_max = cfg.safety.leg_velocity_max_mps
+    if first is not None:
+        if first["fault"] != "FOLLOWING_ERROR" or first.get("t_monotonic_s") is None:
+            return None
+        t_mono, limit_m, what = first["t_monotonic_s"], cfg.safety.following_error_max_m, "FOLLOWING_ERROR"
+    else:
+        m = re.search(r"left the window at t = ([0-9.]+) s", err)
+        engaged = next((e["t_s"] for e in events if e["event"] == "state" and e["new"] == "ENGAGED"), None)
+        if m is None or t0 is None or engaged is None:
+            return None
+        # the calibration's time runs from ENGAGED: within a few cycles of the loop's
+        t_mono, limit_m, what = t0 + engaged + float(m.group(1)), cfg.calibration.window_m, "window"
+    min_s = limit_m / v_max
+    hits = watch.overlapping(t_mono - 0.5, t_mono, min_s)
+    if not hits:
+        return None
+    return f"{what}: the loop's CPU stalled {max(d for _, d in hits) * 1e3:.1f} ms (>= {min_s * 1e3:.1f} ms explains it)"
 
 
 def _states(events: list[dict]) -> list[tuple[str, str]]:
@@ -122,23 +115,28 @@ def _states(events: list[dict]) -> list[tuple[str, str]]:
 
 
 @pytest.mark.parametrize("transport", ["serial", "can"])
-def test_calibrate_over_emulated_bridge(transport, tmp_path, capsys) -> None:
+def test_calibrate_over_emulated_bridge(transport, tmp_path) -> None:
     """``rtctl calibrate`` on a bridge backend runs inside the executive: its engage, park, states."""
     _need(transport)
-    # Over the emulated bridge the rig runs on while this process is frozen, so a long freeze can
-    # take a leg out of the calibration window, as on a real rig. Such a session says nothing about
-    # the software: it is run again (at most twice more) only when the probe saw the freeze.
+    # Over the emulated bridge the rig runs on while the daemon is frozen, so a long freeze of its
+    # CPU can take a leg out of the calibration window, as on a real rig. Such a session says
+    # nothing about the software: it is run again (at most twice more) only when the stall
+    # watcher, a process of its own, measured a freeze that explains the failure (_explaining_stall).
     attempts = []
-    for attempt in range(1):   # no retry: a probe inside this process cannot explain a stall (issue 15); its figure is only reported
+    for attempt in range(3):
         out = tmp_path / f"attempt-{attempt}"
         out.mkdir()
         with EmulatedBridge({**RELAXED, **SHORT}, transport, _plant) as bridge:
-            with _FreezeProbe() as probe:
-                code, err, events = _calibrate(_rig_file(bridge, out), out, capsys)
-        attempts.append((code, [ln for ln in err.splitlines() if not ln.startswith("{")][-3:],
-                         f"longest freeze {probe.longest_s * 1e3:.1f} ms"))
-        if code == 0 or probe.longest_s <= _FREEZE_S:
+            rig = _rig_file(bridge, out)
+            with StallWatch(cpu=LOOP_CPU) as watch:
+                code, err, events = _calibrate(rig, out)
+        if code == 0:
+            attempts.append(f"attempt {attempt + 1}: calibrated")
             break
+        why = _explaining_stall(err, events, watch, config.load(rig))
+        attempts.append(f"attempt {attempt + 1}: exit {code}; {why or 'no stall explains it'}")
+        assert why is not None, (err[-3000:], attempts, f"loop CPU's longest stall {watch.max_gap_s * 1e3:.1f} ms")
+    print(f"\n{transport}: {len(attempts)} attempt(s): {attempts}")
     assert code == 0, (err[-3000:], attempts)
     # the executive ran it: engaged, parked, back in IDLE, no fault and no black box
     assert _states(events) == [("POWER_UP", "IDLE"), ("IDLE", "ENGAGING"), ("ENGAGING", "ENGAGED"),
@@ -164,25 +162,25 @@ def _fault_when_calibrating(bridge: EmulatedBridge, stop: threading.Event, fired
 
 
 @pytest.mark.parametrize("transport", ["serial", "can"])
-def test_wire_fault_during_calibration_ends_in_a_controlled_settle(transport, tmp_path, capsys) -> None:
+def test_wire_fault_during_calibration_ends_in_a_controlled_settle(transport, tmp_path) -> None:
     """The bridge falls silent during the calibration: the supervisor trips (stale frames, or the
     driver's error bucket), settles, writes a black box; exit 3 (an abort) and no calibration file."""
     _need(transport)
-    # One named retry: a following-error or overrun trip is what a frozen loop gets while the emulated
-    # rig runs on; the run is made once more only when a stall watcher (a process of its own)
-    # measured a stall of more than 50 ms in the half second before that fault. Any other first
-    # fault, or one without such a stall, fails at once.
+    # A retry only for what a frozen loop gets while the emulated rig runs on (a following-error
+    # trip, a leg out of the window) and the stall watcher on the loop's CPU explains
+    # (_explaining_stall); the injected fault's own trips, or anything else, are judged at once.
     attempts = []
-    for attempt in range(2):
+    for attempt in range(3):
         out = tmp_path / f"attempt-{attempt}"
         out.mkdir()
         with EmulatedBridge({**RELAXED, **SHORT}, transport, _plant) as bridge:
             stop, fired = threading.Event(), threading.Event()
             injector = threading.Thread(target=_fault_when_calibrating, args=(bridge, stop, fired), daemon=True)
             injector.start()
+            rig = _rig_file(bridge, out)
             try:
-                with StallWatch(priority=0, threshold_ms=10.0) as watch:
-                    code, err, events = _calibrate(_rig_file(bridge, out), out, capsys)
+                with StallWatch(cpu=LOOP_CPU) as watch:
+                    code, err, events = _calibrate(rig, out)
             finally:
                 stop.set()
                 injector.join(5.0)
@@ -194,14 +192,13 @@ def test_wire_fault_during_calibration_ends_in_a_controlled_settle(transport, tm
                 time.sleep(0.05)
                 after = bridge.state()
         first = next((e for e in events if e["event"] == "fault"), None)
-        stall = 0.0
-        if first is not None and first.get("t_monotonic_s") is not None:
-            t_f = first["t_monotonic_s"]
-            stall = max((d for _, d in watch.overlapping(t_f - 0.5, t_f)), default=0.0)
-        attempts.append((fired.is_set(), first and first["fault"], f"stall before it {stall * 1e3:.0f} ms"))
-        if not (first is not None and first["fault"] in ("FOLLOWING_ERROR", "OVERRUN") and stall > 0.050):
+        why = None if first is not None and first["fault"] in ("STALE_FRAMES", "DRIVER") else \
+            _explaining_stall(err, events, watch, config.load(rig))
+        attempts.append(f"attempt {attempt + 1}: injected {fired.is_set()}, first fault "
+                        f"{first and first['fault']}; {why or 'judged'}")
+        if why is None:
             break
-    print(f"{transport}: attempts {attempts}")
+    print(f"\n{transport}: {len(attempts)} attempt(s): {attempts}")
     assert fired.is_set(), (attempts, err[-3000:])
     states = _states(events)
     assert code == 3 and "Traceback" not in err, err[-3000:]
