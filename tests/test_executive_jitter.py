@@ -1,5 +1,5 @@
 """CI jitter check (issue 5 item 7): the executive's wake lateness against cyclictest, same machine,
-same job, same duration. p99 lateness ≤ 2 × cyclictest's p99 + 50 µs, and no consecutive-overrun
+same job, at the same time on the other CPU. p99 lateness ≤ 2 × cyclictest's p99 + 50 µs, and no consecutive-overrun
 fault over a 12 s run (12 000 wake-ups each). Needs root and cyclictest (the Makefile's test target
 installs rt-tests when it runs as root); otherwise skipped with the reason."""
 
@@ -15,6 +15,8 @@ import numpy as np
 import pytest
 
 DURATION_S = 12
+#: cyclictest runs this much longer (s): the loop's process starts (imports, kernels) before it runs
+STARTUP_S = 6
 
 
 def cyclictest_percentiles(out: str) -> dict[str, float]:
@@ -54,19 +56,30 @@ def test_cyclictest_parser_on_a_known_histogram() -> None:
 @pytest.mark.skipif(os.geteuid() != 0, reason="the jitter check needs root (SCHED_FIFO for both loops)")
 @pytest.mark.skipif(shutil.which("cyclictest") is None,
                     reason="cyclictest not installed (the Makefile installs rt-tests when run as root with apt)")
-def test_executive_lateness_against_cyclictest() -> None:
-    ct = subprocess.run(["cyclictest", "-m", "-p", "80", "-i", "1000", "-D", str(DURATION_S), "-q", "-h", "20000"],
-                        capture_output=True, text=True, timeout=DURATION_S + 30)
-    assert ct.returncode == 0, ct.stderr
-    ref = cyclictest_percentiles(ct.stdout)
-    ex = subprocess.run([sys.executable, "-m", "rtctl.cli", "bench", "loop", "--duration", str(DURATION_S), "--json"],
-                        capture_output=True, text=True, timeout=DURATION_S + 120)
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2 or not {0, 1} <= os.sched_getaffinity(0),
+                    reason="the jitter check runs the loop and cyclictest side by side on CPUs 0 and 1")
+def test_executive_lateness_against_cyclictest(tmp_path) -> None:
+    # Both at the same time, each on a CPU of its own (the loop on 0, cyclictest on 1), so that the
+    # baseline sees the machine the loop sees: measured one after the other, a VM host that got
+    # busier in between failed the check (421 µs against a 254 µs bound from a quieter minute).
+    cfg = tmp_path / "loop.yaml"
+    cfg.write_text("executive:\n  cpu_affinity: [0]\n")
+    ct = subprocess.Popen(["cyclictest", "-m", "-p", "80", "-a", "1", "-i", "1000", "-D", str(DURATION_S + STARTUP_S),
+                           "-q", "-h", "20000"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        ex = subprocess.run([sys.executable, "-m", "rtctl.cli", "bench", "loop", "--duration", str(DURATION_S),
+                             "--config", str(cfg), "--reference-duration", "0", "--json"],
+                            capture_output=True, text=True, timeout=DURATION_S + 120)
+    finally:
+        ct_out, ct_err = ct.communicate(timeout=DURATION_S + STARTUP_S + 30)
+    assert ct.returncode == 0, ct_err
+    ref = cyclictest_percentiles(ct_out)
     assert ex.returncode == 0, ex.stderr
     res = json.loads(ex.stdout)
     late = res["lateness_us"]
     print(f"\njitter check over {DURATION_S} s: executive lateness {late}, compute {res['compute_us']}, "
-          f"control compute {res['control_compute_us']} (hot {res['control_compute_hot_us']}), overruns "
-          f"{res['overruns']}; cyclictest {ref}; reference workload {res['reference_workload_us']}")
+          f"control compute {res['control_compute_us']} (hot {res.get('control_compute_hot_us')}), overruns "
+          f"{res['overruns']}; cyclictest {ref}; reference workload {res.get('reference_workload_us')}")
     assert not res["overrun_fault"], f"consecutive-overrun fault: {res['faults']}"
     assert late["p99"] <= 2 * ref["p99"] + 50, (f"executive p99 lateness {late['p99']} µs > 2 x cyclictest "
                                                 f"p99 {ref['p99']} µs + 50 µs")
