@@ -355,6 +355,10 @@ class MotionConfig:
     valve_margin: float = num(0.0, 1.0, lo_open=True,
                               doc="share of the leg speed the valve delivers at its load pressure (orifice law) "
                                   "that motion may use; the rest is the position loop's authority")
+    envelope_action: str = choice("limit", "fault",
+                                  doc="a target beyond the reachable workspace: limit (brought back along the "
+                                      "path to the nearest reachable pose, counted) or fault (an ENVELOPE trip "
+                                      "and the controlled settle, for rigs that want a bad host stopped)")
 
 
 @dataclass(frozen=True)

@@ -111,6 +111,7 @@ control:
     angular_jerk_radps3: 40.0
     leg_acceleration_mps2: 6.0
     valve_margin: 0.8
+    envelope_action: limit     # a target beyond the workspace: limit (never a fault) or fault (ENVELOPE)
   dac_noise_shaping: true      # round to the D/A grid with error diffusion (both controllers)
   # Dynamic pressure feedback (both controllers): flow -K_pf * (p_L - p_model - lowpass). It damps
   # the 4.7 Hz oil-column modes from zeta ~ 0.05 (friction and leakage alone: loop gain at most

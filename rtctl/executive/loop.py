@@ -222,6 +222,8 @@ class Executive:
         self.motion = MotionGenerator(platform.A, platform.B, self.period_s, MotionBounds.from_config(config)) \
             if config.control.motion.enabled else None
         self._raw_target = np.zeros(6)
+        self._envelope_faults = config.control.motion.envelope_action == "fault"
+        self._envelope_hit = ""   # a target beyond the workspace this cycle, with envelope_action: fault
 
         # timing and telemetry
         self._hist_bins = np.zeros((3, 20001), dtype=np.int64)
@@ -742,6 +744,11 @@ class Executive:
         elif st is _S_FAULT and frame_fault is not _F_NONE and not self._settle_open_loop and \
                 not self._settle_done and frame_fault in SENSOR_FAULTS:
             self.trip(frame_fault, cause)   # logged; the closed-loop settle goes on open loop
+        if self._envelope_hit:
+            cause, self._envelope_hit = self._envelope_hit, ""
+            if self.state is _S_ENGAGED:
+                self.trip(Fault.ENVELOPE, cause)
+                fused = False   # the settle commands this cycle, not the tracking kernel
         st = self.state
         if fused:
             self._finish_fused(err, fk_status, out_ok)
@@ -782,8 +789,20 @@ class Executive:
             return
         if self._source_active and self.source.sample(t_s - self._source_t0, self._raw_target):
             mg.feed(self._raw_target, self.meas_pressures, t_s)
+            if self._envelope_faults and mg.last_limited and self.state is _S_ENGAGED:
+                # judged in the state logic (this cycle's, or the next one's when the source is
+                # sampled after it): the limited target is what the limiters get meanwhile
+                self._envelope_hit = self._envelope_cause()
         mg.step(t_s)
         self.pose_target[:] = mg.x
+
+    def _envelope_cause(self) -> str:
+        """The message of an ENVELOPE trip: the target, in m and degrees, and the option (off the 1 ms
+        path: the cycle it is built in ends the session)."""
+        t = self._raw_target
+        return (f"target ({t[0] * 1e3:.1f}, {t[1] * 1e3:.1f}, {t[2] * 1e3:.1f}) mm, ({math.degrees(t[3]):.2f}, "
+                f"{math.degrees(t[4]):.2f}, {math.degrees(t[5]):.2f})° is beyond the reachable workspace "
+                f"(control.motion.envelope_action = fault)")
 
     def _finish_fused(self, err: float, fk_status: int, out_ok: bool) -> None:
         """The decisions of :meth:`_command` on the fused kernel's results (ENGAGED)."""

@@ -45,6 +45,7 @@ class Fault(enum.IntEnum):
     CONTROLLER = 13       # the controller raised or returned a non-finite current
     REQUESTED = 14        # an operator or signal asked for a fault stop
     POWER_UP = 15         # no plausible frames within the power-up timeout
+    ENVELOPE = 16         # a target beyond the reachable workspace (control.motion.envelope_action: fault)
 
 
 #: Faults after which the measured lengths cannot be trusted: the settle runs open loop.
