@@ -145,9 +145,9 @@ def test_calibrate_over_emulated_bridge(transport, tmp_path) -> None:
     cal = load_calibration(out / "cal.yaml", config.load(out / "rig.yaml"))
     truth = HydraulicPlant(config.load_dict(SHORT), seed=SEED).truth.valve_null_bias_ma
     err_ma = cal.valve_null_ma - truth
-    # real-time transport jitter and a 4 s measurement: a looser bound than the in-process 0.02 mA
+    # real-time transport jitter and a 4 s measurement (0.0023 mA worst here, both transports)
     print(f"{transport}: null errors mA {np.round(err_ma, 4).tolist()}, U {np.round(cal.valve_null_uncertainty_ma, 4).tolist()}; attempts {attempts}")
-    assert np.max(np.abs(err_ma)) < 0.05, err_ma
+    assert np.max(np.abs(err_ma)) < 0.03, err_ma   # about 10x the <= 0.003 mA measured (issue 15)
     assert cal.backend == transport
 
 
