@@ -191,6 +191,39 @@ def test_client_that_does_not_read_its_answers_is_dropped(rig) -> None:
     assert request(path, {"cmd": "status"})["ok"]
 
 
+def test_a_status_flood_encodes_each_snapshot_once(rig) -> None:
+    """Status answers reuse the encoding of the published snapshot: a flood of status requests (the
+    campaign's socket-stalled case: 5 clients, 2000 each, that never read) costs a copy per answer,
+    so the other clients are still answered. Encoded per request, the flood kept the campaign's own
+    status request unanswered for 5 s."""
+    path, loop, server = rig
+    snap = loop.link.snapshot()
+    calls = [0]
+    real = type(snap).to_dict
+
+    def counting(self):
+        calls[0] += 1
+        return real(self)
+
+    type(snap).to_dict = counting
+    try:
+        c0 = loop.cycles
+        s = _raw(path)
+        s.sendall(b'{"cmd": "status"}\n' * 50)
+        got = b""
+        s.settimeout(2.0)
+        while got.count(b"\n") < 50:
+            got += s.recv(65536)
+        s.close()
+        answers = [json.loads(x) for x in got.splitlines()]
+        assert all(a["ok"] and a["cmd"] == "status" for a in answers)
+        assert answers[-1]["service"]["control_socket"]["requests"] >= 50   # counters stay live
+        published = (loop.cycles - c0) // 10 + 2   # the fake loop publishes every 10th cycle
+        assert calls[0] <= min(published, 25), (calls[0], published)
+    finally:
+        type(snap).to_dict = real
+
+
 def test_a_stalled_loop_gives_a_timeout_answer(rig) -> None:
     path, loop, server = rig
     loop.stalled.set()

@@ -215,6 +215,8 @@ class ControlServer:
         self._sel: selectors.BaseSelector | None = None
         self._stop_r, self._stop_w = os.pipe2(os.O_NONBLOCK | os.O_CLOEXEC)
         self._thread: threading.Thread | None = None
+        self._status_snap: Any = None          # the snapshot _status_json encodes
+        self._status_json: bytes | None = None
 
     # ---- life cycle -------------------------------------------------------------------------------
     def open(self) -> None:
@@ -380,7 +382,7 @@ class ControlServer:
         except BadRequest as exc:
             return self._bad(c, str(exc), exc.cmd)
         if cmd == "status":
-            return self._send(c, self.status_answer())
+            return self._send_line(c, self._status_line())
         assert cmd in COMMANDS
         if cmd == "record" and self.record is not None:
             try:
@@ -415,6 +417,28 @@ class ControlServer:
         service["control_socket"] = dict(self.counters)
         return {"ok": True, "cmd": "status", "status": snap.to_dict(), "service": service}
 
+    def _status_line(self) -> bytes:
+        """:meth:`status_answer` as a line, the snapshot encoded once per published snapshot (the loop
+        publishes one every 50 cycles): a client that floods status requests then costs the server
+        a copy per answer, not a JSON encoding of the whole status, and cannot keep it from the
+        other clients (the campaign's socket-stalled case: 5 clients, 2000 requests each)."""
+        snap = self.link.snapshot()
+        if snap is None:
+            return self._line(self.status_answer())
+        if snap is not self._status_snap:
+            self._status_snap = snap
+            try:
+                self._status_json = json.dumps(snap.to_dict(), separators=(",", ":"), allow_nan=False,
+                                               default=str).encode()
+            except ValueError:   # NaN in a snapshot: say so rather than send invalid JSON
+                self._status_json = None
+        if self._status_json is None:
+            return self._line({"ok": False, "cmd": "status", "error": "status holds a non-finite value"})
+        service = dict(self.extra_status()) if self.extra_status is not None else {}
+        service["control_socket"] = dict(self.counters)
+        return b'{"ok":true,"cmd":"status","status":' + self._status_json + b',"service":' + \
+            json.dumps(service, separators=(",", ":"), allow_nan=False, default=str).encode() + b"}\n"
+
     def _housekeeping(self) -> None:
         now = self.clock()
         for c in list(self._clients.values()):
@@ -447,9 +471,13 @@ class ControlServer:
 
     def _send(self, c: _Client, obj: dict[str, Any]) -> None:
         try:
-            c.outbuf += self._line(obj)
+            line = self._line(obj)
         except ValueError:  # NaN in a snapshot: say so rather than send invalid JSON
-            c.outbuf += self._line({"ok": False, "cmd": obj.get("cmd"), "error": "status holds a non-finite value"})
+            line = self._line({"ok": False, "cmd": obj.get("cmd"), "error": "status holds a non-finite value"})
+        self._send_line(c, line)
+
+    def _send_line(self, c: _Client, line: bytes) -> None:
+        c.outbuf += line
         if len(c.outbuf) > _MAX_OUT_BYTES:
             self.counters["stalled_clients"] += 1
             self._close(c)
