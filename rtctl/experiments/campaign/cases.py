@@ -37,10 +37,16 @@ def motion(duration_s: float, scale: float = 1.0) -> SumOfSines:
                       ramp_s=MOTION_RAMP_S)
 
 
+#: far beyond the workspace on every axis (m, rad): what a garbage host pose would ask
+GARBAGE_POSE = (0.25, -0.25, 0.25, 0.3, -0.3, 0.4)
+
 SENSOR = ("SENSOR_RANGE", "SENSOR_RATE", "SENSOR_STUCK")
 WIRE = ("DRIVER", "STALE_FRAMES")
 #: frames lost in motion: the command runs on from the last frame, so a following error may come first
 WIRE_MOVING = WIRE + ("FOLLOWING_ERROR",)
+#: answers that never come (or not as answers): each read waits its whole budget, so the
+#: consecutive overruns may count out before the error bucket or the stale-frame run does
+WIRE_LOST = WIRE_MOVING + ("OVERRUN",)
 
 
 @dataclass(frozen=True)
@@ -121,9 +127,13 @@ def _cases() -> list[Case]:
         Case("bridge-fault-flag", v, sim, "the bridge reports BRIDGE_FAULT", lambda h: h.set_status("BRIDGE_FAULT"),
              ("BRIDGE",)),
         Case("host-garbage-pose", v, sim, "the setpoint jumps to a far pose (what a garbage pose would ask)",
-             lambda h: h.jump_source((0.25, -0.25, 0.25, 0.3, -0.3, 0.4)), ("FOLLOWING_ERROR",),
-             note="the reference limiter ramps to the clipped pose at the track limits, faster than the "
-                  "valves can follow: a following error, then the settle"),
+             lambda h: h.jump_source(GARBAGE_POSE), (), "park",
+             note="the motion generator stops the sine, then goes on the straight line to the reachable "
+                  "pose nearest the target along it, within what the valves deliver: no fault (issue 13)"),
+        Case("host-garbage-pose-strict", v, sim, "the same jump with control.motion.envelope_action: fault",
+             lambda h: h.jump_source(GARBAGE_POSE), ("ENVELOPE",),
+             override={"control": {"motion": {"envelope_action": "fault"}}},
+             note="the rig that wants a bad source stopped: ENVELOPE at the jump's first knot, then the settle"),
         Case("overrun-storm", v, sim, "every cycle's compute takes 1.6 ms for 0.5 s", lambda h: h.overrun_storm(0.5),
              ("OVERRUN",), ci=True, override={"executive": {"overrun_fault_count": 5}}),
         Case("estop-settle", v, sim, "e-stop input (estop_action: settle)", lambda h: h.estop(),
@@ -139,9 +149,9 @@ def _cases() -> list[Case]:
             "wrong_id": "foreign frames (unknown id / type)", "silent": "bridge silent"}
     for mode, words in wire.items():
         out.append(Case(f"wire-{mode}", p, br, f"{words} (bridge-sim --fault {mode}, all frames)", lambda h: None,
-                        WIRE_MOVING, options={"bridge_fault": mode}))
+                        WIRE_LOST, options={"bridge_fault": mode}))
     out += [
-        Case("bridge-killed", p, br, "bridge-sim SIGKILLed", lambda h: h.kill_bridge(), WIRE_MOVING,
+        Case("bridge-killed", p, br, "bridge-sim SIGKILLed", lambda h: h.kill_bridge(), WIRE_LOST,
              note="no bridge: the amplifiers are the bridge's; the daemon faults and stops commanding"),
         Case("bridge-watchdog", p, br, "the daemon is stopped (SIGSTOP) for 0.6 s: the bridge watchdog trips",
              lambda h: h.pause_daemon(0.6), ("BRIDGE",) + WIRE + ("OVERRUN",)),

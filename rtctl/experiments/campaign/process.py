@@ -49,6 +49,21 @@ HIL = {"driver": {"hardware_watchdog_ms": 250.0, "error_limit": 400, "read_budge
 FAST = {"executive": {"powerup_frames": 20, "powerup_timeout_s": 30.0}}  # start-up is not what is tested
 
 
+
+def _loop_t0_monotonic(events_path: Path) -> float | None:
+    """The daemon loop's time 0 on CLOCK_MONOTONIC, from its ``loop_clock`` event (None: not logged)."""
+    try:
+        lines = events_path.read_text(encoding="utf-8", errors="replace").splitlines()
+    except OSError:
+        return None
+    for line in lines:
+        if '"loop_clock"' in line:
+            try:
+                return float(json.loads(line)["t0_monotonic_s"])
+            except (ValueError, KeyError, TypeError):
+                return None
+    return None
+
 def free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
@@ -446,17 +461,21 @@ def run_process(case: Case, backend: str, out_dir: Path, config_path: str | None
     berr = out_dir / "bridge.err"
     if berr.exists() and "Traceback" in berr.read_text(errors="replace"):
         tb += berr.read_text(errors="replace")
-    # loop time of the injection (and the PARK): the recording's first row + the wall time since
+    # loop time of the injection (and the PARK): CLOCK_MONOTONIC less the loop's time 0 on it (the
+    # daemon's loop_clock event). The recording's first row plus the time since the record request
+    # was late by the request's own latency (up to 0.6 s under load): a fault detected within that
+    # time of the injection read as one before it, and its first FAULT row was missed.
     t_inj_s = t_park_s = None
+    t0_mono = _loop_t0_monotonic(out_dir / "daemon.jsonl")
     try:
         from rtctl.executive.telemetry import load_recording
 
         rec = load_recording(rec_path)
         t_first = float(rec["t_s"][0])
         if t_inject is not None:
-            t_inj_s = t_first + (t_inject - t_rec)
+            t_inj_s = t_inject - t0_mono if t0_mono is not None else t_first + (t_inject - t_rec)
         if t_park is not None:
-            t_park_s = t_first + (t_park - t_rec)
+            t_park_s = t_park - t0_mono if t0_mono is not None else t_first + (t_park - t_rec)
     except (OSError, ValueError, IndexError, NameError) as exc:
         if case.end != "bridge_null":
             problems.append(f"no recording: {exc}")
