@@ -34,7 +34,7 @@ test: $(STAMP)
 	@{ command -v chromium >/dev/null 2>&1 && command -v chromedriver >/dev/null 2>&1; } || \
 		$(call APT_INSTALL,chromium chromium-driver) || \
 		echo "note: chromium/chromium-driver not installed (needs root and apt); the dashboard browser test will be skipped"
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q --durations=15
 
 bench: $(STAMP)
 	$(VENV)/bin/rtctl bench model
