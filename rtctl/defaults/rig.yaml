@@ -107,8 +107,8 @@ control:
                                # downstream then pass the generated motion unchanged)
     linear_acceleration_mps2: 4.0
     angular_acceleration_radps2: 4.0
-    linear_jerk_mps3: 40.0     # 0 -> 4 m/s2 in 0.1 s
-    angular_jerk_radps3: 40.0
+    linear_jerk_mps3: 200.0    # 0 -> 4 m/s2 in 20 ms (40 before: 1 mm of a 60 Hz host step 81 -> 59 ms)
+    angular_jerk_radps3: 40.0  # 200 overshoots the full step's pitch by 0.101 deg (bound 0.1)
     leg_acceleration_mps2: 6.0
     valve_margin: 0.8
     envelope_action: limit     # a target beyond the workspace: limit (never a fault) or fault (ENVELOPE)
