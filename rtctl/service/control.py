@@ -413,9 +413,13 @@ class ControlServer:
         snap = self.link.snapshot()
         if snap is None:
             return {"ok": False, "cmd": "status", "error": "the control loop has not published a status yet"}
+        return {"ok": True, "cmd": "status", "status": snap.to_dict(), "service": self._service_status()}
+
+    def _service_status(self) -> dict[str, Any]:
+        """The service's own part of a status answer: its extra status and the socket's counters."""
         service = dict(self.extra_status()) if self.extra_status is not None else {}
         service["control_socket"] = dict(self.counters)
-        return {"ok": True, "cmd": "status", "status": snap.to_dict(), "service": service}
+        return service
 
     def _status_line(self) -> bytes:
         """:meth:`status_answer` as a line, the snapshot encoded once per published snapshot (the loop
@@ -430,14 +434,16 @@ class ControlServer:
             try:
                 self._status_json = json.dumps(snap.to_dict(), separators=(",", ":"), allow_nan=False,
                                                default=str).encode()
-            except ValueError:   # NaN in a snapshot: say so rather than send invalid JSON
+            except ValueError:   # NaN in a snapshot: said so below rather than sent as invalid JSON
                 self._status_json = None
-        if self._status_json is None:
-            return self._line({"ok": False, "cmd": "status", "error": "status holds a non-finite value"})
-        service = dict(self.extra_status()) if self.extra_status is not None else {}
-        service["control_socket"] = dict(self.counters)
-        return b'{"ok":true,"cmd":"status","status":' + self._status_json + b',"service":' + \
-            json.dumps(service, separators=(",", ":"), allow_nan=False, default=str).encode() + b"}\n"
+        if self._status_json is not None:
+            try:
+                service = json.dumps(self._service_status(), separators=(",", ":"), allow_nan=False, default=str)
+                return b'{"ok":true,"cmd":"status","status":' + self._status_json + b',"service":' + \
+                    service.encode() + b"}\n"
+            except ValueError:
+                pass
+        return self._line({"ok": False, "cmd": "status", "error": "status holds a non-finite value"})
 
     def _housekeeping(self) -> None:
         now = self.clock()

@@ -49,7 +49,6 @@ HIL = {"driver": {"hardware_watchdog_ms": 250.0, "error_limit": 400, "read_budge
 FAST = {"executive": {"powerup_frames": 20, "powerup_timeout_s": 30.0}}  # start-up is not what is tested
 
 
-
 def _loop_t0_monotonic(events_path: Path) -> float | None:
     """The daemon loop's time 0 on CLOCK_MONOTONIC, from its ``loop_clock`` event (None: not logged)."""
     try:
@@ -63,6 +62,7 @@ def _loop_t0_monotonic(events_path: Path) -> float | None:
             except (ValueError, KeyError, TypeError):
                 return None
     return None
+
 
 def free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
@@ -373,9 +373,7 @@ def run_process(case: Case, backend: str, out_dir: Path, config_path: str | None
             a = d.status()
             why = f"the daemon did not reach IDLE settled within {START_S:g} s ({a['status'] if a else 'no status'})"
         else:
-            t_req = time.monotonic()
             a = d.command({"cmd": "record", "action": "start", "path": rec_path.name})   # in telemetry.record_dir
-            t_rec = 0.5 * (t_req + time.monotonic())
             if not a.get("ok"):
                 why = f"record start refused: {a}"
             else:
@@ -467,18 +465,11 @@ def run_process(case: Case, backend: str, out_dir: Path, config_path: str | None
     # time of the injection read as one before it, and its first FAULT row was missed.
     t_inj_s = t_park_s = None
     t0_mono = _loop_t0_monotonic(out_dir / "daemon.jsonl")
-    try:
-        from rtctl.executive.telemetry import load_recording
-
-        rec = load_recording(rec_path)
-        t_first = float(rec["t_s"][0])
-        if t_inject is not None:
-            t_inj_s = t_inject - t0_mono if t0_mono is not None else t_first + (t_inject - t_rec)
-        if t_park is not None:
-            t_park_s = t_park - t0_mono if t0_mono is not None else t_first + (t_park - t_rec)
-    except (OSError, ValueError, IndexError, NameError) as exc:
-        if case.end != "bridge_null":
-            problems.append(f"no recording: {exc}")
+    if t0_mono is None:
+        problems.append("the daemon logged no loop_clock event: the injection cannot be placed in loop time")
+    else:
+        t_inj_s = None if t_inject is None else t_inject - t0_mono
+        t_park_s = None if t_park is None else t_park - t0_mono
     bridge = None
     if case.end == "bridge_null":
         bridge = dict(bridge_report or {})
