@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from rtctl.executive import cycle as kc
+from rtctl.executive.settle import SettlePhase
 from rtctl.executive.states import Fault, State
 from tests.executive_rig import RAW_REFERENCES, JumpSource, Rig, Sine
 
@@ -28,7 +29,7 @@ def _estop_after(rig: Rig, t_run_s: float | None) -> dict:
     k0 = rig.k
     rig.ex.request("estop")
     rig.run(0.001)
-    at_fault["brake_s"] = rig.ex._brake_s
+    at_fault["brake_s"] = rig.ex.settle.brake_s
     at_fault["brake_v"] = np.abs(rig.ex._vec[kc.V_BRAKE_V0]).max()   # the speed the brake starts from
     rig.run(25.0, until=lambda ex: not ex.driver.valves_enabled)  # 0.7 m from the top of the stroke at 0.04 m/s
     assert rig.ex.state is State.FAULT and rig.ex.fault is Fault.ESTOP, rig.ex.fault_log
@@ -77,7 +78,7 @@ def test_a_following_error_trip_brakes_from_the_measured_legs_and_settles_under_
         rig.run(1.0, until=lambda ex: ex.state is State.FAULT)
         assert rig.ex.fault is Fault.FOLLOWING_ERROR, rig.ex.fault_log
         k0, sf, dt = rig.k, rig.cfg.safety, rig.cfg.executive.period_s
-        brake_s = rig.ex._brake_s
+        brake_s = rig.ex.settle.brake_s
         v_meas = np.abs(rig.controller.terms.leg_velocity_m_s).max()
         assert brake_s == pytest.approx(0.5 * math.pi * v_meas / sf.settle_brake_deceleration_mps2, rel=0.05)
         assert brake_s > sf.settle_brake_time_s
@@ -136,7 +137,7 @@ def test_no_room_for_a_smooth_stop_brakes_at_the_track_limit(tmp_path) -> None:
         lim.v[0] = v
         rig.ex.meas_lengths[0] = lim.x_max[0] + 1e-3      # and a measured leg past the soft stroke
         rig.ex.trip(Fault.REQUESTED, "test: a fault stop with a leg near its soft limit at speed")
-        assert rig.ex._brake_s == 0.0 and rig.ex._hard_brake
+        assert rig.ex.settle.brake_s == 0.0 and rig.ex.settle.phase is SettlePhase.BRAKE_AT_LIMIT
         cmd = []
         for _ in range(60):
             rig.run(0.001)
@@ -156,7 +157,7 @@ def test_a_fault_while_park_is_still_stopping_the_pose_settles_as_any_fault(tmp_
         rig.run(1.0)
         rig.ex.request("park")
         rig.run(0.002)
-        assert rig.ex.state is State.PARKING and rig.ex._park_stopping  # still braking in pose space
+        assert rig.ex.state is State.PARKING and rig.ex.commands.park_stopping  # still braking in pose space
         r = _estop_after(rig, None)
         settle, dt = rig.cfg.safety.settle_velocity_mps, rig.cfg.executive.period_s
         n = int(round(r["brake_s"] / dt))

@@ -1,8 +1,18 @@
-"""The real-time executive: one cycle every period on absolute deadlines, the machine states, the
-safety supervisor's decisions and the telemetry of every cycle.
+"""The real-time executive's loop: one cycle every period on absolute deadlines, the order of a
+cycle, overrun accounting and the telemetry of every cycle. What a cycle decides lives elsewhere:
 
-One cycle (``step``): commands → driver read → plausibility → forward kinematics → safety →
-reference (state, setpoint source, limits) → controller → output clamp → driver write → ring row.
+- :mod:`.supervisor` — every check, fault arbitration, the machine state;
+- :mod:`.settle` — the fault settle's sub-machine;
+- :mod:`.commands` — the operator's commands (engage, park, reset, ...);
+- :mod:`.legmoves` — the leg-space moves of engage, park and the settle;
+- :mod:`rtctl.control.motion` — the pose-space motion generator between the setpoint source and the limiters;
+- :mod:`.build` — the composition root (config → backend → controller → source → executive).
+
+One cycle (``step``): commands → driver read → sense (plausibility, hard limits, FK) → supervisor
+(frame, envelope) → command (setpoint source, motion generator, limiters, controller, or the
+settle) → supervisor (following error, timeouts, output) → driver write → ring row. On the fast
+path one compiled kernel runs sense and the ENGAGED command; the supervisor judges its results the
+same way.
 
 ``run`` drives ``step`` in real time on the calling thread (after the real-time setup); tests call
 ``step`` directly with a virtual clock, so the logic is the same at any speed. The loop thread
@@ -22,14 +32,19 @@ from typing import Any
 import numpy as np
 
 from rtctl.control.motion import MotionBounds, MotionGenerator
-from rtctl.driver import Driver, DriverError, Status
+from rtctl.driver import Driver, DriverError
 from rtctl.model import kernels as mk
 from rtctl.trajectory import Reference
 
 from . import cycle as kc
-from .limits import Limiter, stop_distance
+from .commands import Commands, Request
+from .legmoves import LegMoves
+from .limits import Limiter
 from .safety import SensorChecks, open_loop_settle_current_ma
-from .states import SENSOR_FAULTS, TRANSITIONS, Fault, State
+from .settle import FaultSettle
+from .states import Fault, State
+from .supervisor import BAD_STATUS as _BAD_STATUS
+from .supervisor import Supervisor
 from .telemetry import EventLog, Ring, TelemetryWriter
 from .timing import Histogram, PeriodTimer, RtSetup, realtime_section, restore_realtime, setup_realtime_for
 
@@ -39,11 +54,10 @@ __all__ = ["Executive", "Request"]
 # about 2 µs a cycle on the 1 kHz path: ``step`` and ``_command`` compare against these aliases.
 _F_NONE = Fault.NONE
 _S_ENGAGED = State.ENGAGED
+_S_IDLE = State.IDLE
 _S_ENGAGING = State.ENGAGING
 _S_FAULT = State.FAULT
-_S_IDLE = State.IDLE
 _S_PARKING = State.PARKING
-_S_POWER_UP = State.POWER_UP
 _NO_LINK: dict[str, Any] = {}   # drivers without a link probe (simulated)
 
 # The internal script (engage once settled, park once the source is done) decides nothing that is
@@ -52,25 +66,6 @@ _SCRIPT_POLL_CYCLES = 10
 #: The longest step (s) the limiters take after an overrun (the motion generator takes up to 100 periods).
 _MAX_STEP_S = 0.1
 
-_BAD_STATUS = int(Status.BRIDGE_WATCHDOG | Status.BRIDGE_FAULT | Status.SUPPLY_LOW | Status.SENSOR_FAULT)
-
-
-class Request:
-    """An in-process command for the loop (same shape as the service loop link's ``Command``)."""
-
-    __slots__ = ("name", "args", "source", "result")
-
-    def __init__(self, name: str, args: Mapping[str, Any] | None = None, source: str = "local") -> None:
-        self.name, self.args, self.source = name, dict(args or {}), source
-        self.result: tuple[bool, str] | None = None
-
-    def accept(self, detail: str = "") -> None:
-        if self.result is None:
-            self.result = (True, detail)
-
-    def refuse(self, reason: str) -> None:
-        if self.result is None:
-            self.result = (False, reason)
 
 
 class _TimingView(Mapping):
@@ -120,17 +115,12 @@ class Executive:
         self.clock = clock
         self.sleep = sleep
         self.period_s = ex.period_s
-        self.state = State.POWER_UP
-        self.fault = Fault.NONE
-        self.fault_cause = ""
-        self.fault_log: list[tuple[float, str, str]] = []
+        self.state = State.POWER_UP   # written by the supervisor only (Supervisor.goto)
         self.warnings: list[str] = []
         self.handler_errors: list[str] = []
         self.cycle = 0
         self.t_s = 0.0
-        self.t_state_s = 0.0
         self.settled = False
-        self.sensors_trusted = False
         self.script: Any = None
         self.finished = threading.Event()
         self.stop_requested = threading.Event()
@@ -172,30 +162,19 @@ class Executive:
         self.pose_limiter = Limiter(-pose_lim, pose_lim,
                                     np.array([lim.linear_velocity_mps] * 3 + [lim.angular_velocity_radps] * 3),
                                     np.array([lim.linear_acceleration_mps2] * 3 + [lim.angular_acceleration_radps2] * 3))
-        # The settle command runs at 80 % of the settle limit: the limit caps the *true* leg speed,
-        # and the closed loop overshoots a velocity corner (the 4.2 Hz mode; 28 % at 0.5 m/s², ~6 % at
-        # the default 0.15 m/s²).
-        self._leg_v = {"track": sf.leg_velocity_max_mps, "engage": sf.engage_velocity_mps,
-                       "settle": 0.8 * sf.settle_velocity_mps}
-        self._leg_a = {"track": sf.leg_acceleration_max_mps2, "engage": sf.engage_acceleration_mps2,
-                       "settle": sf.settle_acceleration_mps2}
         self.leg_limiter = Limiter(np.full(6, self._lmin + margin), np.full(6, self._lmax - margin),
                                    np.full(6, sf.leg_velocity_max_mps), np.full(6, sf.leg_acceleration_max_mps2))
         self._prm[kc.P_DT], self._prm[kc.P_SOFT_LO], self._prm[kc.P_SOFT_HI] = \
             self.period_s, self._lmin + margin, self._lmax - margin
         self._prm[kc.P_SETTLED_TOL] = ex.settled_tolerance_m
         self._prm[kc.P_ACC_SCALE] = 1.0
-        self._leg_mode = "track"
         self.leg_target = vec[kc.V_LEG_TARGET]
         self.leg_target[:] = self.park_lengths
+        self.legs = LegMoves(config, self.leg_limiter, self.leg_target, self.period_s)
         self.pose_target = vec[kc.V_POSE_TARGET]
         self._ref = vec[kc.V_REF:kc.V_REF + 3]   # pose, velocity, acceleration
         self.reference = Reference(self._ref[0], self._ref[1], self._ref[2])
-        self.follow_max_m = sf.following_error_max_m
         self.max_current_ma = sf.max_current_ma
-        self.stale_max = sf.stale_frames_max
-        self.stale_count = 0
-        self.good_frames = 0
         self._settled_tol = ex.settled_tolerance_m
         self.checks = SensorChecks(config, self.period_s)
         if self.checks.warning:
@@ -204,17 +183,6 @@ class Executive:
         null = getattr(controller, "valve_null_ma", None)
         self.valve_null_ma = vec[kc.V_NULL]
         self.valve_null_ma[:] = 0.0 if null is None else np.asarray(null, dtype=float)
-        self._settle_open_loop = False
-        self._open_i0_ma = np.zeros(6)  # open-loop settle: the valve current (off null) its brake starts from
-        self._open_brake_s = 0.0        # ... and the brake's length, s
-        self._settle_done = False
-        self._null_hold = False       # estop_action null: the valves get their null every cycle until reset
-        self._park_stopping = False   # PARKING from ENGAGED: the commanded pose is first brought to rest
-        self._rest_cycles = 0
-        self._settle_t0_s = 0.0
-        self._settle_until_s = 0.0
-        self._brake_s = 0.0           # > 0 while the closed-loop fault settle brings the moving legs to rest
-        self._hard_brake = False      # ... or, when the stroke leaves no room for that, brakes at the track limit
         self._source_t0 = 0.0
         self._source_active = False
         self._fused = self._fused_controller_arrays(controller) if fast_path else None
@@ -236,7 +204,6 @@ class Executive:
         self._last_control_us = 0.0
         self.consecutive_overruns = 0
         self.max_consecutive_overruns = 0
-        self.overrun_limit = ex.overrun_fault_count
         tel = config.telemetry
         self.ring = Ring(int(math.ceil(tel.ring_s / self.period_s)))
         self._bb_rows = int(math.ceil(tel.blackbox_s / self.period_s))
@@ -252,6 +219,47 @@ class Executive:
         self.meas_time_s = 0.0   # the newest fresh frame's sample time (driver clock, s)
         self._shut = False
         self._started = False
+        # what a cycle decides: the checks and the state, the fault settle, the operator's commands
+        self.supervisor = Supervisor(self, config)
+        self.settle = FaultSettle(self)
+        self.commands = Commands(self)
+
+    # ------------------------------------------------------------------ the supervisor's, read here
+    @property
+    def fault(self) -> Fault:
+        return self.supervisor.fault
+
+    @property
+    def fault_cause(self) -> str:
+        return self.supervisor.fault_cause
+
+    @property
+    def fault_log(self) -> list[tuple[float, str, str]]:
+        return self.supervisor.fault_log
+
+    @property
+    def t_state_s(self) -> float:
+        return self.supervisor.t_state_s
+
+    @property
+    def good_frames(self) -> int:
+        return self.supervisor.good_frames
+
+    @property
+    def sensors_trusted(self) -> bool:
+        return self.supervisor.sensors_trusted
+
+    def trip(self, fault: Fault, cause: str) -> None:
+        """Enter FAULT (latched) with ``cause``; see :meth:`Supervisor.trip`."""
+        self.supervisor.trip(fault, cause)
+
+    def refusal(self, name: str) -> str | None:
+        """None when the current state allows command ``name``, else the reason."""
+        return self.commands.refusal(name)
+
+    def stop_source(self) -> None:
+        """The setpoint source is no longer sampled (a park or a fault)."""
+        self._source_active = False
 
     # ------------------------------------------------------------------ setup and shutdown
     def _fk_or_raise(self, lengths: np.ndarray, key: str) -> np.ndarray:
@@ -355,35 +363,6 @@ class Executive:
     def _event(self, name: str, **fields: Any) -> None:
         self.events.push(name, self.t_s, **fields)
 
-    def _goto(self, new: State, cause: str) -> None:
-        old = self.state
-        if new not in TRANSITIONS[old]:
-            raise AssertionError(f"transition {old.name} -> {new.name} is not allowed")  # a bug, not input
-        self.state = new
-        self.t_state_s = self.t_s
-        self._event("state", old=old.name, new=new.name, cause=cause)
-
-    def trip(self, fault: Fault, cause: str) -> None:
-        """Enter FAULT (latched). Black box first, then the state, then the settle; each isolated."""
-        if self.state is State.FAULT:
-            self.fault_log.append((self.t_s, fault.name, cause))
-            self._event("fault_while_faulted", level="warning", fault=fault.name, cause=cause)
-            if fault in SENSOR_FAULTS and not self._settle_open_loop and not self._settle_done:
-                # the closed-loop settle steers by the lengths this fault says are wrong (a stuck
-                # sensor found after a following-error trip): finish it open loop instead
-                self._brake_s, self._hard_brake = 0.0, False
-                self._begin_settle(fault, from_closed_loop_settle=True)
-            return
-        self.fault, self.fault_cause = fault, cause
-        self.fault_log.append((self.t_s, fault.name, cause))
-        meta = {"fault": fault.name, "cause": cause, "t_s": self.t_s, "state": self.state.name, "cycle": self.cycle}
-        self._run_handlers((("black box", lambda: self._blackbox(self.ring.head, meta)),
-                            ("state", lambda: self._goto(State.FAULT, f"{fault.name}: {cause}")),
-                            ("event", lambda: self._event("fault", level="error", fault=fault.name, cause=cause,
-                                                                  during=meta["state"],
-                                                                  t_monotonic_s=self._monotonic(self.t_s))),
-                            ("settle", lambda: self._begin_settle(fault))))
-
     def _monotonic(self, t_s: float) -> float | None:
         """Loop time ``t_s`` on CLOCK_MONOTONIC (shared by every process of the host: a stall watcher's
         stalls can be matched to it); None in virtual time."""
@@ -412,243 +391,7 @@ class Executive:
             return controller.kernel_arrays()
         return None
 
-    def _begin_settle(self, fault: Fault, from_closed_loop_settle: bool = False) -> None:
-        self._source_active = False
-        self._settle_done = False
-        self._null_hold = False
-        action = self.config.executive.estop_action if fault is Fault.ESTOP else "settle"
-        if fault is Fault.DRIVER or not self.driver.valves_enabled:
-            self._finish_settle()
-            return
-        if action == "disable":
-            self._finish_settle()
-        elif action == "null":
-            self.currents_ma[:] = self.valve_null_ma
-            self._settle_done = True  # held at null, amplifiers on, until reset
-            self._null_hold = True
-        elif fault in SENSOR_FAULTS or not self.sensors_trusted:
-            self._settle_open_loop = True
-            self._plan_open_loop_brake(from_closed_loop_settle)
-        else:
-            self._settle_open_loop = False
-            self._set_leg_mode("settle")
-            self.leg_target[:] = self.park_lengths
-            self._plan_brake()
-
-    def _plan_open_loop_brake(self, from_closed_loop_settle: bool) -> None:
-        """The open-loop settle (the sensors are not trusted): every valve current goes on a raised
-        cosine from the current the legs were moving with to the retract current
-        (:func:`safety.open_loop_settle_current_ma`), over the closed-loop settle's brake time
-        (:meth:`_brake_time_s`, from the commanded legs; at least 0.25 s, several periods of the
-        ~14 Hz oil-column mode); then the retract current holds until the highest leg can have
-        come down to its park length (at the speed the retract current allows at most). A valve's flow is about proportional to its current, so
-        the legs slow down on the same raised cosine instead of stopping at once (a step to null
-        rang the platform at 1.1-1.2x the settle speed). The start current is the last command;
-        when the settle was already running closed loop on a reading this fault says is wrong,
-        that command may be wound up, so the start is the current the commanded leg velocity
-        needs by the rated-flow law at the no-load valve drop instead."""
-        lim, sf, v, h = self.leg_limiter, self.config.safety, self.config.valve, self.config.hydraulics
-        i0 = self._open_i0_ma
-        if from_closed_loop_settle:
-            flow_per_ma = v.rated_flow_m3ps / v.rated_current_ma * math.sqrt(
-                (h.supply_pressure_pa - h.return_pressure_pa) / v.rated_drop_pa)
-            i0[:] = lim.v * h.piston_area_m2 / flow_per_ma
-        else:
-            i0[:] = self.currents_ma - self.valve_null_ma
-        np.clip(i0, -v.rated_current_ma, v.rated_current_ma, out=i0)
-        brake_s = max(0.25, self._brake_time_s(lim.x, lim.v))
-        self._open_brake_s = brake_s
-        # the legs travel about half their speed times the brake before the retract descent
-        drop = float(np.max(lim.x + 0.5 * brake_s * np.maximum(lim.v, 0.0) - self.park_lengths))
-        self._settle_t0_s = self.t_s
-        self._settle_until_s = self.t_s + brake_s + max(drop, 0.0) / (sf.open_loop_settle_fraction *
-                                                                      sf.settle_velocity_mps)
-
-    def _plan_brake(self) -> None:
-        """The closed-loop settle's stop: the legs come to rest together over
-        ``safety.settle_brake_time_s``, longer if the peak deceleration would pass
-        ``safety.settle_brake_deceleration_mps2`` (shortened so that no leg leaves the soft stroke on the way),
-        then descend synchronised. The brake starts from the measured legs (lengths, filtered
-        velocities: after a following-error trip the command has lost the platform), or from the
-        commanded ones when a measured leg is outside the soft stroke or has no room to stop there.
-        When neither has room for the stop within the track acceleration limit, or the brake time
-        is 0, each leg brakes at that limit instead (the limiter, from the commanded state)."""
-        lim = self.leg_limiter
-        x0, v0 = self._vec[kc.V_BRAKE_X0], self._vec[kc.V_BRAKE_V0]
-        self._brake_s, self._hard_brake = 0.0, False
-        # the controller's filtered measured leg velocities, if it keeps them (ControlTerms)
-        meas_v = getattr(getattr(self.controller, "terms", None), "leg_velocity_m_s", None)
-        for measured in ((True, False) if meas_v is not None else (False,)):
-            if measured:
-                x0[:], v0[:] = self.meas_lengths, meas_v
-            else:
-                x0[:], v0[:] = lim.x, lim.v
-            brake_s = self._brake_time_s(x0, v0)
-            if brake_s > 0.0:
-                if measured:
-                    lim.reset(x0, v0)
-                self._brake_s, self._settle_t0_s = brake_s, self.t_s
-                return
-        if float(np.max(np.abs(lim.v))) <= 1e-9:
-            self._synchronise_legs()
-        else:
-            self._hard_brake = True
-
-    def _brake_time_s(self, x0: np.ndarray, v0: np.ndarray) -> float:
-        """The raised-cosine stop from (``x0``, ``v0``) that keeps the soft stroke and the track
-        acceleration limit (peak π·|v0|/(2T)), s; 0 when there is none."""
-        lim = self.leg_limiter
-        if not (np.all(x0 >= lim.x_min) and np.all(x0 <= lim.x_max)):
-            return 0.0
-        sf = self.config.safety
-        speed = float(np.max(np.abs(v0)))
-        moving = np.abs(v0) > 1e-9
-        if sf.settle_brake_time_s <= 0.0 or not moving.any():
-            return 0.0
-        brake_s = max(sf.settle_brake_time_s, 0.5 * math.pi * speed / sf.settle_brake_deceleration_mps2)
-        room = np.where(v0 > 0.0, lim.x_max - x0, x0 - lim.x_min)
-        brake_s = min(brake_s, float(np.min(2.0 * room[moving] / np.abs(v0[moving]))))
-        return brake_s if brake_s >= 0.5 * math.pi * speed / self._leg_a["track"] else 0.0
-
-    def _finish_settle(self) -> None:
-        self.currents_ma[:] = 0.0
-        try:
-            if self.driver.state.value == "active":
-                self.driver.write(self.currents_ma)
-        finally:
-            self.driver.enable_valves(False)
-            self._settle_done = True
-            self._event("settled", open_loop=self._settle_open_loop)
-
-    def _set_leg_mode(self, mode: str) -> None:
-        self._leg_mode = mode
-        self.leg_limiter.v_max[:] = self._leg_v[mode]
-        self.leg_limiter.a_max[:] = self._leg_a[mode]
-
-    def _synchronise_legs(self) -> bool:
-        """Scale each leg's velocity and acceleration limits by its share of the longest move to
-        ``leg_target``, so that every leg starts and arrives together and the platform moves along a
-        straight line in leg space (no tilt on the way that neither end has). Done only from rest:
-        a moving leg keeps the full limits it may need to brake. True when scaled."""
-        lim = self.leg_limiter
-        if kc.max_abs_diff(lim.v, self._zero6) > 1e-6:
-            return False
-        d = np.abs(self.leg_target - lim.x)
-        longest = float(d.max())
-        if longest <= 1e-9:
-            return False
-        share = np.maximum(d / longest, 1e-6)  # the limiter needs positive limits
-        lim.v_max[:] = self._leg_v[self._leg_mode] * share
-        lim.a_max[:] = self._leg_a[self._leg_mode] * share
-        return True
-
-    # ------------------------------------------------------------------ commands
-    def refusal(self, name: str) -> str | None:
-        """None when the current state allows command ``name``, else the reason."""
-        s = self.state
-        if name == "engage":
-            if s is not State.IDLE or not self.settled:
-                return (f"ENGAGE is accepted only from IDLE with the platform settled "
-                        f"(state {s.name}{', not settled' if s is State.IDLE else ''})")
-        elif name == "park":
-            if s not in (State.ENGAGING, State.ENGAGED) and not (s is State.IDLE and not self.settled):
-                return f"PARK is accepted in ENGAGING or ENGAGED, or in IDLE when not settled (state {s.name})"
-        elif name == "reset":
-            if s is not State.FAULT:
-                return f"RESET is accepted only in FAULT (state {s.name})"
-            why = self._reset_blocker()
-            if why:
-                return f"RESET refused: {why}"
-        elif name in ("estop", "fault", "record"):
-            return None
-        else:
-            return f"unknown command {name!r}"
-        return None
-
-    def _reset_blocker(self) -> str:
-        if not self._settle_done:
-            return "the fault settle is still running"
-        if self.driver.health.faulted:
-            return f"the driver is faulted ({self.driver.fault_reason})"
-        if self._last_frame_fault is not Fault.NONE:
-            return f"the cause is still present: {self._last_frame_fault.name}: {self._last_frame_cause}"
-        return ""
-
-    def _apply(self, cmd: Any) -> None:
-        name = cmd.name
-        why = self.refusal(name)
-        if why is not None:
-            cmd.refuse(why)
-            self._event("command_refused", command=name, reason=why, source=getattr(cmd, "source", ""))
-            return
-        if name == "engage":
-            self._engage()
-        elif name == "park":
-            self._park("park command")
-        elif name == "reset":
-            self._reset()
-        elif name == "estop":
-            self.trip(Fault.ESTOP, f"e-stop command from {getattr(cmd, 'source', 'local')}")
-        elif name == "fault":
-            self.trip(Fault.REQUESTED, f"fault stop requested by {getattr(cmd, 'source', 'local')}")
-        elif name == "record":
-            cmd.accept("recording is handled by the telemetry writer")  # service threads call it directly
-            return
-        cmd.accept(self.state.name)
-
-    def _engage(self) -> None:
-        if hasattr(self.controller, "reset"):
-            self.controller.reset(self.pose.copy())
-        self.leg_limiter.reset(self.meas_lengths)
-        self._set_leg_mode("engage")
-        self.leg_target[:] = self.neutral_lengths
-        self._synchronise_legs()
-        self.driver.enable_valves(True)
-        self._goto(State.ENGAGING, "engage command")
-
-    def _park(self, cause: str) -> None:
-        if self.state is State.IDLE:
-            if hasattr(self.controller, "reset"):
-                self.controller.reset(self.pose.copy())
-            self.leg_limiter.reset(self.meas_lengths)
-            self.driver.enable_valves(True)
-        self._source_active = False
-        if self.state is State.ENGAGED:
-            # first bring the commanded pose to rest in pose space, at the tracking limits (a stop,
-            # no kick), at the point its braking distance reaches; then the leg-space descent
-            self._park_stopping = True
-            pl = self.pose_limiter
-            if self.motion is not None:
-                self.motion.stop()   # jerk-limited, on the line it moves along
-            else:
-                self.pose_target[:] = pl.x + np.sign(pl.v) * np.array(
-                    [stop_distance(float(v), float(a), self.period_s) for v, a in zip(pl.v, pl.a_max)])
-                pl.hold_target(self.pose_target)
-        else:
-            self._park_stopping = False
-            self._begin_park_descent()
-        self._goto(State.PARKING, cause)
-
-    def _begin_park_descent(self) -> None:
-        self._set_leg_mode("engage")
-        self.leg_target[:] = self.park_lengths
-        self._synchronise_legs()
-
-    def _reset(self) -> None:
-        if self.driver.state.value == "faulted":
-            self.driver.reset_health()
-            self.driver.activate()
-        self.fault, self.fault_cause = Fault.NONE, ""
-        self._settle_open_loop = False
-        self._null_hold = False
-        self._brake_s, self._hard_brake = 0.0, False
-        self.checks.reset()
-        self._goto(State.IDLE, "reset command")
-
     # ------------------------------------------------------------------ one cycle
-    _last_frame_fault = Fault.NONE
-    _last_frame_cause = ""
-
     def step(self, t_s: float, lateness_s: float = 0.0) -> None:
         """One control cycle at loop time ``t_s`` (s since the loop started)."""
         t_start = self.clock()
@@ -662,12 +405,13 @@ class Executive:
         self._prm[kc.P_ACC_SCALE] = 2.0 * step_s / (step_s + last_s)
         self.t_s = t_s
         # 1. commands
+        apply = self.commands.apply
         q = self._requests
         while q:
-            self._apply(q.popleft())
+            apply(q.popleft())
         if self.link is not None:
             for cmd in self.link.poll_commands():
-                self._apply(cmd)
+                apply(cmd)
         if self.script is not None and self.cycle % _SCRIPT_POLL_CYCLES == 0:
             self.script.poll(self)
         if self._bb_pending is not None and self.ring.can_freeze():
@@ -676,95 +420,66 @@ class Executive:
             self._blackbox(end, meta)
 
         # 2. read
-        frame_fault, cause = _F_NONE, ""
+        read_fault, read_cause = _F_NONE, ""
         m = None
         try:
             m = self.driver.read()
         except DriverError as exc:
-            frame_fault, cause = Fault.DRIVER, str(exc)
+            read_fault, read_cause = Fault.DRIVER, str(exc)
         fresh = m is not None and m.fresh
-        input_fault, input_cause = _F_NONE, ""
-        if fresh:
-            self.meas_time_s = m.time_s   # the sample time the controller differentiates on
         if m is not None:
             self.meas_lengths[:] = m.lengths_m
             self.meas_pressures[:] = m.load_pressures_pa
-            if m.estop:
-                input_fault, input_cause = Fault.ESTOP, "e-stop input active"
-            elif int(m.status) & _BAD_STATUS:
-                input_fault, input_cause = Fault.BRIDGE, f"bridge status {Status(int(m.status) & _BAD_STATUS)!r}"
-        # 3. plausibility, staleness, hard limits, FK (one kernel)
+        # 3. sense: plausibility, hard limits, FK (one kernel); on the fast path with the ENGAGED command
         fused = False   # this cycle's command already computed by the fused kernel
-        if frame_fault is _F_NONE and fresh:
-            self.stale_count = 0
+        r, frame_dt = 0, 0.0
+        if fresh:
+            self.meas_time_s = m.time_s   # the sample time the controller differentiates on
             ch = self.checks
             frame_dt = m.time_s - ch.state[0]  # for the message only (sense updates the state)
             fa = self._fused
-            if fa is not None and input_fault is _F_NONE and self.state is _S_ENGAGED:
+            # not on a cycle the supervisor will stop for the e-stop or the bridge's status: the
+            # settle commands that cycle, not the tracking kernel
+            if fa is not None and self.state is _S_ENGAGED and not m.estop and not int(m.status) & _BAD_STATUS:
                 self._sample_source(t_s)
                 r, self.settled, err, fk_status, out_ok = kc.engaged_pdgc(
                     self._geo, self._vec, self._prm, m.time_s, ch.lim, ch.state, ch.counts,
-                    self.pose_limiter.buf, self.leg_limiter.buf, self._scr, self._work, self.follow_max_m,
+                    self.pose_limiter.buf, self.leg_limiter.buf, self._scr, self._work, self.supervisor.follow_max_m,
                     self.max_current_ma, t_s, *fa)
                 fused = r == 0
             else:
                 r, self.settled = kc.sense_packed(self._geo, self._vec, self._prm, m.time_s, ch.lim, ch.state,
                                                   ch.counts, self._work)
-            if r:
-                frame_fault, cause = self._frame_fault(r, frame_dt)
         else:
             self.settled = kc.settled_on(self.meas_lengths, self.park_lengths, self._settled_tol)
-            if frame_fault is _F_NONE:
-                self.stale_count += 1
-                if self.stale_count > self.stale_max:
-                    frame_fault = Fault.STALE_FRAMES
-                    cause = f"{self.stale_count} consecutive reads without a fresh frame (safety.stale_frames_max)"
-        self.sensors_trusted = frame_fault is _F_NONE and fresh
-        if frame_fault is _F_NONE and input_fault is not _F_NONE:  # e-stop, bridge: sensors still good
-            frame_fault, cause = input_fault, input_cause
-        self._last_frame_fault, self._last_frame_cause = frame_fault, cause
 
-        # 4. state logic and reference
-        st = self.state
-        if st is _S_POWER_UP:
-            # a plausible frame counts; a read that brought no frame (late) neither counts nor breaks
-            # the run (more than safety.stale_frames_max of them in a row is a frame fault); a frame
-            # fault starts it again: a link that is sometimes late must not keep a good rig here
-            if self.sensors_trusted:
-                self.good_frames += 1
-            elif fresh or frame_fault is not _F_NONE:
-                self.good_frames = 0
-            if self.good_frames >= self.config.executive.powerup_frames:
-                self._goto(_S_IDLE, f"{self.good_frames} plausible frames")
-            elif t_s > self.config.executive.powerup_timeout_s:
-                self.trip(Fault.POWER_UP, f"no {self.config.executive.powerup_frames} consecutive plausible "
-                          f"frames within {self.config.executive.powerup_timeout_s:g} s (last: {frame_fault.name} {cause})")
-        elif frame_fault is not _F_NONE and st is not _S_FAULT:
-            self.trip(frame_fault, cause)
-        elif st is _S_FAULT and frame_fault is not _F_NONE and not self._settle_open_loop and \
-                not self._settle_done and frame_fault in SENSOR_FAULTS:
-            self.trip(frame_fault, cause)   # logged; the closed-loop settle goes on open loop
+        # 4. the supervisor: the frame, the envelope
+        sup = self.supervisor
+        sup.judge_frame(m, read_fault, read_cause, r, frame_dt, t_s)
         if self._envelope_hit:
-            cause, self._envelope_hit = self._envelope_hit, ""
-            if self.state is _S_ENGAGED:
-                self.trip(Fault.ENVELOPE, cause)
+            hit, self._envelope_hit = self._envelope_hit, ""
+            if sup.judge_envelope(hit):
                 fused = False   # the settle commands this cycle, not the tracking kernel
+        # 5. the command, and the supervisor's verdict on it
         st = self.state
         if fused:
-            self._finish_fused(err, fk_status, out_ok)
-        elif st is _S_ENGAGED or st is _S_ENGAGING or st is _S_PARKING or (
-                st is _S_FAULT and not self._settle_done):
-            self._command(t_s)
-        elif st is _S_FAULT and self._null_hold:
-            self.currents_ma[:] = self.valve_null_ma  # not 0 mA: off the null by its bias, the legs would drift
+            self.controller.terms.fk_status = fk_status
+        elif st is _S_FAULT:
+            err, out_ok = -1.0, True
+            if self.settle.command(t_s):
+                out_ok = self._run_controller()
+        elif st is _S_ENGAGED or st is _S_ENGAGING or st is _S_PARKING:
+            err, out_ok = self._command(t_s, st)
         else:
             self.currents_ma[:] = 0.0
-        # 5. output
+            err, out_ok = -1.0, True
+        sup.judge_command(st, err, out_ok, t_s)
+        # 6. output
         if self.driver.valves_enabled:
             try:
                 self.driver.write(self.currents_ma)
             except DriverError as exc:
-                self.trip(Fault.DRIVER, f"write failed: {exc}")
+                sup.trip(Fault.DRIVER, f"write failed: {exc}")
         self._record(t_s, lateness_s, fresh, t_start)
         self.cycle += 1
         if self.link is not None:
@@ -772,7 +487,7 @@ class Executive:
             if self.cycle % 50 == 0:
                 self._publish()
 
-    def _frame_fault(self, r: int, dt: float) -> tuple[Fault, str]:
+    def frame_fault(self, r: int, dt: float) -> tuple[Fault, str]:
         """The fault and message of a non-zero ``cycle.sense`` result (only when a check trips)."""
         code, detail = divmod(int(r), 256)
         if code == kc.FK_CODE:
@@ -790,7 +505,7 @@ class Executive:
         if self._source_active and self.source.sample(t_s - self._source_t0, self._raw_target):
             mg.feed(self._raw_target, self.meas_pressures, t_s)
             if self._envelope_faults and mg.last_limited and self.state is _S_ENGAGED:
-                # judged in the state logic (this cycle's, or the next one's when the source is
+                # judged by the supervisor (this cycle's, or the next one's when the source is
                 # sampled after it): the limited target is what the limiters get meanwhile
                 self._envelope_hit = self._envelope_cause()
         mg.step(t_s)
@@ -804,115 +519,64 @@ class Executive:
                 f"{math.degrees(t[4]):.2f}, {math.degrees(t[5]):.2f})° is beyond the reachable workspace "
                 f"(control.motion.envelope_action = fault)")
 
-    def _finish_fused(self, err: float, fk_status: int, out_ok: bool) -> None:
-        """The decisions of :meth:`_command` on the fused kernel's results (ENGAGED)."""
-        if err > self.follow_max_m:
-            self._trip_following(err)
-            return
-        self.controller.terms.fk_status = fk_status
-        if not out_ok:
-            self._trip_non_finite()
-
-    def _trip_following(self, err: float) -> None:
-        self.trip(Fault.FOLLOWING_ERROR, f"following error {err * 1e3:.2f} mm above "
-                  f"safety.following_error_max_m = {self.follow_max_m * 1e3:g} mm")
-
-    def _trip_non_finite(self) -> None:
-        self.currents_ma[:] = self.valve_null_ma
-        self.trip(Fault.CONTROLLER, "controller returned a non-finite current")
-
-    def _command(self, t_s: float) -> None:
-        """Reference, controller and output clamp for the active states (and the fault settle)."""
-        st = self.state
-        lim = self.leg_limiter
-        if st is _S_FAULT and self._settle_open_loop:
-            if t_s >= self._settle_until_s:
-                self._finish_settle()
-                return
-            # from the legs' current to the retract current on a raised cosine (_plan_open_loop_brake)
-            u = min(1.0, (t_s - self._settle_t0_s) / self._open_brake_s)
-            w = 0.5 * (1.0 + math.cos(math.pi * u))
-            out = self.currents_ma
-            np.multiply(self._open_i0_ma, w, out=out)
-            out += self.valve_null_ma
-            out += (1.0 - w) * self.retract_ma
-            return
-        if st is _S_ENGAGED or (st is _S_PARKING and self._park_stopping):
+    def _command(self, t_s: float, st: State) -> tuple[float, bool]:
+        """The reference and the controller in ENGAGED, ENGAGING and PARKING: (following error m,
+        or -1 when the move ended this cycle; output finite)."""
+        if st is _S_ENGAGED or (st is _S_PARKING and self.commands.park_stopping):
             self._sample_source(t_s)
-            _, _, err = kc.track_packed(self._geo, self._vec, self._prm, self.pose_limiter.buf, lim.buf,
+            _, _, err = kc.track_packed(self._geo, self._vec, self._prm, self.pose_limiter.buf, self.leg_limiter.buf,
                                         self._scr, self._work)
             if st is _S_PARKING and self.pose_limiter.at_rest_on(self.pose_target, 1e-9) and \
-                    kc.max_abs_diff(lim.v, self._zero6) <= 1e-6 and (self.motion is None or self.motion.at_rest):
-                self._park_stopping = False
-                self._begin_park_descent()
-        elif st is _S_FAULT and self._brake_s > 0.0:
-            stopped, _ = kc.brake_packed(self._geo, self._vec, self._prm, lim.buf, t_s - self._settle_t0_s,
-                                         self._brake_s, self._work)
-            if stopped:
-                self._brake_s = 0.0
-                lim.hold_target(self.leg_target)
-                self._synchronise_legs()
+                    kc.max_abs_diff(self.leg_limiter.v, self._zero6) <= 1e-6 and \
+                    (self.motion is None or self.motion.at_rest):
+                self.commands.stopped_for_park()
         else:
-            if st is _S_FAULT and self._hard_brake:
-                # a leg faster than the settle speed, or still running away from the park lengths
-                # (toward a limit), brakes at the track limit; the settle's own would overrun
-                v_settle, a_track, a_settle = self._leg_v["settle"], self._leg_a["track"], self._leg_a["settle"]
-                for i in range(6):
-                    v = lim.v[i]
-                    fast = abs(v) > v_settle or v * (self.leg_target[i] - lim.x[i]) < 0.0
-                    lim.a_max[i] = a_track if fast else a_settle
-            at_rest, err = kc.legs_packed(self._geo, self._vec, self._prm, lim.buf, self._work)
-            if at_rest:
-                self._rest_cycles += 1
-                # the descent is done once settled, or 1 s after the command arrived (a steady error
-                # of the loop under load must not keep the valves powered for ever)
-                down = self.settled or self._rest_cycles * self.period_s >= 1.0
-                if st is _S_ENGAGING:
-                    self.pose_limiter.reset(self.reference.pose)
-                    self.pose_target[:] = self.reference.pose
-                    if self.motion is not None:
-                        self.motion.reset(self.reference.pose, t_s)
-                    self._set_leg_mode("track")
-                    self._source_t0 = t_s
-                    self._source_active = self.source is not None
-                    self._goto(_S_ENGAGED, "neutral reached")
-                elif st is _S_PARKING and down:
-                    self._finish_settle()
-                    self._goto(_S_IDLE, "settled position reached")
-                    return
-                elif st is _S_FAULT and down:
-                    self._finish_settle()
-                    return
-            else:
-                self._rest_cycles = 0
-        if st is not _S_FAULT:
-            # judged on a fresh, plausible frame only: against a stale one the commanded legs run away
-            # from lengths that are no longer measured, and the fault is the link's (STALE_FRAMES,
-            # after safety.stale_frames_max reads), not a following error
-            if err > self.follow_max_m and self.sensors_trusted:
-                self._trip_following(err)
-                return
-            if st is not _S_ENGAGED:
-                limit_s = self.config.executive.engage_timeout_s if st is _S_ENGAGING else \
-                    self.config.executive.park_timeout_s
-                if t_s - self.t_state_s > limit_s:
-                    self.trip(Fault.TIMEOUT, f"{st.name} took longer than {limit_s:g} s")
-                    return
+            at_rest, down, err = self.legs.step(self._geo, self._vec, self._prm, self._work, self.settled)
+            if at_rest and st is _S_ENGAGING:
+                self.pose_limiter.reset(self.reference.pose)
+                self.pose_target[:] = self.reference.pose
+                if self.motion is not None:
+                    self.motion.reset(self.reference.pose, t_s)
+                self.legs.set_mode("track")
+                self._source_t0 = t_s
+                self._source_active = self.source is not None
+                self.supervisor.goto(_S_ENGAGED, "neutral reached")
+            elif down and st is _S_PARKING:
+                self.valves_off()
+                self.supervisor.goto(_S_IDLE, "settled position reached")
+                return -1.0, True
+        if err > self.supervisor.follow_max_m and self.supervisor.sensors_trusted:
+            return err, True   # the supervisor trips: no controller step on a lost platform
+        return err, self._run_controller()
+
+    def _run_controller(self) -> bool:
+        """The controller on this cycle's measurement and reference, clamped into ``currents_ma``;
+        False when its output is not finite (a raising controller trips at once)."""
         try:
             # this cycle's FK (sense) when the frame was fresh and plausible: the controller need not solve it again
             out = self.controller.update(self.meas_time_s, self.meas_lengths, self.reference, self.meas_pressures,
-                                         self.pose if self.sensors_trusted else None)
+                                         self.pose if self.supervisor.sensors_trusted else None)
         except Exception as exc:  # noqa: BLE001 - a controller bug is a fault, not a crash of the loop
-            self.trip(Fault.CONTROLLER, f"controller raised {type(exc).__name__}: {exc}")
-            return
-        if not kc.clip_finite(out, self.max_current_ma, self.currents_ma):
-            self._trip_non_finite()
+            self.supervisor.controller_failed(exc)
+            return True
+        return kc.clip_finite(out, self.max_current_ma, self.currents_ma)
+
+    def valves_off(self) -> None:
+        """Valves to 0 mA and disabled, at the end of a park or a fault settle (the disable even
+        when the write fails)."""
+        self.currents_ma[:] = 0.0
+        try:
+            if self.driver.state.value == "active":
+                self.driver.write(self.currents_ma)
+        finally:
+            self.driver.enable_valves(False)
+            self._event("settled", open_loop=self.settle.open_loop)
 
     @property
     def settle_finished(self) -> bool:
         """False only while a fault settle still drives the valves (a mode that ends at a fault
         waits for this before the executive is shut down)."""
-        return self.state is not _S_FAULT or self._settle_done
+        return self.state is not _S_FAULT or self.settle.done
 
     def source_done(self) -> bool:
         """True once the setpoint source has run to its end (or there is none)."""
@@ -1047,9 +711,7 @@ class Executive:
         self.consecutive_overruns += 1
         if self.consecutive_overruns > self.max_consecutive_overruns:
             self.max_consecutive_overruns = self.consecutive_overruns
-        if self.consecutive_overruns >= self.overrun_limit and self.state is not State.FAULT:
-            self.trip(Fault.OVERRUN, f"{self.consecutive_overruns} consecutive overruns "
-                      f"(executive.overrun_fault_count = {self.overrun_limit})")
+        self.supervisor.judge_overruns(self.consecutive_overruns)
 
     def stop(self) -> None:
         self.stop_requested.set()
