@@ -59,7 +59,7 @@ def test_run_applies_the_calibrated_nulls_and_transducer_zeros(tmp_path) -> None
 
     from rtctl import config
     from rtctl.calibration_run import ZeroCorrectedDriver
-    from rtctl.commands.run import build_executive
+    from rtctl.build import build_executive
 
     offsets = np.array([1e-4, -2e-4, 0.0, 5e-5, 3e-4, -1e-4])
     nulls = np.array([0.1, -0.2, 0.3, -0.4, 0.5, -0.6])

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from rtctl import cli, config
-from rtctl.commands.run import build_executive
+from rtctl.build import build_executive
 from rtctl.jog import AXES, JogRefused, plan_jog, run_jog
 
 TOL_M, TOL_RAD = 0.5e-3, math.radians(0.05)   # where a jog must put the platform, true pose

@@ -45,7 +45,7 @@ def hot_control_compute(cfg: Any, cycles: int) -> dict[str, Any]:
     """Control compute (µs) of the first ``cycles`` cycles of the same run (power-up, engage, the paper
     sequence) stepped back to back in virtual time under the loop's real-time setup: the same mix of
     states as the real-time run of as many cycles, on a warm CPU."""
-    from rtctl.commands.run import build_executive
+    from rtctl.build import build_executive
     from rtctl.executive.timing import restore_realtime, setup_realtime_for
 
     e = cfg.executive
@@ -82,7 +82,7 @@ def reference_workload(cfg: Any, duration_s: float) -> dict[str, Any]:
 def bench_loop(cfg: Any, duration_s: float, reference_s: float = 0.0, record: bool = False) -> dict[str, Any]:
     from pathlib import Path
 
-    from rtctl.commands.run import build_executive
+    from rtctl.build import build_executive
 
     extra: dict[str, Any] = {}
     with tempfile.TemporaryDirectory(prefix="rtctl-bench-") as tmp:

@@ -49,7 +49,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from rtctl.backends import SIMULATED
-    from rtctl.commands.run import build_executive
+    from rtctl.build import build_executive
     from rtctl.driver import DriverInitError
     from rtctl.jog import JogRefused, plan_jog, run_jog
 

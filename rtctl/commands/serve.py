@@ -155,7 +155,7 @@ def rig_info(cfg: Any, ex: Any) -> dict[str, Any]:
 
 def run(args: argparse.Namespace) -> int:
     from rtctl.cli import UsageError
-    from rtctl.commands.run import build_executive
+    from rtctl.build import build_executive
     from rtctl.service.loop_link import LoopLink
     from rtctl.service.control import ControlSocketError
     from rtctl.service.daemon import EVENT_LEVELS, Daemon
