@@ -346,7 +346,7 @@ def test_packed_entry_points_match_the_kernels() -> None:
     data_p, data_k = np.zeros((2, Ring(1).width)), np.zeros((2, Ring(1).width))
     bins, stats = np.zeros((3, 101), dtype=np.int64), np.zeros((3, 3))
     hk = [Histogram(100) for _ in range(3)]
-    kc.record_packed(data_p, 1, 0.5, 7, 3, 0, 12.0, 40.0, 15.0, True, vec, ll_p.buf, bins, stats)
+    kc.record_packed(data_p, 1, 0.5, 7, 3, 0, 12.0, 40.0, 15.0, True, vec, ll_p.buf, prm, bins, stats)
     kc.record(data_k, 1, 0.5, 7, 3, 0, 12.0, 40.0, 15.0, True, ref, ll_k.x, vec[kc.V_MEAS], vec[kc.V_PRESS],
               vec[kc.V_POSE], vec[kc.V_CUR], hk[0].bins, hk[0].stats, hk[1].bins, hk[1].stats, hk[2].bins, hk[2].stats)
     np.testing.assert_array_equal(data_p, data_k)

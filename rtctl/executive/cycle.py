@@ -42,7 +42,7 @@ from .safety import check_frame
 from .timing import hist_add
 
 __all__ = ["FK_CODE", "TRACK_SCRATCH", "sense", "track", "legs", "brake", "record", "max_abs_diff", "settled_on", "clip_finite",
-           "reference_from_legs", "sense_packed", "track_packed", "legs_packed", "brake_packed", "engaged_pdgc", "record_packed",
+           "reference_from_legs", "path_legs", "path_leg_rate", "sense_packed", "track_packed", "legs_packed", "brake_packed", "engaged_pdgc", "record_packed",
            "N_VEC", "N_GEO", "N_PRM"]
 
 #: ``sense`` result code of a forward-kinematics failure: ``FK_CODE * 256 + FK status``.
@@ -326,6 +326,59 @@ def legs(A, B, ll, leg_target, dt, ref, meas, fkp, guess, units, ra, J, tmp6, wo
 
 
 @njit(cache=True)
+def path_legs(A, B, ll, leg_target, dt, ref, meas, path, p0, dp, cmd, pose_s, la, lb, units, ra, J, work):
+    """ENGAGING / PARKING / the settle's descent along the straight line in pose space from ``p0``
+    to ``p0 + dp``: the leg limiter, synchronised (every leg at the same fraction of its move), gives
+    the progress s = (x_k − x0)/span of its longest leg k (``path`` = on, k, x0, span); the reference
+    pose is p0 + s·dp, its velocity J⁻¹·(dl/ds)·ṡ (dl/ds by a central difference along the line),
+    and the commanded legs ``cmd`` its inverse kinematics, so the platform moves level and straight
+    whatever curve the legs take. Returns (at rest on the target, following error)."""
+    limiter_step(ll, leg_target, dt)
+    k = int(path[1])
+    span = path[3]
+    s = (ll[X, k] - path[2]) / span
+    sd = ll[V, k] / span
+    h = 1e-4
+    for i in range(6):
+        pose_s[i] = p0[i] + (s + h) * dp[i]
+    mk.ik_into(A, B, pose_s, la, units, ra)
+    for i in range(6):
+        pose_s[i] = p0[i] + (s - h) * dp[i]
+    mk.ik_into(A, B, pose_s, lb, units, ra)
+    for i in range(6):
+        ref[0, i] = p0[i] + s * dp[i]
+        ref[2, i] = 0.0
+    mk.ik_into(A, B, ref[0], cmd, units, ra)
+    mk.jacobian_into(units, ra, J)
+    for i in range(6):
+        la[i] = (la[i] - lb[i]) / (2.0 * h) * sd
+    mk.solve_into(J, la, ref[1], work)
+    return at_rest_on(ll, leg_target, 1e-9), max_abs_diff(cmd, meas)
+
+
+@njit(cache=True)
+def path_leg_rate(A, B, p0, dp, pose_s, la, lb, units, ra):
+    """max over the legs and over s ∈ [0, 1] (64 intervals) of |dl/ds| (m per unit s) on the line
+    p0 + s·dp: how fast a leg moves per unit of progress where it moves fastest."""
+    n = 64
+    for i in range(6):
+        pose_s[i] = p0[i]
+    mk.ik_into(A, B, pose_s, lb, units, ra)
+    m = 0.0
+    for j in range(1, n + 1):
+        s = j / n
+        for i in range(6):
+            pose_s[i] = p0[i] + s * dp[i]
+        mk.ik_into(A, B, pose_s, la, units, ra)
+        for i in range(6):
+            r = abs(la[i] - lb[i]) * n
+            if r > m:
+                m = r
+            lb[i] = la[i]
+    return m
+
+
+@njit(cache=True)
 def brake(A, B, ll, x0, v0, t_s, brake_s, ref, meas, fkp, guess, units, ra, J, tmp6, work):
     """Fault settle, first phase: every leg from (``x0``, ``v0``) to rest, together, over ``brake_s``
     on a raised-cosine velocity l̇ = v0·(1 + cos(π·t/T))/2 (deceleration a half sine, peak
@@ -379,7 +432,10 @@ def record(data, head, t_s, cycle, state, fault, lateness_us, compute_us, plant_
 V_MEAS, V_PRESS, V_POSE, V_GUESS, V_CUR, V_NULL, V_PARK, V_LEG_TARGET, V_POSE_TARGET, V_TMP, V_HOME = range(11)
 V_REF = 11          # three rows: reference pose, velocity (ċ, ω), acceleration
 V_BRAKE_X0, V_BRAKE_V0 = 14, 15   # the fault brake's start: leg lengths and velocities (measured or commanded)
-N_VEC = 16
+#: The pose-space path of a leg move (:func:`path_legs`): its start pose and its change, the
+#: commanded legs on it, and three scratch rows.
+V_PATH_P0, V_PATH_DP, V_PATH_LEGS, V_PATH_S0, V_PATH_S1, V_PATH_S2 = 16, 17, 18, 19, 20, 21
+N_VEC = 22
 #: Row blocks of ``geo`` (N_GEO, 6): A (3), B (3), units (3), R·a (3), J (6).
 G_A, G_B, G_UNITS, G_RA, G_J = 0, 3, 6, 9, 12
 N_GEO = 18
@@ -388,7 +444,9 @@ N_GEO = 18
 #: this step and the last, the factor that makes a limiter's velocity difference an acceleration on
 #: uneven steps (its velocities are the means over their steps, (dt_last + dt)/2 apart).
 P_DT, P_SOFT_LO, P_SOFT_HI, P_SETTLED_TOL, P_ACC_SCALE = 5, 6, 7, 8, 9
-N_PRM = 10
+#: P_PATH: four entries (on, the longest leg, its start length m, its move m) of :func:`path_legs`.
+P_PATH = 10
+N_PRM = 14
 
 
 @njit(cache=True)
@@ -413,7 +471,13 @@ def track_packed(geo, vec, prm, pl, ll, scr, work):
 
 @njit(cache=True)
 def legs_packed(geo, vec, prm, ll, work):
-    """:func:`legs` on the loop's packed arrays."""
+    """:func:`path_legs` on the loop's packed arrays while a pose-space path is set (``prm[P_PATH]``),
+    else :func:`legs`."""
+    if prm[P_PATH] > 0.5:
+        return path_legs(geo[G_A:G_A + 3], geo[G_B:G_B + 3], ll, vec[V_LEG_TARGET], prm[P_DT], vec[V_REF:V_REF + 3],
+                         vec[V_MEAS], prm[P_PATH:P_PATH + 4], vec[V_PATH_P0], vec[V_PATH_DP], vec[V_PATH_LEGS],
+                         vec[V_PATH_S0], vec[V_PATH_S1], vec[V_PATH_S2], geo[G_UNITS:G_UNITS + 3],
+                         geo[G_RA:G_RA + 3], geo[G_J:G_J + 6], work)
     return legs(geo[G_A:G_A + 3], geo[G_B:G_B + 3], ll, vec[V_LEG_TARGET], prm[P_DT], vec[V_REF:V_REF + 3],
                 vec[V_MEAS], prm[0:5], vec[V_GUESS], geo[G_UNITS:G_UNITS + 3], geo[G_RA:G_RA + 3],
                 geo[G_J:G_J + 6], vec[V_TMP], work)
@@ -456,9 +520,10 @@ def engaged_pdgc(geo, vec, prm, frame_t_s, chk_lim, chk_state, chk_counts, pl, l
 
 
 @njit(cache=True)
-def record_packed(data, head, t_s, cycle, state, fault, lateness_us, compute_us, plant_us, fresh, vec, ll, bins,
-                  stats):
-    """:func:`record` on the loop's packed arrays (``bins``/``stats`` rows: lateness, compute, control)."""
+def record_packed(data, head, t_s, cycle, state, fault, lateness_us, compute_us, plant_us, fresh, vec, ll, prm,
+                  bins, stats):
+    """:func:`record` on the loop's packed arrays (``bins``/``stats`` rows: lateness, compute, control);
+    the commanded legs are the leg limiter's, or the pose-space path's while one is set."""
     record(data, head, t_s, cycle, state, fault, lateness_us, compute_us, plant_us, fresh, vec[V_REF:V_REF + 3],
-           ll[X], vec[V_MEAS], vec[V_PRESS], vec[V_POSE], vec[V_CUR], bins[0], stats[0], bins[1], stats[1], bins[2],
+           vec[V_PATH_LEGS] if prm[P_PATH] > 0.5 else ll[X], vec[V_MEAS], vec[V_PRESS], vec[V_POSE], vec[V_CUR], bins[0], stats[0], bins[1], stats[1], bins[2],
            stats[2])

@@ -1,13 +1,17 @@
-"""The leg-space moves of the executive: the rise of ENGAGE, the descent of PARK and of the fault
-settle, each leg through the leg limiter (:class:`~rtctl.executive.limits.Limiter`) toward
-``leg_target``, with the limits of its mode and, from rest, synchronised so that every leg starts
-and arrives together.
+"""The moves of the executive between two rests: the rise of ENGAGE, the descent of PARK and of the
+fault settle. Each leg goes through the leg limiter (:class:`~rtctl.executive.limits.Limiter`)
+toward ``leg_target`` with the limits of its mode; from rest the legs are synchronised (every leg
+starts and arrives together) and the limiter's progress is mapped onto the straight line in pose
+space between the two poses (:func:`~rtctl.executive.cycle.path_legs`): the platform stays level
+and on that line. A move that starts with the legs moving (the settle's hard brake) stays in leg
+space.
 
 One object per executive; it steps on the executive's packed per-cycle arrays (``cycle.V_*``).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -28,7 +32,10 @@ class LegMoves:
     been at rest on their target (the descent's end condition).
     """
 
-    def __init__(self, config: Any, limiter: Limiter, leg_target: np.ndarray, period_s: float) -> None:
+    def __init__(self, config: Any, limiter: Limiter, leg_target: np.ndarray, period_s: float, geo: np.ndarray,
+                 vec: np.ndarray, prm: np.ndarray, fk: Callable[[np.ndarray, np.ndarray], bool]) -> None:
+        """``geo``/``vec``/``prm``: the executive's packed arrays (geometry; the path's rows and entries);
+        ``fk(lengths, out_pose)``: forward kinematics, False when it fails."""
         sf = config.safety
         # The settle command runs at 80 % of the settle limit: the limit caps the *true* leg speed,
         # and the closed loop overshoots a velocity corner (the 4.2 Hz mode; 28 % at 0.5 m/s², ~6 % at
@@ -43,19 +50,52 @@ class LegMoves:
         self.mode = "track"
         self.rest_cycles = 0
         self._zero6 = np.zeros(6)
+        self._geo, self._vec, self._prm, self._fk = geo, vec, prm, fk
+
+    @property
+    def on_path(self) -> bool:
+        """The move follows the straight line in pose space."""
+        return self._prm[kc.P_PATH] > 0.5
+
+    def clear_path(self) -> None:
+        self._prm[kc.P_PATH] = 0.0
+
+    def _set_path(self) -> None:
+        """The pose-space line from the pose of the legs now to the pose of ``leg_target`` (kept in
+        leg space when FK fails at either end)."""
+        lim, vec = self.limiter, self._vec
+        d = self.leg_target - lim.x
+        k = int(np.argmax(np.abs(d)))
+        p0, dp = vec[kc.V_PATH_P0], vec[kc.V_PATH_DP]
+        if not (self._fk(lim.x, p0) and self._fk(self.leg_target, dp)):
+            return
+        dp -= p0
+        # the legs on the line are not linear in the progress: where one moves fastest per unit of
+        # progress the progress slows, so that no leg passes its mode's limits (2.5 % over, before)
+        rate = kc.path_leg_rate(self._geo[kc.G_A:kc.G_A + 3], self._geo[kc.G_B:kc.G_B + 3], p0, dp,
+                                vec[kc.V_PATH_S0], vec[kc.V_PATH_S1], vec[kc.V_PATH_S2],
+                                self._geo[kc.G_UNITS:kc.G_UNITS + 3], self._geo[kc.G_RA:kc.G_RA + 3])
+        slow = min(1.0, abs(float(d[k])) / rate) if rate > 0.0 else 1.0
+        lim.v_max *= slow
+        lim.a_max *= slow
+        vec[kc.V_PATH_LEGS] = lim.x   # the commanded legs until the first step on the path
+        self._prm[kc.P_PATH:kc.P_PATH + 4] = (1.0, float(k), float(lim.x[k]), float(d[k]))
 
     def set_mode(self, mode: str) -> None:
         """Every leg gets the velocity and acceleration limits of ``mode`` (unscaled)."""
         self.mode = mode
+        self.clear_path()
         self.limiter.v_max[:] = self.v_mps[mode]
         self.limiter.a_max[:] = self.a_mps2[mode]
 
     def start(self, mode: str, target: np.ndarray) -> None:
-        """Begin a move to ``target`` (lengths, m) in ``mode``, synchronised when the legs are at rest."""
+        """Begin a move to ``target`` (lengths, m) in ``mode``: from rest synchronised and on the
+        straight line in pose space; with the legs moving, in leg space."""
         self.set_mode(mode)
         self.leg_target[:] = target
         self.rest_cycles = 0
-        self.synchronise()
+        if self.synchronise():
+            self._set_path()
 
     def synchronise(self) -> bool:
         """Scale each leg's velocity and acceleration limits by its share of the longest move to

@@ -170,7 +170,8 @@ class Executive:
         self._prm[kc.P_ACC_SCALE] = 1.0
         self.leg_target = vec[kc.V_LEG_TARGET]
         self.leg_target[:] = self.park_lengths
-        self.legs = LegMoves(config, self.leg_limiter, self.leg_target, self.period_s)
+        self.legs = LegMoves(config, self.leg_limiter, self.leg_target, self.period_s, geo, vec, self._prm,
+                             self._fk_pose)
         self.pose_target = vec[kc.V_POSE_TARGET]
         self._ref = vec[kc.V_REF:kc.V_REF + 3]   # pose, velocity, acceleration
         self.reference = Reference(self._ref[0], self._ref[1], self._ref[2])
@@ -271,6 +272,12 @@ class Executive:
             raise ConfigError(key, f"no pose has every leg at {lengths[0]:.4f} m ({mk.FK_STATUS_NAMES[status]})")
         return out
 
+    def _fk_pose(self, lengths: np.ndarray, out: np.ndarray) -> bool:
+        """``out`` = FK(``lengths``) from pose 0 (at the start of a move, not every cycle); False when it fails."""
+        _, _, status = mk.fk_into(self.A, self.B, lengths, np.zeros(6), self._fk_lmin, self._fk_lmax, self._fk_tol,
+                                  self._fk_iter, self._fk_cond, out, self._work)
+        return status == mk.FK_OK
+
     def start(self) -> None:
         """Bring the driver up, compile/warm every kernel, start the writer thread: ready to run."""
         if self._started:
@@ -305,6 +312,11 @@ class Executive:
         kc.sense_packed(geo, vec, prm, 0.0, ch.lim, ch.state.copy(), ch.counts.copy(), self._work)
         kc.track_packed(geo, vec, prm, pl.buf, ll.buf, self._scr.copy(), self._work)
         kc.legs_packed(geo, vec, prm, ll.buf, self._work)
+        prm[kc.P_PATH:kc.P_PATH + 4] = (1.0, 0.0, self.neutral_lengths[0], 0.1)   # the pose-space path's kernel
+        vec[kc.V_PATH_P0] = self.neutral_pose
+        kc.legs_packed(geo, vec, prm, ll.buf, self._work)
+        kc.path_leg_rate(self.A, self.B, vec[kc.V_PATH_P0], vec[kc.V_PATH_DP], vec[kc.V_PATH_S0], vec[kc.V_PATH_S1],
+                         vec[kc.V_PATH_S2], geo[kc.G_UNITS:kc.G_UNITS + 3], geo[kc.G_RA:kc.G_RA + 3])
         kc.brake_packed(geo, vec, prm, ll.buf, 0.1, 0.4, self._work)
         if self._fused is not None:  # on copies of the controller's arrays: its state is left alone
             kc.engaged_pdgc(geo, vec, prm, 0.0, ch.lim, ch.state.copy(), ch.counts.copy(), pl.buf, ll.buf,
@@ -315,7 +327,7 @@ class Executive:
         pl.at_rest_on(z)
         ch.check(self.neutral_lengths, 0.0, z, z)
         ch.reset()
-        kc.record_packed(np.zeros((1, self.ring.width)), 0, 0.0, 0, 0, 0, 0.0, 0.0, 0.0, True, vec, ll.buf,
+        kc.record_packed(np.zeros((1, self.ring.width)), 0, 0.0, 0, 0, 0, 0.0, 0.0, 0.0, True, vec, ll.buf, prm,
                          self._hist_bins.copy(), self._hist_stats.copy())
         if self.motion is not None:  # a throw-away generator: one jump, one followed knot, a stop
             mg = MotionGenerator(self.platform.A, self.platform.B, self.period_s, self.motion.bounds)
@@ -565,6 +577,7 @@ class Executive:
         """Valves to 0 mA and disabled, at the end of a park or a fault settle (the disable even
         when the write fails)."""
         self.currents_ma[:] = 0.0
+        self.legs.clear_path()
         try:
             if self.driver.state.value == "active":
                 self.driver.write(self.currents_ma)
@@ -592,8 +605,8 @@ class Executive:
         self._last_control_us = compute_us - plant_s * 1e6
         ring = self.ring
         kc.record_packed(ring.data, ring.head, t_s, self.cycle, int(self.state), int(self.fault), lateness_s * 1e6,
-                         compute_us, plant_s * 1e6, fresh, self._vec, self.leg_limiter.buf, self._hist_bins,
-                         self._hist_stats)
+                         compute_us, plant_s * 1e6, fresh, self._vec, self.leg_limiter.buf, self._prm,
+                         self._hist_bins, self._hist_stats)
         ring.head += 1
 
     def timing_summary(self) -> dict[str, Any]:

@@ -76,6 +76,7 @@ class FaultSettle:
         """Start the settle for ``fault`` at loop time ``t_s``."""
         ex = self.ex
         self.open_loop, self.brake_s = False, 0.0
+        ex.legs.clear_path()
         action = ex.config.executive.estop_action if fault is Fault.ESTOP else "settle"
         if fault is Fault.DRIVER or not ex.driver.valves_enabled or action == "disable":
             self.finish()
@@ -164,7 +165,7 @@ class FaultSettle:
                 self.brake_s, self.t0_s, self.phase = brake_s, t_s, SettlePhase.BRAKE
                 return
         if float(np.max(np.abs(lim.v))) <= 1e-9:
-            ex.legs.synchronise()
+            ex.legs.start("settle", ex.park_lengths)
             self.phase = SettlePhase.DESCENT
         else:
             self.phase = SettlePhase.BRAKE_AT_LIMIT
@@ -210,7 +211,7 @@ class FaultSettle:
             if stopped:
                 self.brake_s = 0.0
                 ex.leg_limiter.hold_target(ex.leg_target)
-                ex.legs.synchronise()
+                ex.legs.start("settle", ex.park_lengths)
                 self.phase = SettlePhase.DESCENT
             return True
         if phase is _P_DESCENT or phase is _P_HARD:
