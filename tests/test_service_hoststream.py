@@ -11,6 +11,7 @@ import sys
 import zlib
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from rtctl import config
@@ -220,3 +221,74 @@ def test_every_executive_fault_has_its_own_reply_bit() -> None:
     assert sorted(hp.FAULT_BITS) == sorted(names)
     bits = [hp.FAULT_BITS[n] for n in names]
     assert len(set(bits)) == len(bits) and max(bits) < hp.FAULT_OTHER_BIT
+
+
+# ---- extrapolation (service.host.extrapolate, the default) ---------------------------------------
+GATE = (4.0, 4.0, 4.0, 4.0, 4.0, 4.0)   # control.motion's accelerations, m/s² and rad/s²
+
+
+def _feed(src: HostPoseSource, pose_at, rate_hz: float, t_end_s: float, until_s: float | None = None,
+          jitter_s=lambda k: 0.0):
+    """A host at ``rate_hz`` (datagram k stamped k/rate, arriving ``jitter_s(k)`` later) sampled every
+    1 ms up to ``t_end_s``; it stops sending at ``until_s``. Yields (t, rendered pose, holding)."""
+    out, k = [0.0] * 6, 0
+    for c in range(int(round(t_end_s * 1000))):
+        t = c * 1e-3
+        while k / rate_hz + jitter_s(k) <= t and (until_s is None or k / rate_hz < until_s):
+            src.push(k / rate_hz, tuple(pose_at(k / rate_hz)), arrival_s=k / rate_hz + jitter_s(k))
+            k += 1
+        if src.sample(t, out):
+            yield t, list(out), src.holding
+
+
+def test_a_smooth_host_is_rendered_at_its_present_pose_not_a_period_late() -> None:
+    """A 60 Hz host on a ramp: the render runs on the ramp at the present time (interpolating 17 ms
+    behind, before: 0.5 mm behind at 30 mm/s), and the reply's holding flag stays clear."""
+    slope = np.array([0.03, -0.02, 0.01, 0.02, -0.01, 0.005])
+    src = HostPoseSource(0.0, extrapolate_accel=GATE)
+    errs = [np.abs(np.array(p) - slope * t).max() for t, p, holding in _feed(src, lambda t: slope * t, 60.0, 1.0)
+            if t > 0.1 and not holding]
+    assert len(errs) > 850 and max(errs) < 1e-9, (len(errs), max(errs))
+
+
+def test_a_step_or_a_teleport_is_held_never_carried_on() -> None:
+    """Rest, then a 20 mm step: the step pose is rendered at once and held exactly (carrying the
+    step's 1.2 m/s on for a period would overshoot it by 20 mm)."""
+    src = HostPoseSource(0.0, extrapolate_accel=GATE)
+    step = lambda t: [0.0, 0.0, 0.02 if t >= 0.5 else 0.0, 0.0, 0.0, 0.0]  # noqa: E731
+    seen = [(t, p[2]) for t, p, _ in _feed(src, step, 60.0, 1.0)]
+    after = [z for t, z in seen if t >= 0.5 + 1 / 60]
+    assert max(z for _, z in seen) <= 0.02 + 1e-12 and after and min(after) == 0.02
+
+
+def test_a_host_that_stops_sending_is_brought_back_to_its_last_pose() -> None:
+    """A smooth host that falls silent: carried on one period, then back to the pose it sent last;
+    flagged holding once the next pose is overdue."""
+    slope = np.array([0.03, 0.0, 0.0, 0.0, 0.0, 0.0])
+    src = HostPoseSource(0.0, extrapolate_accel=GATE)
+    rows = list(_feed(src, lambda t: slope * t, 50.0, 1.0, until_s=0.5))
+    last_t = max(k / 50.0 for k in range(100) if k / 50.0 < 0.5)
+    gap = 1 / 50.0
+    ahead = [(t - last_t, p[0], h) for t, p, h in rows if t > last_t]
+    peak = max(x for _, x, _ in ahead)
+    assert peak == pytest.approx(slope[0] * (last_t + gap), abs=1e-6)   # one gap on, no further
+    assert all(x == pytest.approx(slope[0] * last_t, abs=1e-12) for dt, x, _ in ahead if dt >= 3 * gap)
+    assert not any(h for dt, _, h in ahead if dt < gap - 1e-9) and all(h for dt, _, h in ahead if dt > gap + 1e-9)
+
+
+def test_a_jittery_smooth_host_is_followed_closer_than_by_interpolation() -> None:
+    """A 60 Hz sine with up to 3 ms of arrival jitter: the render is nearer the host's present pose
+    with extrapolation than with the adaptive interpolation delay (what the reference lags by)."""
+    amp, f = 0.05, 0.8
+    pose_at = lambda t: [amp * math.sin(2 * math.pi * f * t)] + [0.0] * 5  # noqa: E731
+    jitter = lambda k: 0.003 * ((k * 7) % 4) / 3  # noqa: E731
+
+    def worst(src: HostPoseSource) -> float:
+        return max(abs(p[0] - pose_at(t)[0]) for t, p, _ in _feed(src, pose_at, 60.0, 3.0, jitter_s=jitter)
+                   if t > 1.5)
+
+    extrapolating = worst(HostPoseSource(0.0, extrapolate_accel=GATE))
+    interpolating = worst(HostPoseSource(0.0, adaptive=True))
+    # interpolating ~20 ms behind at up to 0.25 m/s: ~5 mm; extrapolating: the curvature over a
+    # period and the jitter, under 1 mm
+    assert extrapolating < 1e-3 and interpolating > 3 * extrapolating, (extrapolating, interpolating)

@@ -129,7 +129,9 @@ def run(args: argparse.Namespace) -> int:
     override = {} if args.config is None else _as_override(args.config)
     res: dict[str, Any] = {"cost": cost(base, args.cycles)}
     res["delay"] = {
-        "generator (default)": host_delay(override),
+        "generator, extrapolating (default)": host_delay(override),
+        "generator, interpolating (adaptive delay)": host_delay(_merge(override, {"service": {"host": {
+            "extrapolate": False}}})),
         "interpolation 35 ms, no generator": host_delay(_merge(override, {
             "control": {"motion": {"enabled": False}}, "service": {"host": {"interpolation_delay_s": 0.035}}})),
     }

@@ -181,7 +181,7 @@ def run(args: argparse.Namespace) -> int:
     ex, plant, note = build_executive(cfg, seed=args.seed, calibration=args.calibration, log_stream=sys.stdout,
                                       script=False)
     link = LoopLink()
-    host = HostPoseSource.from_config(svc.host) if svc.host.enabled else None
+    host = HostPoseSource.from_config(svc.host, cfg.control.motion) if svc.host.enabled else None
     ex.source = HostSetpointSource(host) if host is not None else None
     ex.link = link
     recorder = Recorder(ex.writer, record_directory(cfg.telemetry.record_dir))

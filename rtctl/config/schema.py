@@ -470,6 +470,10 @@ class HostStreamConfig:
     adaptive_delay: bool = opt(
         "render as far behind as the stream needs: the 90th percentile of each pose's arrival after the "
         "one before (its period plus its lateness) over the last 100 poses, plus 2 ms")
+    extrapolate: bool = opt(
+        "render interpolation_delay_s behind (adaptive_delay is then not used) and carry the newest pose on "
+        "along the host's velocity for up to one host period while the host moves within control.motion's "
+        "accelerations; a step or a stop is held, never carried on")
     max_translation_m: float = num(
         0.0, 10.0, lo_open=True, unit="m",
         doc="coarse range check of a received pose per axis (the reference limits still apply)")

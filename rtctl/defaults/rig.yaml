@@ -184,6 +184,8 @@ service:                       # operator interfaces of the daemon (rtctl/servic
     stream_timeout_s: 0.5      # no valid pose for this long while ENGAGED: hold, then park
     interpolation_delay_s: 0.0     # render behind the newest pose (with adaptive_delay: at least this)
     adaptive_delay: true           # ... as far as the stream needs: its period + lateness, measured
+    extrapolate: true              # render the newest pose at once (adaptive_delay unused), carried on
+                                   # along the host's velocity while it moves smoothly (docs/host-protocol.md)
     max_translation_m: 0.5     # coarse range check per axis; the reference limits still apply
     max_rotation_rad: 0.6
   http:                        # web dashboard (docs/dashboard.md); rtctl serve --http [ADDR:]PORT

@@ -151,7 +151,7 @@ class HostRig:
         controller = make_controller(cfg, platform=self.platform, valve_null_ma=self.plant.truth.valve_null_bias_ma)
         self.dt = cfg.executive.period_s
         self.k = 0
-        self.poses = HostPoseSource.from_config(cfg.service.host)
+        self.poses = HostPoseSource.from_config(cfg.service.host, cfg.control.motion)
         self.rx = HostStreamReceiver(cfg.service.host, LoopLink(), self.poses)
         self.ex = Executive(cfg, SimDriver(cfg, self.plant), controller, self.platform,
                             source=_Source(self.poses, lambda: self.k * self.dt), log_stream=io.StringIO(),

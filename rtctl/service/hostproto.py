@@ -11,7 +11,7 @@ Command datagram, 72 bytes, network byte order::
 Reply datagram, 84 bytes, network byte order::
 
     magic 4s b"RTCR"  version B  state B  flags H (bit 0: the host stream is the active setpoint source;
-    bit 1: holding, no newer pose to interpolate towards)
+    bit 1: holding, the next pose is overdue; see HostPoseSource)
     sequence I (last accepted host sequence)  reply_sequence I  timestamp_us Q (daemon monotonic µs)
     fault_bits I  dropped I (host datagrams dropped so far)  pose 6d (measured, m and rad)  crc32 I
 """

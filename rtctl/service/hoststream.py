@@ -8,9 +8,10 @@ goes silent for ``stream_timeout_s`` while the platform is engaged.
 
 :class:`HostPoseSource` (loop thread) interpolates the accepted poses linearly to the control rate,
 ``interpolation_delay_s`` behind the newest one, on the host's own timestamps mapped to the local
-monotonic clock (or as far behind as the stream needs: ``adaptive_delay``); it never extrapolates:
-past the newest pose it holds it. The executive's motion generator (rtctl.control.motion) shapes
-what it renders.
+monotonic clock (or as far behind as the stream needs: ``adaptive_delay``). Past the newest pose it
+holds it, or with ``extrapolate`` (render near now, behind by the stream's lateness only) carries
+it on along the host's own velocity for up to one host period, when the host moves smoothly. The
+executive's motion generator (rtctl.control.motion) shapes what it renders.
 """
 
 from __future__ import annotations
@@ -47,6 +48,17 @@ class HostPoseSource:
     period plus its lateness), plus ``ADAPT_MARGIN_S``, never below ``delay_s``. A pose later than
     that (a dropped or very late datagram) is held for; the delay does not follow it. The loop
     slews to a new delay at ``DELAY_SLEW`` of real time, so that the rendered pose never jumps.
+
+    ``extrapolate_accel`` (6 values, m/s² and rad/s², or None: off): the render time is ``delay_s``
+    behind the clock, not adapted (default 0: the newest pose is rendered as soon as it is there);
+    past the newest pose it moves on along the host's last segment velocity, for at most one host
+    period (the 90th percentile of the gaps; held there for one more, then brought back to the
+    newest pose over a third), but only while the host moves smoothly: its last two segment
+    velocities differ by no more than these accelerations allow. A step, a teleport or a stop is
+    never carried on: the newest pose is held.
+
+    ``holding`` (the reply's flag bit 1): the next pose is overdue — the render time is past the
+    newest pose by more than the stream's own gap (with interpolation: past it at all).
     """
 
     #: Added to the measured need (s): the loop's own wake-up scatter.
@@ -56,9 +68,18 @@ class HostPoseSource:
     #: The delay at the start of a stream, before five poses have been measured (s).
     START_DELAY_S = 0.05
 
-    def __init__(self, delay_s: float, capacity: int = 256, adaptive: bool = False, window: int = 100) -> None:
+    def __init__(self, delay_s: float, capacity: int = 256, adaptive: bool = False, window: int = 100,
+                 extrapolate_accel: Any = None) -> None:
         self.delay_s = float(delay_s)
         self.adaptive = bool(adaptive)
+        self.extrapolate = extrapolate_accel is not None
+        self._gate = [float(a) for a in extrapolate_accel] if self.extrapolate else [0.0] * 6
+        self._v = [0.0] * 6          # loop: the newest segment's velocity (per s), carried on when smooth
+        self._v_prev = [0.0] * 6
+        self._smooth = False
+        self._have_v = False
+        self._a_prev: tuple[float, tuple[float, ...]] | None = None
+        self._adapts = self.adaptive and not self.extrapolate   # extrapolating renders at delay_s
         self._incoming: deque[Any] = deque(maxlen=capacity)
         self._pending: deque[tuple[float, tuple[float, ...]]] = deque()
         self._a: tuple[float, tuple[float, ...]] | None = None
@@ -67,33 +88,48 @@ class HostPoseSource:
         # receiver thread: the adaptive delay's statistics
         self._gaps: deque[float] = deque(maxlen=window)
         self._prev_t: float | None = None
-        self.needed_delay_s = self.delay_s if not adaptive else max(self.delay_s, self.START_DELAY_S)
+        self.needed_delay_s = self.delay_s if not self._adapts else max(self.delay_s, self.START_DELAY_S)
+        self.needed_gap_s = self.START_DELAY_S   # the stream's gap (p90): the horizon, and when a pose is overdue
         # loop thread: the delay in use
         self.current_delay_s = self.needed_delay_s
         self._target_delay_s = self.needed_delay_s
+        self._gap_s = self.needed_gap_s
         self._last_sample_s: float | None = None
 
     @classmethod
-    def from_config(cls, host_cfg: Any) -> "HostPoseSource":
-        """The source ``service.host`` asks for (``interpolation_delay_s``, ``adaptive_delay``)."""
-        return cls(host_cfg.interpolation_delay_s, adaptive=host_cfg.adaptive_delay)
+    def from_config(cls, host_cfg: Any, motion: Any = None) -> "HostPoseSource":
+        """The source ``service.host`` asks for (``interpolation_delay_s``, ``adaptive_delay``,
+        ``extrapolate``, gated by the accelerations of ``motion``, the ``control.motion`` section:
+        a host moving within what the generator commands moves smoothly)."""
+        gate = None
+        if host_cfg.extrapolate:
+            if motion is None:
+                raise ValueError("service.host.extrapolate needs control.motion for its acceleration gate")
+            gate = [motion.linear_acceleration_mps2] * 3 + [motion.angular_acceleration_radps2] * 3
+        return cls(host_cfg.interpolation_delay_s, adaptive=host_cfg.adaptive_delay, extrapolate_accel=gate)
+
+    @staticmethod
+    def _p90(values: deque[float]) -> float:
+        v = sorted(values)
+        return v[min(len(v) - 1, int(0.9 * len(v)))]
 
     # receiver thread
     def push(self, t_local_s: float, pose: tuple[float, ...], arrival_s: float | None = None) -> None:
-        if self.adaptive and arrival_s is not None:
+        if arrival_s is not None:
             if self._prev_t is not None:
                 self._gaps.append(arrival_s - self._prev_t)
             self._prev_t = t_local_s
             if len(self._gaps) >= 5:
-                gaps = sorted(self._gaps)
-                need = gaps[min(len(gaps) - 1, int(0.9 * len(gaps)))] + self.ADAPT_MARGIN_S
-                self.needed_delay_s = max(self.delay_s, need)
-        self._incoming.append((t_local_s, pose, self.needed_delay_s))
+                self.needed_gap_s = self._p90(self._gaps)
+                if self._adapts:
+                    self.needed_delay_s = max(self.delay_s, self.needed_gap_s + self.ADAPT_MARGIN_S)
+        self._incoming.append((t_local_s, pose, self.needed_delay_s, self.needed_gap_s))
 
     def restart(self) -> None:
         self._gaps.clear()
         self._prev_t = None
-        if self.adaptive:
+        self.needed_gap_s = self.START_DELAY_S
+        if self._adapts:
             self.needed_delay_s = max(self.delay_s, self.START_DELAY_S)
         self._incoming.append(_RESET)
 
@@ -105,11 +141,13 @@ class HostPoseSource:
             item = q.popleft()
             if item is _RESET:
                 pending.clear()
-                self._a = None
+                self._a = self._a_prev = None
+                self._smooth = self._have_v = False
                 self.current_delay_s = self._target_delay_s = self.needed_delay_s
             else:
                 pending.append((item[0], item[1]))
                 self._target_delay_s = item[2]
+                self._gap_s = item[3]
         if self._last_sample_s is not None and self.current_delay_s != self._target_delay_s:
             step = self.DELAY_SLEW * max(t_s - self._last_sample_s, 0.0)
             d = self._target_delay_s - self.current_delay_s
@@ -117,8 +155,7 @@ class HostPoseSource:
         self._last_sample_s = t_s
         t_r = t_s - self.current_delay_s
         while pending and pending[0][0] <= t_r:
-            self._a = pending.popleft()
-            self.samples_used += 1
+            self._advance(pending.popleft())
         a = self._a
         if a is None:
             if not pending:
@@ -137,10 +174,43 @@ class HostPoseSource:
             self.holding = False
         else:
             pa = a[1]
-            for i in range(6):
-                out[i] = pa[i]
-            self.holding = True
+            ahead = t_r - a[0]
+            gap = self._gap_s
+            if self._smooth and ahead < 3.0 * gap:
+                # carried on along the host's velocity for one gap, held there for one more (a
+                # datagram lost), then brought back to the newest pose over a third: a host that
+                # stopped sending is left where it said it was
+                h = ahead if ahead <= gap else gap if ahead <= 2.0 * gap else 3.0 * gap - ahead
+                v = self._v
+                for i in range(6):
+                    out[i] = pa[i] + v[i] * h
+            else:
+                for i in range(6):
+                    out[i] = pa[i]
+            self.holding = ahead > self._gap_s if self.extrapolate else True
         return True
+
+    def _advance(self, b: tuple[float, tuple[float, ...]]) -> None:
+        """``b`` becomes the newest pose the render time has passed; with extrapolation, its
+        segment's velocity and whether the host moves smoothly (no allocation: lists in place)."""
+        a = self._a
+        self._a_prev, self._a = a, b
+        self.samples_used += 1
+        if not self.extrapolate:
+            return
+        v, vp = self._v, self._v_prev
+        vp[:] = v
+        if a is None or b[0] <= a[0]:
+            self._smooth = self._have_v = False
+            return
+        dt = b[0] - a[0]
+        smooth = self._have_v   # two segments are needed to judge the host's acceleration
+        pa, pb, gate = a[1], b[1], self._gate
+        for i in range(6):
+            v[i] = (pb[i] - pa[i]) / dt
+            if abs(v[i] - vp[i]) > gate[i] * dt:
+                smooth = False
+        self._smooth, self._have_v = smooth, True
 
 
 class HostSetpointSource:
