@@ -138,6 +138,11 @@ class Driver:
     #: process is not scheduled: a late wake-up of the loop is then no time the rig ran
     #: uncontrolled, and only the loop's own compute can make its overruns dangerous.
     RIG_PAUSES_WITH_PROCESS = False
+    #: The most rig time one read can cover, s: a rig simulated in this process advances at most this
+    #: much per read however long the process stood still, and the executive's time follows it (its
+    #: setpoint source, motion generator and limiters would otherwise run ahead of the rig by the
+    #: stall, a following error of the stall times the speed). A rig on its own clock: inf.
+    rig_max_step_s = float("inf")
 
     def __init__(self, *, read_budget_s: float = 0.8e-3, error_limit: int = 10,
                  clock: Callable[[], float] = time.monotonic) -> None:

@@ -65,6 +65,8 @@ class SimDriver(Driver):
         self.period_s = float(config.executive.period_s)
         self.realtime = realtime
         self.max_step_s = float(max_step_s)
+        # the base class's: a real-time read covers at most max_step_s of rig time, a virtual one a period
+        self.rig_max_step_s = self.max_step_s if realtime else self.period_s
         self.estop = False
         self.status = Status.NONE
         self.steps = 0

@@ -94,3 +94,43 @@ def test_an_overrunning_loop_on_late_frames_commands_the_valves_as_smoothly(tmp_
     assert np.abs(i).max() < 1.5 * np.abs(ref_i).max()
     assert e.max() < 2.0 * ref_e.max() + 0.2e-3, (e.max(), ref_e.max())
     ref_rig.close(), rig.close()
+
+
+def test_a_vm_freeze_of_the_process_with_its_simulated_rig_is_no_following_error(tmp_path) -> None:
+    """The daemon with its embedded simulated rig freezes for 90 ms (this machine does, now and
+    then). The rig stands still with the process: its plant covers at most ``max_step_s`` (20 ms)
+    of that in the next read. Found in an hour's soak: the motion generator and the limiters ran
+    the 90 ms on, 10 mm ahead of the rig at 0.13 m/s, and FOLLOWING_ERROR latched. The executive's
+    time now follows the rig's (``paused_s``): no fault, and the following error stays that of a
+    regular loop."""
+    rig = Rig(tmp_path, QUIET_RT, source=Sine(1.0))
+    clock = _Clock()
+    drv = SimDriver(rig.cfg, rig.plant, realtime=True, clock=clock)
+    rig.ex.driver = rig.driver = drv
+    drv.open(), drv.configure(), drv.activate()
+    dt = rig.cfg.executive.period_s
+    k = 0
+
+    def cycle(skip: int = 1) -> None:
+        nonlocal k
+        k += skip
+        clock.t = k * dt
+        rig.ex.step(k * dt)
+
+    for _ in range(int(0.05 / dt)):
+        cycle()
+    rig.ex.request("engage")
+    while rig.ex.state.name in ("IDLE", "ENGAGING") and k * dt < 6.0:
+        cycle()
+    assert rig.ex.state.name == "ENGAGED", rig.ex.status()
+    sl = rig.ex.ring.slices
+    worst = 0.0
+    for n in range(3000):
+        cycle(90 if n in (700, 1900) else 1)   # two freezes, near the sine's fastest and slowest
+        row = rig.ex.ring.last(1)[0]
+        worst = max(worst, float(np.abs(row[sl["cmd_lengths_m"]] - row[sl["meas_lengths_m"]]).max()))
+    assert rig.ex.fault_log == [], rig.ex.fault_log
+    assert rig.ex.paused_s == pytest.approx(2 * (90 * dt - drv.max_step_s), abs=1e-9)
+    # one event per freeze, none for the rounding of the regular cycles' loop times
+    assert [e["event"] for e in rig.events()].count("rig_paused") == 2
+    assert worst < 3e-3, worst   # a regular loop: about 1 mm on this sine; the old executive tripped at 10

@@ -52,12 +52,8 @@ class LegMoves:
         self._zero6 = np.zeros(6)
         self._geo, self._vec, self._prm, self._fk = geo, vec, prm, fk
 
-    @property
-    def on_path(self) -> bool:
-        """The move follows the straight line in pose space."""
-        return self._prm[kc.P_PATH] > 0.5
-
     def clear_path(self) -> None:
+        """The next leg steps stay in leg space (a new mode, a fault, the end of a move)."""
         self._prm[kc.P_PATH] = 0.0
 
     def _set_path(self) -> None:

@@ -218,6 +218,8 @@ class Executive:
         self.rt: RtSetup | None = None
         self.t0_monotonic_s = float("nan")   # time.monotonic() at loop time 0 (set by run)
         self.meas_time_s = 0.0   # the newest fresh frame's sample time (driver clock, s)
+        self._t_loop_s = 0.0     # the loop time of the last cycle (s)
+        self.paused_s = 0.0      # loop time the in-process rig stood still for (s; see step)
         self._shut = False
         self._started = False
         # what a cycle decides: the checks and the state, the fault settle, the operator's commands
@@ -378,7 +380,7 @@ class Executive:
     def _monotonic(self, t_s: float) -> float | None:
         """Loop time ``t_s`` on CLOCK_MONOTONIC (shared by every process of the host: a stall watcher's
         stalls can be matched to it); None in virtual time."""
-        t = self.t0_monotonic_s + t_s
+        t = self.t0_monotonic_s + t_s + self.paused_s
         return None if math.isnan(t) else t
 
     def _blackbox(self, end: int, meta: dict[str, Any]) -> None:
@@ -405,13 +407,25 @@ class Executive:
 
     # ------------------------------------------------------------------ one cycle
     def step(self, t_s: float, lateness_s: float = 0.0) -> None:
-        """One control cycle at loop time ``t_s`` (s since the loop started)."""
+        """One control cycle at loop time ``t_s`` (s since the loop started). The executive's own
+        time ``self.t_s`` (its events, sources, generator, limiters, timeouts) is the loop time less
+        ``paused_s``, the time a rig simulated in this process stood still with it
+        (``Driver.rig_max_step_s``; 0 for any other rig); the ring's rows keep the loop time."""
         t_start = self.clock()
         # the limiters step by the time since the last cycle: a period, or more after an overrun.
         # Stepping one period while the source and its motion generator went on by two would leave
         # the reference behind, braking and accelerating after it: an acceleration that flips each
         # cycle, which the inverse-dynamics feed-forward turns into valve chatter.
-        since = t_s - self.t_s if self.cycle else self.period_s
+        since = t_s - self._t_loop_s if self.cycle else self.period_s
+        self._t_loop_s = t_s
+        # a rig simulated in this process stood still while the process did (a VM freeze): the
+        # executive's time follows the rig's, so that the reference does not run ahead of it
+        rig_step_s = self.driver.rig_max_step_s
+        if since > rig_step_s + 1e-6:   # not the rounding of k·period - (k-1)·period
+            self.paused_s += since - rig_step_s
+            self._event("rig_paused", stood_s=round(since - rig_step_s, 6), paused_s=round(self.paused_s, 6))
+            since = rig_step_s
+        t_s -= self.paused_s
         step_s, last_s = min(max(since, self.period_s), _MAX_STEP_S), self._prm[kc.P_DT]
         self._prm[kc.P_DT] = step_s
         self._prm[kc.P_ACC_SCALE] = 2.0 * step_s / (step_s + last_s)
@@ -492,7 +506,7 @@ class Executive:
                 self.driver.write(self.currents_ma)
             except DriverError as exc:
                 sup.trip(Fault.DRIVER, f"write failed: {exc}")
-        self._record(t_s, lateness_s, fresh, t_start)
+        self._record(self._t_loop_s, lateness_s, fresh, t_start)   # rows on the loop's clock: the schedule as it ran
         self.cycle += 1
         if self.link is not None:
             self.link.beat()
