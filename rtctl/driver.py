@@ -134,14 +134,12 @@ class Driver:
 
     ERROR_WEIGHT = 2   # bucket increment per error
     GOOD_WEIGHT = 1    # bucket decrement per good frame
-    #: True when the rig is simulated inside this process, so that it stands still while the
-    #: process is not scheduled: a late wake-up of the loop is then no time the rig ran
-    #: uncontrolled, and only the loop's own compute can make its overruns dangerous.
-    RIG_PAUSES_WITH_PROCESS = False
-    #: The most rig time one read can cover, s: a rig simulated in this process advances at most this
-    #: much per read however long the process stood still, and the executive's time follows it (its
-    #: setpoint source, motion generator and limiters would otherwise run ahead of the rig by the
-    #: stall, a following error of the stall times the speed). A rig on its own clock: inf.
+    #: The most rig time one read can cover, s. Finite for a rig simulated in this process: it stands
+    #: still while the process is not scheduled and advances at most this much per read. The
+    #: executive's time then follows it (its setpoint source, motion generator and limiters would
+    #: otherwise run ahead of the rig by the stall, a following error of the stall times the speed),
+    #: and a late wake-up of the loop is no time the rig ran uncontrolled, so only the loop's own
+    #: compute can make its overruns dangerous. A rig on its own clock (a bridge, hardware): inf.
     rig_max_step_s = float("inf")
 
     def __init__(self, *, read_budget_s: float = 0.8e-3, error_limit: int = 10,

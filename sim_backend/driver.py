@@ -48,9 +48,6 @@ class SimDriver(Driver):
     neither as a late frame nor as control compute.
     """
 
-    # a real-time read advances the plant by at most max_step_s, however long the process slept
-    RIG_PAUSES_WITH_PROCESS = True
-
     def __init__(self, config: Any, plant: PlantLike | None = None, *, seed: int = 0, realtime: bool = False,
                  max_step_s: float = 0.02, clock: Callable[[], float] = time.monotonic) -> None:
         dc = config.driver

@@ -4,6 +4,8 @@ on-time cycle, and the fault at exactly ``executive.overrun_fault_count`` consec
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from rtctl.executive.states import Fault, State
@@ -105,7 +107,8 @@ def _frozen_run(tmp_path, pauses_with_process: bool):
     rig = Rig(tmp_path, QUIET_RT)
     vc = _FreezingClock(first=100, count=8, freeze_s=3e-3)   # eight late wake-ups in a row
     drv = _StallingDriver(rig.cfg, rig.plant, vclock=vc, stalls={})
-    drv.RIG_PAUSES_WITH_PROCESS = pauses_with_process
+    if not pauses_with_process:
+        drv.rig_max_step_s = math.inf   # a rig on its own clock (a bridge)
     rig.ex.driver = rig.driver = drv
     drv.open(), drv.configure(), drv.activate()
     rig.ex.clock, rig.ex.sleep = vc, vc.sleep

@@ -214,8 +214,8 @@ def test_park_from_mid_motion_descends_level_once_stopped(tmp_path, t_run_s) -> 
         rig.run(t_run_s)
         assert np.abs(rig.ex.reference.velocity[3:5]).max() > 0.05   # tilting at > 3°/s when the park comes
         k0 = rig.k
-        rows, _ = _park_rows(rig)
-        rows = rig.ex.ring.last(rig.k - k0)
+        _park_rows(rig)   # parks to IDLE, settled
+        rows = rig.ex.ring.last(rig.k - k0)   # every state since the request: _level_descent picks PARKING
         stop, tilt = _level_descent(rig, rows, State.PARKING)
         assert stop * rig.cfg.executive.period_s < 0.5, stop
         assert tilt.max() < 0.1, tilt

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 import threading
+from operator import attrgetter
 import time
 from collections import deque
 from collections.abc import Callable, Iterator, Mapping
@@ -228,57 +229,38 @@ class Executive:
         self.commands = Commands(self)
 
     # ------------------------------------------------------------------ the supervisor's, read here
-    @property
-    def fault(self) -> Fault:
-        return self.supervisor.fault
-
-    @property
-    def fault_cause(self) -> str:
-        return self.supervisor.fault_cause
-
-    @property
-    def fault_log(self) -> list[tuple[float, str, str]]:
-        return self.supervisor.fault_log
-
-    @property
-    def t_state_s(self) -> float:
-        return self.supervisor.t_state_s
-
-    @property
-    def good_frames(self) -> int:
-        return self.supervisor.good_frames
-
-    @property
-    def sensors_trusted(self) -> bool:
-        return self.supervisor.sensors_trusted
+    fault = property(attrgetter("supervisor.fault"), doc="the latched fault (Fault.NONE: none)")
+    fault_cause = property(attrgetter("supervisor.fault_cause"), doc="the latched fault's message")
+    fault_log = property(attrgetter("supervisor.fault_log"), doc="every fault seen: (time s, name, cause)")
+    t_state_s = property(attrgetter("supervisor.t_state_s"), doc="when the present state was entered (s)")
+    good_frames = property(attrgetter("supervisor.good_frames"), doc="plausible frames counted in POWER_UP")
 
     def trip(self, fault: Fault, cause: str) -> None:
         """Enter FAULT (latched) with ``cause``; see :meth:`Supervisor.trip`."""
         self.supervisor.trip(fault, cause)
-
-    def refusal(self, name: str) -> str | None:
-        """None when the current state allows command ``name``, else the reason."""
-        return self.commands.refusal(name)
 
     def stop_source(self) -> None:
         """The setpoint source is no longer sampled (a park or a fault)."""
         self._source_active = False
 
     # ------------------------------------------------------------------ setup and shutdown
-    def _fk_or_raise(self, lengths: np.ndarray, key: str) -> np.ndarray:
-        out = np.zeros(6)
+    def _fk_status(self, lengths: np.ndarray, out: np.ndarray) -> int:
+        """``out`` = FK(``lengths``) from pose 0 (set-up and the start of a move, not every cycle); the FK status."""
         _, _, status = mk.fk_into(self.A, self.B, lengths, np.zeros(6), self._fk_lmin, self._fk_lmax, self._fk_tol,
                                   self._fk_iter, self._fk_cond, out, self._work)
+        return status
+
+    def _fk_or_raise(self, lengths: np.ndarray, key: str) -> np.ndarray:
+        out = np.zeros(6)
+        status = self._fk_status(lengths, out)
         if status != mk.FK_OK:
             from rtctl.config import ConfigError
             raise ConfigError(key, f"no pose has every leg at {lengths[0]:.4f} m ({mk.FK_STATUS_NAMES[status]})")
         return out
 
     def _fk_pose(self, lengths: np.ndarray, out: np.ndarray) -> bool:
-        """``out`` = FK(``lengths``) from pose 0 (at the start of a move, not every cycle); False when it fails."""
-        _, _, status = mk.fk_into(self.A, self.B, lengths, np.zeros(6), self._fk_lmin, self._fk_lmax, self._fk_tol,
-                                  self._fk_iter, self._fk_cond, out, self._work)
-        return status == mk.FK_OK
+        """:meth:`_fk_status`, True when it converged."""
+        return self._fk_status(lengths, out) == mk.FK_OK
 
     def start(self) -> None:
         """Bring the driver up, compile/warm every kernel, start the writer thread: ready to run."""
@@ -720,8 +702,9 @@ class Executive:
         """After a cycle: ``missed`` periods were skipped because it ended past the next deadline
         (0: on time). Consecutive overruns (cycles, however many periods each skipped) fault at
         ``executive.overrun_fault_count``; an on-time cycle resets the count. With a driver whose
-        rig pauses with the process (the in-process simulated rig) only overruns of the cycle's own
-        compute count towards the fault; late wake-ups are still counted and reported."""
+        rig pauses with the process (the in-process simulated rig: a finite
+        ``Driver.rig_max_step_s``) only overruns of the cycle's own compute count towards the fault;
+        late wake-ups are still counted and reported."""
         if not missed:
             self.consecutive_overruns = 0
             return
@@ -730,7 +713,7 @@ class Executive:
         own = self._last_control_us > self.period_s * 1e6
         if own:
             self.compute_overruns += 1
-        elif getattr(self.driver, "RIG_PAUSES_WITH_PROCESS", False):
+        elif self.driver.rig_max_step_s != math.inf:
             # the in-process simulated rig stood still while the process was not scheduled (a VM
             # host freeze, say): counted, but no run of uncontrolled rig time
             self.consecutive_overruns = 0

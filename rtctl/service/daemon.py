@@ -98,8 +98,9 @@ class Daemon:
         self.host_source = host_source
         self.receiver: HostStreamReceiver | None = None
         if cfg.host.enabled:
-            if self.host_source is None:
-                self.host_source = HostPoseSource.from_config(cfg.host)
+            if self.host_source is None:   # a source of its own would be fed, but sampled by no loop
+                raise ValueError("service.host.enabled: pass the host pose source the executive samples "
+                                 "(rtctl serve builds it with HostPoseSource.from_config)")
             self.receiver = HostStreamReceiver(cfg.host, link, self.host_source)
         self.calibration = calibration
         # "the platform is down": parked, or faulted with its settle finished. Default: from the

@@ -9,7 +9,7 @@ goes silent for ``stream_timeout_s`` while the platform is engaged.
 :class:`HostPoseSource` (loop thread) interpolates the accepted poses linearly to the control rate,
 ``interpolation_delay_s`` behind the newest one, on the host's own timestamps mapped to the local
 monotonic clock (or as far behind as the stream needs: ``adaptive_delay``). Past the newest pose it
-holds it, or with ``extrapolate`` (render near now, behind by the stream's lateness only) carries
+holds it, or with ``extrapolate`` (rendered ``interpolation_delay_s`` behind, not adapted) carries
 it on along the host's own velocity for up to one host period, when the host moves smoothly. The
 executive's motion generator (rtctl.control.motion) shapes what it renders.
 """
@@ -78,7 +78,6 @@ class HostPoseSource:
         self._v_prev = [0.0] * 6
         self._smooth = False
         self._have_v = False
-        self._a_prev: tuple[float, tuple[float, ...]] | None = None
         self._adapts = self.adaptive and not self.extrapolate   # extrapolating renders at delay_s
         self._incoming: deque[Any] = deque(maxlen=capacity)
         self._pending: deque[tuple[float, tuple[float, ...]]] = deque()
@@ -141,7 +140,7 @@ class HostPoseSource:
             item = q.popleft()
             if item is _RESET:
                 pending.clear()
-                self._a = self._a_prev = None
+                self._a = None
                 self._smooth = self._have_v = False
                 self.current_delay_s = self._target_delay_s = self.needed_delay_s
             else:
@@ -187,14 +186,13 @@ class HostPoseSource:
             else:
                 for i in range(6):
                     out[i] = pa[i]
-            self.holding = ahead > self._gap_s if self.extrapolate else True
+            self.holding = ahead > gap if self.extrapolate else True
         return True
 
     def _advance(self, b: tuple[float, tuple[float, ...]]) -> None:
         """``b`` becomes the newest pose the render time has passed; with extrapolation, its
         segment's velocity and whether the host moves smoothly (no allocation: lists in place)."""
-        a = self._a
-        self._a_prev, self._a = a, b
+        a, self._a = self._a, b
         self.samples_used += 1
         if not self.extrapolate:
             return
