@@ -267,7 +267,8 @@ class ZeroCorrectedDriver:
 
     Every attribute but ``read`` is the wrapped driver's. ``read()`` subtracts
     ``length_offsets_m`` (measured minus true, from the calibration file) in place from the
-    driver's own measurement, so nothing allocates on the loop path.
+    driver's own measurement, so nothing allocates on the loop path; only from a fresh frame's:
+    a read with no new frame returns the last one's lengths, already corrected.
     """
 
     def __init__(self, driver: Driver, length_offsets_m: np.ndarray) -> None:
@@ -279,5 +280,6 @@ class ZeroCorrectedDriver:
 
     def read(self):
         m = self._driver.read()
-        m.lengths_m -= self.length_offsets_m
+        if m.fresh:
+            m.lengths_m -= self.length_offsets_m
         return m

@@ -75,5 +75,11 @@ def test_run_applies_the_calibrated_nulls_and_transducer_zeros(tmp_path) -> None
         raw.open(), raw.configure(), raw.activate()
         got = ex.driver.read().lengths_m.copy()
         np.testing.assert_allclose(got, plant.measure().lengths_m - offsets, atol=2.5e-5)  # two noisy samples
+        # a read without a new frame returns the last one as it was: the zeros are not taken off again
+        raw.inject_stale_frames(3)
+        for _ in range(3):
+            m = ex.driver.read()
+            assert not m.fresh
+            np.testing.assert_array_equal(m.lengths_m, got)
     finally:
         ex.driver.close()
