@@ -200,6 +200,18 @@ class Driver:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
+    def measure_into(self, lengths_m: np.ndarray, load_pressures_pa: np.ndarray) -> None:
+        """Read into the caller's arrays (6 floats each; e.g. the executive's packed measurement
+        rows, which then need no copy a cycle): the measurement :meth:`read` returns holds them
+        from now on. The backends fill them in place, and only for a fresh frame."""
+        for name, a in (("lengths_m", lengths_m), ("load_pressures_pa", load_pressures_pa)):
+            if a.shape != (N_LEGS,) or a.dtype != np.float64:
+                raise ValueError(f"measure_into: {name} must be {N_LEGS} float64 values, got {a.dtype} {a.shape}")
+        meas = self._meas
+        lengths_m[:] = meas.lengths_m
+        load_pressures_pa[:] = meas.load_pressures_pa
+        meas.lengths_m, meas.load_pressures_pa = lengths_m, load_pressures_pa
+
     # ---- cyclic operations ----------------------------------------------------------------
     def read(self) -> Measurement:
         """The latest measurement, within ``read_budget_s``.

@@ -178,6 +178,38 @@ def test_currents_reach_the_plant_only_when_enabled(rig) -> None:
     assert rig.bridge_currents() == pytest.approx(np.zeros(6), abs=1e-9)
 
 
+def test_reads_go_into_the_callers_arrays_after_measure_into(rig) -> None:
+    """The executive hands the driver its packed measurement rows (no copy a cycle): a fresh frame
+    fills them, a frame that is not fresh leaves them alone, and arrays of the wrong kind are refused."""
+    drv = rig.drv
+    _up(drv)
+    rows = np.full((2, 8), -1.0)          # rows of a bigger array, like the executive's
+    lengths, pressures = rows[0, 1:7], rows[1, 1:7]
+    with pytest.raises(ValueError, match="lengths_m must be 6 float64"):
+        drv.measure_into(np.zeros(5), np.zeros(6))
+    with pytest.raises(ValueError, match="load_pressures_pa must be 6 float64"):
+        drv.measure_into(np.zeros(6), np.zeros(6, dtype=np.float32))
+    drv.measure_into(lengths, pressures)
+    m = _first_fresh(drv)
+    assert m.fresh and m.lengths_m is lengths and m.load_pressures_pa is pressures
+    assert np.allclose(lengths, 1.8, atol=1e-4) and np.all(np.isfinite(pressures))
+    assert rows[0, 0] == rows[0, 7] == rows[1, 0] == rows[1, 7] == -1.0    # nothing outside the rows
+    drv.enable_valves(True)
+    before = lengths.copy()
+    run_cycles(drv, 50, np.full(6, 10.0))     # the legs move: fresh frames change the rows
+    assert _fresh_after_write(drv).lengths_m is lengths
+    assert np.all(lengths > before + 1e-4), (lengths - before, drv.health.as_dict())
+    drv.enable_valves(False)
+    rig.silence()
+    for _ in range(5):        # an answer already on its way may still come in
+        kept = lengths.copy()
+        if not drv.read().fresh:
+            break
+    else:
+        pytest.fail("the silenced bridge kept answering")
+    assert np.array_equal(lengths, kept)
+
+
 def test_sequence_numbers_advance_and_estop_is_reported(rig) -> None:
     drv = rig.drv
     _up(drv)

@@ -99,3 +99,32 @@ def test_only_plain_pdgc_takes_the_fast_path(tmp_path) -> None:
     finally:
         for r in (pid, rig, traced):
             r.close()
+
+
+def test_the_bound_hot_path_gives_the_numbers_of_the_dispatcher(tmp_path, monkeypatch) -> None:
+    """The executive binds its per-cycle kernels to its own arrays (rtctl.jit.bound: no per-call type
+    resolution), lets the driver read into its measurement rows and binds the motion generator's
+    one-call cycle. The same rig with none of that (the dispatcher, copies) must give the same
+    numbers in every ring column but the timing ones, through engage, tracking and an e-stop."""
+    from rtctl.executive import cycle as kc
+    from rtctl.executive.loop import Executive
+
+    bound, rows_b, terms_b = _run(tmp_path / "b", True, "estop")
+    monkeypatch.setattr(Executive, "_bind_hot_path", lambda self: None)
+    plain, rows_p, terms_p = _run(tmp_path / "p", True, "estop")
+    try:
+        ex = bound.ex
+        assert ex._k_engaged is not kc.engaged_pdgc and ex._k_record is not kc.record_packed
+        assert ex.driver.read().lengths_m is ex.meas_lengths and ex.motion._bound_out is ex.pose_target
+        assert plain.ex._k_engaged is kc.engaged_pdgc and plain.ex.motion._bound_out is None
+        assert bound.ex.fault_log == plain.ex.fault_log and bound.ex.fault is Fault.ESTOP
+        sl = ex.ring.slices
+        keep = np.ones(rows_b.shape[1], dtype=bool)
+        for name in _TIMING:
+            keep[sl[name]] = False
+        np.testing.assert_array_equal(rows_b[:, keep], rows_p[:, keep])
+        np.testing.assert_array_equal(terms_b, terms_p)
+        assert int(np.sum(rows_b[:, sl["state"]] == int(State.ENGAGED))) > 500
+    finally:
+        bound.close()
+        plain.close()

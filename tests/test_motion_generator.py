@@ -240,3 +240,54 @@ def test_a_stop_in_motion_comes_to_rest_without_coming_back(rig) -> None:
     assert np.all(v[:, 0] >= -1e-12) and np.all(v[:, 3] >= -1e-12)
     assert g.at_rest and np.all(np.diff(x[-100:], axis=0) == 0.0)
     assert np.all(np.abs(j) <= b.j_nom * JERK_FD)
+
+
+@pytest.mark.parametrize("bind", [False, True], ids=["dispatcher", "bound"])
+def test_the_one_call_cycle_does_what_feed_then_step_does(rig, bind) -> None:
+    """``cycle`` (the executive's call: feed and step in one kernel while no ruckig is needed) must
+    leave the generator exactly where ``feed`` then ``step`` leave it, on every path: following a
+    smooth source, a 60 Hz stream's plans, a teleport in motion (a stop, then the jump), a target
+    beyond the stroke, a pause, an overrunning loop, a park's stop. Checked cycle by cycle, state
+    and counters, bound to owned arrays (as the executive does) and through the dispatcher."""
+    from rtctl.control.motion import FOLLOW, MODE, PLAN, REST, STOP
+
+    a, _ = _gen(rig)
+    c, _ = _gen(rig)
+    for g in (a, c):
+        g.reset(np.zeros(6), 0.0)
+    target, pressures, out = np.zeros(6), np.full(6, STATIC_PL), np.zeros(6)
+    if bind:
+        c.bind(target, pressures, out)
+    t = np.arange(4000) * DT
+    smooth = np.zeros((4000, 6))
+    smooth[:, 0] = 0.03 * np.sin(2 * math.pi * 0.5 * t)
+    smooth[:, 4] = 2 * DEG * np.sin(2 * math.pi * 0.7 * t)
+    far = np.array([-0.06, 0.09, 0.05, -3 * DEG, 2 * DEG, -5 * DEG])
+    beyond = np.array([0.0, 0.0, 0.29, 0.2, 0.0, 0.0])
+    plan: list[tuple[int, np.ndarray | None]] = []   # (periods since the last cycle, target or None)
+    plan += [(1, smooth[k]) for k in range(600)]                                   # followed
+    plan += [(2, None), (3, None)] + [(1, smooth[k]) for k in range(605, 700)]     # overruns, followed
+    plan += [(1, smooth[600 + 17 * (k // 17)]) for k in range(600)]                # a 60 Hz stream
+    plan += [(1, far)] * 900                                                       # teleport in motion
+    plan += [(1, None)] * 150 + [(3, None)] * 5                                    # pause (at rest)
+    plan += [(1, beyond)] * 700                                                    # the envelope
+    plan += [(1 + k % 3, smooth[k]) for k in range(0, 900)]                        # an overrunning loop
+    plan += [("stop", None)] + [(1, None)] * 400                                   # a park's stop
+    modes, k_t = set(), 0
+    for i, (periods, tgt) in enumerate(plan):
+        if periods == "stop":
+            a.stop()
+            c.stop()
+            continue
+        k_t += periods
+        t_s = k_t * DT
+        if tgt is not None:
+            a.feed(tgt, pressures, t_s)
+            target[:] = tgt
+        a.step(t_s)
+        c.cycle(target if tgt is not None else None, pressures, t_s, out)
+        modes.add(int(a.sc[MODE]))
+        assert np.array_equal(a.st, c.st) and np.array_equal(a.sc, c.sc), f"cycle {i} (t = {t_s:.3f} s)"
+        assert np.array_equal(out, c.x), f"cycle {i}: out is not the generated pose"
+    assert modes == {REST, FOLLOW, PLAN, STOP}, modes
+    assert a.jumps >= 2 and a.envelope_limited >= 1 and a.replans > 10, (a.jumps, a.envelope_limited, a.replans)

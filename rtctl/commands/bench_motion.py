@@ -42,7 +42,8 @@ def _percentiles(ns: np.ndarray) -> dict[str, float]:
 
 
 def cost(cfg: Any, cycles: int) -> dict[str, dict[str, float]]:
-    """µs per cycle of feed + step in each case."""
+    """µs per cycle of the generator's one call as the executive makes it (``cycle``, bound to the
+    caller's arrays: feed and step) in each case. The source writing its target is not timed."""
     from rtctl.control.motion import MotionBounds, MotionGenerator
     from rtctl.model import Platform
 
@@ -67,18 +68,21 @@ def cost(cfg: Any, cycles: int) -> dict[str, dict[str, float]]:
     cases["catch-up, a plan every cycle"] = fast
     out = {}
     clock = time.perf_counter_ns
+    target, pose = np.zeros(6), np.zeros(6)
     for name, targets in cases.items():
         g = MotionGenerator(pl.A, pl.B, dt, MotionBounds.from_config(cfg))
+        g.bind(target, pressures, pose)
         g.reset(targets[0], 0.0)
         for k in range(min(2000, cycles)):  # compile, warm caches, reach the steady case
-            g.feed(targets[k], pressures, t[k])
-            g.step(t[k])
+            target[:] = targets[k]
+            g.cycle(target, pressures, float(t[k]), pose)
         ns = np.empty(cycles)
         g.reset(targets[0], 0.0)
         for k in range(cycles):
+            target[:] = targets[k]
+            tk = float(t[k])
             t0 = clock()
-            g.feed(targets[k], pressures, t[k])
-            g.step(t[k])
+            g.cycle(target, pressures, tk, pose)
             ns[k] = clock() - t0
         out[name] = {**_percentiles(ns[1000:]), "replans_per_s": g.replans / (cycles * dt)}
     return out
@@ -162,7 +166,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(res, indent=2))
         return 0
-    print("motion generator, feed + step per cycle:")
+    print("motion generator, one call per cycle (feed and step, as the executive calls it):")
     print(f"  {'case':<30}{'median µs':>11}{'p99 µs':>9}{'plans/s':>9}")
     for name, r in res["cost"].items():
         print(f"  {name:<30}{r['median_us']:>11.2f}{r['p99_us']:>9.2f}{r['replans_per_s']:>9.0f}")

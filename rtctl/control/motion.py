@@ -37,6 +37,7 @@ import numpy as np
 from numba import njit
 from ruckig import ControlInterface, InputParameter, OutputParameter, Result, Ruckig, RuckigError, Synchronization
 
+from rtctl.jit import bound
 from rtctl.model import kernels as mk
 
 __all__ = ["MotionBounds", "MotionGenerator", "valve_leg_speeds", "path_scale", "envelope_fraction"]
@@ -612,6 +613,38 @@ def mg_advance(st: np.ndarray, sc: np.ndarray, prm: np.ndarray) -> int:
     return code
 
 
+#: mg_cycle's ``todo`` when the cycle is done in the kernel; else ruckig's share of it (below).
+CYCLE_DONE = -2
+
+
+@njit(cache=True)
+def mg_cycle(st: np.ndarray, sc: np.ndarray, prm: np.ndarray, A: np.ndarray, B: np.ndarray, target: np.ndarray,
+             fed: bool, pressures: np.ndarray, now: float, scratch: np.ndarray,
+             out: np.ndarray) -> tuple[int, int, int]:
+    """A cycle's feed (when ``fed``) and steps up to ``now`` in one call, as far as they need no
+    ruckig (REST, FOLLOW: the common case), so that a cycle costs one dispatch. Returns
+    (feed code, todo, steps left): a feed code other than LOAD_NONE stops before any step (the
+    caller dispatches it, then steps); else ``todo`` is CYCLE_DONE, ADVANCED (a STOP step is
+    next: the caller steps ``steps left`` more), or the LOAD_* code of a plan step that
+    :func:`mg_advance` began (the caller finishes it, then steps ``steps left`` more). A cycle
+    done here leaves the generated pose in ``out`` too (``st[S_X]`` itself is fine)."""
+    if fed:
+        code = mg_feed(st, sc, prm, A, B, target, pressures, now, scratch, False)
+        if code != LOAD_NONE:
+            return code, CYCLE_DONE, 0
+    dt = prm[P_DT]
+    n = min(max(int((now - sc[T]) / dt + 0.5), 0), 100)
+    for k in range(n):
+        if sc[MODE] == STOP:
+            return LOAD_NONE, ADVANCED, n - k
+        code = mg_advance(st, sc, prm)
+        if code != ADVANCED:
+            return LOAD_NONE, code, n - k - 1
+    for j in range(6):
+        out[j] = st[S_X, j]
+    return LOAD_NONE, CYCLE_DONE, 0
+
+
 @njit(cache=True)
 def mg_compose(st: np.ndarray, sc: np.ndarray, rel: np.ndarray, finished: bool) -> None:
     """The step of a plan: p̂ plus ruckig's relative state ``rel`` (3, 6); at its end, FOLLOW a
@@ -677,6 +710,11 @@ class MotionGenerator:
         self._pending_jump = False       # a stop is running for a jump that follows it
         self._pressures = np.zeros(6)
         self._scratch = np.zeros(SCRATCH)
+        # cycle()'s arrays when bound (bind): then its kernel skips the dispatcher's type resolution
+        self._bound_target: np.ndarray | None = None
+        self._bound_pressures: np.ndarray | None = None
+        self._bound_out: np.ndarray | None = None
+        self._bound_cycle: Any = mg_cycle
         self.reset(np.zeros(6))
 
     def reset(self, pose: np.ndarray, t_s: float | None = None) -> None:
@@ -774,6 +812,47 @@ class MotionGenerator:
         sc[MODE] = STOP
         self._pending_jump = False
 
+    def bind(self, target: np.ndarray, load_pressures_pa: np.ndarray, out: np.ndarray) -> None:
+        """The arrays the caller passes to :meth:`cycle` every cycle (6 float64 each, owned, never
+        rebound): its calls with them then skip the kernel dispatcher's type resolution
+        (:func:`rtctl.jit.bound`). Calls with other arrays still go through the dispatcher."""
+        for name, a in (("target", target), ("load_pressures_pa", load_pressures_pa), ("out", out)):
+            if a.shape != (6,) or a.dtype != np.float64 or not a.flags.c_contiguous:
+                raise ValueError(f"MotionGenerator.bind: {name} must be 6 contiguous float64, got {a.dtype} {a.shape}")
+        self._bound_target, self._bound_pressures, self._bound_out = target, load_pressures_pa, out
+        self._bound_cycle = bound(mg_cycle, self.st, self.sc, self.prm, self.A, self.B, target, True,
+                                  load_pressures_pa, 0.0, self._scratch, out)
+
+    def cycle(self, target: np.ndarray | None, load_pressures_pa: np.ndarray, t_s: float,
+              out: np.ndarray | None = None) -> None:
+        """:meth:`feed` (``target``; None: the source gave none this cycle) and :meth:`step` to
+        ``t_s`` (s), in one compiled call when neither needs ruckig: the executive's per-cycle call.
+        ``out``: where the generated pose goes too (6 floats; default: only :attr:`x`)."""
+        fed = target is not None
+        if out is None:
+            out = self.x
+        if (target is self._bound_target or not fed) and load_pressures_pa is self._bound_pressures and \
+                out is self._bound_out:
+            kernel, tgt = self._bound_cycle, self._bound_target
+        else:
+            kernel, tgt = mg_cycle, (target if fed else self._pressures)
+        code, todo, left = kernel(self.st, self.sc, self.prm, self.A, self.B, tgt, fed, load_pressures_pa, t_s,
+                                  self._scratch, out)
+        if fed:
+            self._pressures = load_pressures_pa
+        if code != LOAD_NONE:
+            self._dispatch(code)
+            self.step(t_s)
+        elif todo != CYCLE_DONE:
+            if todo != ADVANCED:
+                self._plan_step(todo)
+            for _ in range(left):
+                self._step_one()
+        else:
+            return
+        if out is not self.x:
+            out[:] = self.x
+
     def step(self, t_s: float | None = None) -> None:
         """Advance to the cycle at ``t_s`` (s; default: one period on): one period, or as many as
         the loop skipped (an overrun), so that the generator keeps the loop's time."""
@@ -813,8 +892,13 @@ class MotionGenerator:
                                            self._scratch, True))
             return
         code = mg_advance(st, sc, self.prm)
-        if code == ADVANCED:
-            return
+        if code != ADVANCED:
+            self._plan_step(code)
+
+    def _plan_step(self, code: int) -> None:
+        """The rest of a PLAN step :func:`mg_advance` began: load (``code`` ≠ LOAD_NONE), ruckig's
+        update, the composition."""
+        st, sc = self.st, self.sc
         if code != LOAD_NONE:
             self._load(code)
         r = self._update()

@@ -34,6 +34,7 @@ import numpy as np
 
 from rtctl.control.motion import MotionBounds, MotionGenerator
 from rtctl.driver import Driver, DriverError
+from rtctl.jit import bound
 from rtctl.model import kernels as mk
 from rtctl.trajectory import Reference
 
@@ -188,6 +189,8 @@ class Executive:
         self._source_t0 = 0.0
         self._source_active = False
         self._fused = self._fused_controller_arrays(controller) if fast_path else None
+        # the hot kernels, bound to this executive's own arrays by _warm_up (rtctl.jit.bound)
+        self._k_engaged, self._k_record = kc.engaged_pdgc, kc.record_packed
         # the pose-space motion generator between the setpoint source and the limiters (None: off)
         self.motion = MotionGenerator(platform.A, platform.B, self.period_s, MotionBounds.from_config(config)) \
             if config.control.motion.enabled else None
@@ -270,6 +273,7 @@ class Executive:
         # the kernels first: a bridge's frames (heartbeats) would queue up while they compile, and the
         # loop's first reads would wade through them late
         self._warm_up()
+        self._bind_hot_path()
         self.driver.open()
         ex = self.config.executive
         with realtime_section(ex.rt_priority, ex.cpu_affinity):   # a link probe measures what the loop will see
@@ -279,6 +283,21 @@ class Executive:
         self.warnings.extend(getattr(self.driver, "warnings", ()))   # e.g. a read budget the link could not meet
         self._started = True
         self._event("ready", cycle=0, warnings=list(self.warnings))
+
+    def _bind_hot_path(self) -> None:
+        """The per-cycle calls on this executive's own arrays (owned, never rebound): the kernels
+        without the dispatcher's type resolution (:func:`rtctl.jit.bound`), the driver reading
+        straight into the measurement rows, the generator bound to the source's target row."""
+        ch = self.checks
+        if self._fused is not None:
+            self._k_engaged = bound(kc.engaged_pdgc, self._geo, self._vec, self._prm, 0.0, ch.lim, ch.state,
+                                    ch.counts, self.pose_limiter.buf, self.leg_limiter.buf, self._scr, self._work,
+                                    1.0, 1.0, 0.0, *self._fused)
+        self._k_record = bound(kc.record_packed, self.ring.data, 0, 0.0, 0, 0, 0, 0.0, 0.0, 0.0, True, self._vec,
+                               self.leg_limiter.buf, self._prm, self._hist_bins, self._hist_stats)
+        self.driver.measure_into(self.meas_lengths, self.meas_pressures)
+        if self.motion is not None:
+            self.motion.bind(self._raw_target, self.meas_pressures, self.pose_target)
 
     def _warm_up(self) -> None:
         """Run every compiled kernel once (numba compiles or loads its cache) before the loop starts."""
@@ -316,12 +335,11 @@ class Executive:
         if self.motion is not None:  # a throw-away generator: one jump, one followed knot, a stop
             mg = MotionGenerator(self.platform.A, self.platform.B, self.period_s, self.motion.bounds)
             mg.reset(self.neutral_pose)
-            mg.feed(self.neutral_pose + 1e-3, z)
-            mg.step()
-            mg.feed(self.neutral_pose + 1.001e-3, z)
-            mg.step()
+            mg.cycle(self.neutral_pose + 1e-3, self.meas_pressures, self.period_s)
+            mg.cycle(self.neutral_pose + 1.001e-3, self.meas_pressures, 2 * self.period_s)
+            mg.cycle(None, self.meas_pressures, 3 * self.period_s)
             mg.stop()
-            mg.step()
+            mg.cycle(None, self.meas_pressures, 4 * self.period_s)
 
     def request(self, name: str, **args: Any) -> Request:
         """Queue a command for the loop (engage, park, reset, estop, fault, record); see ``Request``."""
@@ -435,7 +453,7 @@ class Executive:
         except DriverError as exc:
             read_fault, read_cause = Fault.DRIVER, str(exc)
         fresh = m is not None and m.fresh
-        if m is not None:
+        if m is not None and m.lengths_m is not self.meas_lengths:   # a driver that reads into its own arrays
             self.meas_lengths[:] = m.lengths_m
             self.meas_pressures[:] = m.load_pressures_pa
         # 3. sense: plausibility, hard limits, FK (one kernel); on the fast path with the ENGAGED command
@@ -450,7 +468,7 @@ class Executive:
             # settle commands that cycle, not the tracking kernel
             if fa is not None and self.state is _S_ENGAGED and not m.estop and not int(m.status) & _BAD_STATUS:
                 self._sample_source(t_s)
-                r, self.settled, err, fk_status, out_ok = kc.engaged_pdgc(
+                r, self.settled, err, fk_status, out_ok = self._k_engaged(
                     self._geo, self._vec, self._prm, m.time_s, ch.lim, ch.state, ch.counts,
                     self.pose_limiter.buf, self.leg_limiter.buf, self._scr, self._work, self.supervisor.follow_max_m,
                     self.max_current_ma, t_s, *fa)
@@ -510,14 +528,12 @@ class Executive:
             if self._source_active and not self.source.sample(t_s - self._source_t0, self.pose_target):
                 self.pose_target[:] = self.pose_limiter.x
             return
-        if self._source_active and self.source.sample(t_s - self._source_t0, self._raw_target):
-            mg.feed(self._raw_target, self.meas_pressures, t_s)
-            if self._envelope_faults and mg.last_limited and self.state is _S_ENGAGED:
-                # judged by the supervisor (this cycle's, or the next one's when the source is
-                # sampled after it): the limited target is what the limiters get meanwhile
-                self._envelope_hit = self._envelope_cause()
-        mg.step(t_s)
-        self.pose_target[:] = mg.x
+        fed = self._source_active and self.source.sample(t_s - self._source_t0, self._raw_target)
+        mg.cycle(self._raw_target if fed else None, self.meas_pressures, t_s, self.pose_target)
+        if fed and self._envelope_faults and mg.last_limited and self.state is _S_ENGAGED:
+            # judged by the supervisor (this cycle's, or the next one's when the source is sampled
+            # after it): the limited target is what the limiters get meanwhile
+            self._envelope_hit = self._envelope_cause()
 
     def _envelope_cause(self) -> str:
         """The message of an ENVELOPE trip: the target, in m and degrees, and the option (off the 1 ms
@@ -600,9 +616,9 @@ class Executive:
         compute_us = (self.clock() - t_start) * 1e6
         self._last_control_us = compute_us - plant_s * 1e6
         ring = self.ring
-        kc.record_packed(ring.data, ring.head, t_s, self.cycle, int(self.state), int(self.fault), lateness_s * 1e6,
-                         compute_us, plant_s * 1e6, fresh, self._vec, self.leg_limiter.buf, self._prm,
-                         self._hist_bins, self._hist_stats)
+        self._k_record(ring.data, ring.head, t_s, self.cycle, int(self.state), int(self.fault), lateness_s * 1e6,
+                       compute_us, plant_s * 1e6, fresh, self._vec, self.leg_limiter.buf, self._prm,
+                       self._hist_bins, self._hist_stats)
         ring.head += 1
 
     def timing_summary(self) -> dict[str, Any]:
