@@ -32,9 +32,13 @@ def executive_switch_interval():
 
 class FakeLoop:
     def __init__(self, link: LoopLink, state: str = "IDLE", period_s: float = 1e-3,
-                 ramp_s: float = RAMP_S, source=None, pose=(0.0,) * 6, rt_priority: int = 0) -> None:
+                 ramp_s: float = RAMP_S, source=None, pose=(0.0,) * 6, rt_priority: int = 0,
+                 helper_rt_priority: int = 0) -> None:
         self.link = link
         self.rt_priority = rt_priority  # SCHED_FIFO for the loop thread, as the executive asks for
+        # SCHED_FIFO for the process's other threads while the loop runs (executive.helper_rt_priority)
+        self.helper_rt_priority = helper_rt_priority
+        self.helpers_applied: list[str] = []
         self.source = source  # a setpoint source sampled every cycle, like the executive's
         self.pose = tuple(pose)
         self.lateness_s: list[float] = []  # wake-up lateness of every cycle
@@ -85,11 +89,24 @@ class FakeLoop:
         self.state, self._since = state, now
 
     def _run(self) -> None:
+        from rtctl.executive.timing import RtSetup, restore_helper_threads, setup_helper_threads
+
+        helpers = RtSetup()
         if self.rt_priority:
             try:
                 os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rt_priority))
             except (OSError, AttributeError):
                 pass  # not permitted here: the measurement is noisier, not wrong
+            else:
+                if self.helper_rt_priority:   # as the executive does at the start of its run
+                    setup_helper_threads(helpers, self.helper_rt_priority, None)
+                    self.helpers_applied = list(helpers.applied)
+        try:
+            self._cycles()
+        finally:
+            restore_helper_threads(helpers)
+
+    def _cycles(self) -> None:
         nxt = time.monotonic()
         out = [0.0] * 6
         while not self._stop.is_set():

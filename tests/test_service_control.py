@@ -352,7 +352,13 @@ def test_status_with_computed_mappings_and_numpy_values(tmp_path) -> None:
 
 def test_garbage_flood_from_many_clients_does_not_disturb_the_loop(rig) -> None:
     path, _, server = rig
-    loop = FakeLoop(LoopLink(), rt_priority=10).start()  # measured like the executive: SCHED_FIFO
+    # measured like the executive: the loop at SCHED_FIFO, the process's other threads (the control
+    # server among them) at executive.helper_rt_priority, as deploy/examples/rig.yaml runs it: a
+    # server thread preempted by the flooding process while it holds the GIL would stall the loop
+    loop = FakeLoop(LoopLink(), rt_priority=10, helper_rt_priority=1).start()
+    time.sleep(0.05)
+    if os.geteuid() == 0:   # allowed SCHED_FIFO: the server's thread must be among the raised ones
+        assert any("rtctl-control" in a for a in loop.helpers_applied), loop.helpers_applied
     try:
         with executive_switch_interval():
             _flood(path, loop, server)

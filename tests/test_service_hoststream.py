@@ -179,9 +179,12 @@ def test_over_loopback_flood_of_garbage_is_counted_and_the_loop_keeps_its_period
     cfg = _cfg(port=_free_udp_port())
     link = LoopLink()
     src = HostPoseSource(cfg.interpolation_delay_s)
-    loop = FakeLoop(link, state="ENGAGED", source=src, pose=POSE, rt_priority=10).start()  # 1 kHz stand-in
+    # a 1 kHz stand-in for the loop, started after the receiver as the daemon starts its loop after
+    # its service threads: it raises them to executive.helper_rt_priority (deploy/examples/rig.yaml)
+    loop = FakeLoop(link, state="ENGAGED", source=src, pose=POSE, rt_priority=10, helper_rt_priority=1)
     rx = HostStreamReceiver(cfg, link, src)
     addr = rx.start()
+    loop.start()
     try:  # the host and a foreign sender in another process, as on a real rig
         with executive_switch_interval():
             p50_base, p90_base = loop.measure(0.4)  # this shared machine is busy anyway

@@ -16,6 +16,8 @@ control:
 
 executive:
   rt_priority: 80                # needs LimitRTPRIO (the unit sets 90)
+  helper_rt_priority: 1          # the service and telemetry threads at SCHED_FIFO 1 while the loop runs:
+                                 # one holding the GIL is never left waiting behind other processes
   cpu_affinity: [1]              # the CPU the unit's CPUAffinity= gives; isolcpus=1 if you can
   lock_memory: true
 

@@ -297,6 +297,15 @@ def setup_helper_threads(res: RtSetup, priority: int, cpus: tuple[int, ...] | No
         res.applied.append(f"thread {th.name} SCHED_FIFO {priority}")
 
 
+def restore_helper_threads(res: RtSetup) -> None:
+    """Give the threads :func:`setup_helper_threads` changed their policy and CPUs back."""
+    for tid, policy, param, mask in res.helpers:
+        with contextlib.suppress(OSError, ValueError):   # the thread may have ended
+            os.sched_setaffinity(tid, mask)
+            os.sched_setscheduler(tid, policy, param)
+    res.helpers.clear()
+
+
 def setup_realtime_for(executive_config: Any) -> RtSetup:
     """:func:`setup_realtime` with the settings of ``config.executive``."""
     ex = executive_config
@@ -317,11 +326,7 @@ def restore_realtime(res: RtSetup) -> None:
         with contextlib.suppress(OSError, ValueError):
             os.sched_setaffinity(0, mask)
             os.sched_setscheduler(0, policy, param)
-    for tid, policy, param, mask in res.helpers:
-        with contextlib.suppress(OSError, ValueError):   # the thread may have ended
-            os.sched_setaffinity(tid, mask)
-            os.sched_setscheduler(tid, policy, param)
-    res.helpers.clear()
+    restore_helper_threads(res)
     if res.qos_fd is not None:
         fd, res.qos_fd = res.qos_fd, None
         os.close(fd)
