@@ -1,6 +1,8 @@
-"""Tracking beyond the paper: PDGC with every feed-forward (inverse dynamics, friction and payload
-estimation: the pdgc_ff variant, not yet the default, docs/tracking.md) on the paper's sines, +12 % payload, a sweep to 3 Hz and
-generated multi-axis motions it was not tuned on; each feed-forward term by itself."""
+"""Tracking beyond the paper: the shipped default controller, PDGC with every feed-forward (inverse
+dynamics, friction and payload estimation: the pdgc_ff variant, docs/tracking.md), on the paper's
+sines, +12 % payload, a sweep to 3 Hz and generated multi-axis motions it was not tuned on; each
+feed-forward term by itself. The tests run the ``default`` variant (the controller as the shipped
+config sets it), so that a change of the defaults is judged by the same bounds."""
 
 from __future__ import annotations
 
@@ -16,9 +18,19 @@ RMS_M, RMS_RAD = 0.5e-3, math.radians(0.02)   # smooth multi-axis motions to 1.5
 MAX_M, MAX_RAD = 1.5e-3, math.radians(0.06)
 
 
-def test_feedforward_controller_meets_every_sine_and_the_payload_change(tmp_path) -> None:
-    ex = experiment(tmp_path, ["pdgc_ff"], dofs=range(6), sine_window_s=1.0, hold_s=2.0, ss_window_s=(1.5, 2.0))
-    res = ex.robustness().summary["controllers"]["pdgc_ff"]
+def test_the_defaults_are_every_feedforward() -> None:
+    """The shipped config's PDGC options are the pdgc_ff variant's (the null estimate off)."""
+    from rtctl import config
+    from rtctl.experiments.runner import variant_config
+
+    cfg = config.load()
+    assert variant_config(cfg, "default")[1].control.pdgc == variant_config(cfg, "pdgc_ff")[1].control.pdgc
+    assert cfg.control.pdgc.null_estimation == "off"
+
+
+def test_default_controller_meets_every_sine_and_the_payload_change(tmp_path) -> None:
+    ex = experiment(tmp_path, ["default"], dofs=range(6), sine_window_s=1.0, hold_s=2.0, ss_window_s=(1.5, 2.0))
+    res = ex.robustness().summary["controllers"]["default"]
     assert res["faults"] == []
     for key, db in res["tracking"]["amplitude_db"].items():
         ph = res["tracking"]["phase_rad"][key]
@@ -43,18 +55,18 @@ def test_friction_feedforward_by_itself_removes_the_phase_lag(tmp_path) -> None:
 
 def test_sweep_to_3_hz_has_no_resonance_above_1_db(tmp_path) -> None:
     """The lowest oil-column modes (4.7 Hz) sit under sway and pitch: their response nearest them."""
-    ex = experiment(tmp_path, ["pdgc_ff", "pdgc"], dofs=[1, 4], sine_window_s=1.0)
+    ex = experiment(tmp_path, ["default", "pdgc"], dofs=[1, 4], sine_window_s=1.0)
     res = ex.sweep([2.5, 3.0]).summary["controllers"]
-    for key, r in res["pdgc_ff"]["sweep"].items():
+    for key, r in res["default"]["sweep"].items():
         assert r["peak_db"] <= 1.0, (key, r)
     # the paper's PDGC rises above it there (what the bound is for)
     assert max(r["peak_db"] for r in res["pdgc"]["sweep"].values()) > 1.0
 
 
 @pytest.mark.parametrize("shape, seed", [("sines", 7), ("moves", 11), ("chirp", 5)])
-def test_feedforward_controller_tracks_motions_it_was_not_tuned_on(tmp_path, shape, seed) -> None:
-    ex = experiment(tmp_path, ["pdgc_ff"], dofs=range(6))
-    res = ex.motion([shape], [seed]).summary["controllers"]["pdgc_ff"]
+def test_default_controller_tracks_motions_it_was_not_tuned_on(tmp_path, shape, seed) -> None:
+    ex = experiment(tmp_path, ["default"], dofs=range(6))
+    res = ex.motion([shape], [seed]).summary["controllers"]["default"]
     assert res["faults"] == []
     for key, rms in res["tracking"]["rms"].items():
         mx = res["tracking"]["max"][key]

@@ -71,11 +71,11 @@ control:
     velocity_feedforward: true     # eq. 20's A*s*L term (local velocity compensation)
     leakage_compensation: true     # eq. 20's (K_c + C_te) * F/A term, from G*
     inverse_dynamics_feedforward: true    # beyond the paper: M*, V* terms, not only G*, and the compressibility flow
-    payload_estimation: false             # beyond the paper: estimate payload at rest
+    payload_estimation: true              # beyond the paper: estimate payload at rest
     derivative_filter_hz: 50.0     # first-order filter of the measured leg velocity (k_d term)
     payload_time_constant_s: 1.0   # payload estimate: averaging time constant
     payload_speed_limit_mps: 0.005 # ... updated only while every leg is slower than this
-    friction_feedforward: false    # beyond the paper: the nominal Coulomb friction along the desired leg velocity
+    friction_feedforward: true     # beyond the paper: the nominal Coulomb friction along the desired leg velocity
     friction_velocity_mps: 0.002   # ... as F_c*tanh(v/this): a reversal ramps the force over about 2x this
     # Online valve-null estimate while ENGAGED (beyond the paper): while every leg is slower than
     # null_estimation_speed_mps, the position term's current is what the null leaves unexplained.

@@ -42,7 +42,7 @@ VARIANTS: dict[str, tuple[str, dict[str, bool | str]]] = {
     "pdgc_payload": ("pdgc", {**_PAPER, "payload_estimation": True}),
     "pdgc_id_payload": ("pdgc", {**_PAPER, "inverse_dynamics_feedforward": True, "payload_estimation": True}),
     "pdgc_friction": ("pdgc", {**_PAPER, "friction_feedforward": True}),
-    # every feed-forward beyond the paper (docs/tracking.md); not the default yet: see there
+    # every feed-forward beyond the paper (docs/tracking.md): what the shipped config sets
     "pdgc_ff": ("pdgc", {**_PAPER, "inverse_dynamics_feedforward": True, "payload_estimation": True,
                          "friction_feedforward": True}),
     # the controller as the config sets it
