@@ -13,6 +13,7 @@ import importlib
 import os
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 from rtctl import __version__, exitcodes
 from rtctl.config import ConfigError
@@ -38,6 +39,16 @@ COMMAND_MODULES = [
 
 class UsageError(Exception):
     """Bad input from the command line or a file it names; exit code 2."""
+
+
+def output_dir(path: str) -> Path:
+    """``--out``: the directory, created if need be; a UsageError naming it when it cannot be."""
+    out = Path(path)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"--out {out}: cannot create: {exc.strerror or exc}") from None
+    return out
 
 
 class _Parser(argparse.ArgumentParser):

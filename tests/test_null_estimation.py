@@ -11,56 +11,28 @@ import pytest
 
 from rtctl import config
 from rtctl.control import make_controller
-from rtctl.experiments.runner import write_truth_calibration
+from rtctl.experiments.drift import DriftRun, hold_with_drift
 from rtctl.model import Platform
-from rtctl.trajectory import Reference
-from sim_backend.plant import HydraulicPlant
 
-HOLD_POSE = [0.01, -0.01, 0.02, 0.0, 0.01, 0.0]
 DRIFT_MA = np.array([0.3, -0.3, 0.25, -0.2, 0.3, -0.25])   # over the run
 RUN_S = 20.0
 TAU_S = 2.0
 
 
-class _Run:
-    """Hold HOLD_POSE for RUN_S on a plant whose nulls drift by ``drift_ma`` over the run, the
-    controller's null estimation in ``mode``: the true pose error (N, 6) and the controller's
-    correction every 100 ms (mA)."""
-
-    def __init__(self, tmp_path: Path, mode: str, drift_ma: np.ndarray, **pdgc) -> None:
-        opts = {"null_estimation": mode, "null_estimation_time_constant_s": TAU_S,
-                "null_estimation_rate_ma_per_s": 0.05, **pdgc}
-        cfg = config.load_dict({"control": {"pdgc": opts}})
-        plant_cfg = config.load_dict({"sim": {"valve_null_drift_ma_per_s": (drift_ma / RUN_S).tolist()}})
-        plant = HydraulicPlant(plant_cfg, seed=3)
-        null = write_truth_calibration(plant, cfg, tmp_path / f"cal-{mode}.yaml")
-        ctrl = make_controller(cfg, valve_null_ma=null)
-        pose = np.array(HOLD_POSE)
-        plant.reset(pose)
-        ctrl.reset(pose_guess=pose)
-        ref = Reference(pose.copy(), np.zeros(6), np.zeros(6))
-        dt = cfg.executive.period_s
-        n = int(round(RUN_S / dt))
-        self.times_s = np.arange(n) * dt
-        self.error = np.zeros((n, 6))
-        self.correction_ma = []
-        for k in range(n):
-            m = plant.measure()
-            out = ctrl.update(float(self.times_s[k]), m.lengths_m, ref, m.load_pressures_pa)
-            self.error[k] = plant.truth.pose - pose
-            plant.step(out, dt)
-            if k % 100 == 0:
-                self.correction_ma.append(ctrl.null_correction_ma)
-        self.correction_ma = np.array(self.correction_ma)
-        self.estimate_ma = ctrl.null_estimate_ma
-        self.final_correction_ma = ctrl.null_correction_ma
-        self.true_drift_ma = plant.truth.valve_null_bias_ma - null
+def _Run(tmp_path: Path, mode: str, drift_ma: np.ndarray, **pdgc) -> DriftRun:
+    """Hold for RUN_S on a plant whose nulls drift by ``drift_ma`` over the run, the controller's
+    null estimation in ``mode`` (τ TAU_S, 0.05 mA/s unless ``pdgc`` says otherwise): the true pose
+    error every cycle and the correction every 100 ms (the experiment of ``rtctl sim drift``,
+    shortened: the drift 30 times faster than an oil-temperature drift)."""
+    opts = {"null_estimation_time_constant_s": TAU_S, "null_estimation_rate_ma_per_s": 0.05, **pdgc}
+    run = hold_with_drift(config.load(), mode, drift_ma, RUN_S, record_every=1, **opts)
+    run.correction_ma = run.correction_ma[::100]
+    return run
 
 
-def _steady_error_m(tr: _Run) -> float:
+def _steady_error_m(tr: DriftRun) -> float:
     """Largest |true − reference| of the linear DOFs over the last 4 s."""
-    late = tr.times_s >= tr.times_s[-1] - 4.0
-    return float(np.max(np.abs(tr.error[late, :3])))
+    return tr.steady_error(4.0)[0]
 
 
 @pytest.fixture(scope="module")
@@ -139,3 +111,27 @@ def test_executive_reports_the_drift_warning() -> None:
 def test_bad_null_estimation_config_names_the_key(key, value, words) -> None:
     with pytest.raises(config.ConfigError, match=words):
         config.load_dict({"control": {"pdgc": {key: value}}})
+
+
+def test_rtctl_sim_drift_writes_its_table_and_refuses_bad_input(tmp_path, capsys) -> None:
+    """``rtctl sim drift`` (the 10-minute run of docs/tracking.md, here 10 s): a table per mode
+    and its JSON; a duration out of range, or its options on another experiment, exit 2 naming them."""
+    import json
+
+    from rtctl.cli import main
+
+    out = tmp_path / "drift"
+    assert main(["sim", "drift", "--duration", "10", "--drift-ma", "0.2", "--no-progress", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    summary = json.loads((out / "summary.json").read_text())
+    assert set(summary["modes"]) == {"off", "warn", "correct"} and summary["duration_s"] == 10.0
+    for mode, r in summary["modes"].items():
+        assert r["faults"] == [] and 0.0 < r["steady_error_m"] < 1e-3, (mode, r)
+        np.testing.assert_allclose(r["true_drift_ma"], 0.2 * np.array([1.0, -1.0, 0.83, -0.67, 1.0, -0.83]),
+                                   rtol=1e-9)
+    assert not any(summary["modes"]["warn"]["correction_ma"]) and not any(summary["modes"]["off"]["estimate_ma"])
+    assert (out / "table.md").read_text() in printed and "| correct |" in printed
+    assert main(["sim", "drift", "--duration", "5", "--out", str(out)]) == 2
+    assert "--duration must be within [10, 7200] s, got 5" in capsys.readouterr().err
+    assert main(["sim", "step", "--drift-ma", "0.3", "--out", str(out)]) == 2
+    assert "--drift-ma: only with 'drift'" in capsys.readouterr().err

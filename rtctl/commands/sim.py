@@ -22,12 +22,13 @@ CHOICES = {"pdgc": ["pdgc"], "pid": ["pid"], "both": ["pdgc", "pid"], "default":
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("sim", help="run the paper's experiments against the simulated plant")
     p.add_argument("experiment", choices=["step", "sine", "robustness", "trajectory", "motion", "sweep",
-                                          "decompose", "faults"],
+                                          "decompose", "drift", "faults"],
                    help="the paper's step, sine, robustness; trajectory FILE.csv; motion: generated smooth "
                         "multi-axis test motions (--shapes, --seeds, --speed); sweep: the frequency response of "
                         "every DOF to --max-frequency; decompose: where the motion error comes from (each "
-                        "effect of the simulated rig idealised in turn, then each feed-forward term); faults: the fault "
-                        "campaign (docs/fault-campaign.md)")
+                        "effect of the simulated rig idealised in turn, then each feed-forward term); drift: a held "
+                        "pose while the valve nulls drift (--duration, --drift-ma), with the online null estimate "
+                        "off, warning and correcting; faults: the fault campaign (docs/fault-campaign.md)")
     p.add_argument("file", nargs="?", help="reference CSV for 'trajectory' (t, surge, sway, heave in s and m; "
                                            "roll, pitch, yaw in degrees)")
     p.add_argument("--controller", choices=list(CHOICES), default="both",
@@ -48,6 +49,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--speed", type=float, default=1.0,
                    help="motion: scale of the speed caps (1.0: 0.25 m/s and 0.3 rad/s per DOF), in (0, 2]")
     p.add_argument("--max-frequency", type=float, default=3.0, help="sweep: highest frequency in Hz (0.5 to 5)")
+    p.add_argument("--duration", type=float, default=None,
+                   help="drift: seconds held while the nulls drift (default 600, 10 to 7200)")
+    p.add_argument("--drift-ma", type=float, default=None,
+                   help="drift: how far the most drifting null moves over the run, mA (default 0.3, 0 to 5)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     sim_faults.add_arguments(p)
     p.set_defaults(func=run)
@@ -78,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
     require("matplotlib", "rtctl sim's plots")
     if not args.no_progress:
         require("tqdm", "rtctl sim's progress bar", "pass --no-progress")
-    from rtctl.cli import UsageError
+    from rtctl.cli import UsageError, output_dir
     from rtctl.experiments.report import markdown_table, write_all
     from rtctl.experiments.motions import sweep_frequencies_hz
     from rtctl.experiments.suite import Experiment
@@ -92,6 +97,11 @@ def run(args: argparse.Namespace) -> int:
     cfg = config.load(args.config)
     if args.seed < 0:
         raise UsageError(f"--seed must be a non-negative integer, got {args.seed}")
+    if args.experiment == "drift":
+        return _drift(args, cfg)
+    given = [o for o, v in (("--duration", args.duration), ("--drift-ma", args.drift_ma)) if v is not None]
+    if given:
+        raise UsageError(f"{', '.join(given)}: only with 'drift'")
     if (args.experiment == "trajectory") != (args.file is not None):
         raise UsageError("give a reference CSV file with 'trajectory', and only with it")
     shapes, seeds = _motion_args(args)
@@ -103,11 +113,7 @@ def run(args: argparse.Namespace) -> int:
             traj = load_csv(args.file, interpolation=args.interpolation)
         except TrajectoryError as exc:
             raise UsageError(str(exc)) from None
-    out = Path(args.out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UsageError(f"--out {out}: cannot create: {exc.strerror or exc}") from None
+    out = output_dir(args.out)
     if traj is not None:  # refuse a bad reference before spending time on the calibration
         from rtctl.control.limits import sample_and_check
         from rtctl.model import Platform
@@ -156,4 +162,58 @@ def run(args: argparse.Namespace) -> int:
     paths = write_all(result, out)
     print(markdown_table(result), end="")
     print(f"wrote {out}/: {', '.join(p.name for p in paths)}")
+    return 0
+
+
+def drift_markdown(summary: dict) -> str:
+    """The table of ``rtctl sim drift`` (mm, degrees, mA)."""
+    import math
+
+    lines = [f"Held {summary['duration_s']:g} s while the valve nulls drifted by "
+             f"{', '.join(f'{d:+.2f}' for d in summary['drift_ma'])} mA (seed {summary['seed']}); "
+             f"steady error over the last {summary['window_s']:g} s.", "",
+             "| null estimation | steady error | worst valve: estimate − drift | worst valve: correction − drift |",
+             "| --- | --- | --- | --- |"]
+    for mode, r in summary["modes"].items():
+        drift = r["true_drift_ma"]
+        est = max((e - d for e, d in zip(r["estimate_ma"], drift)), key=abs)
+        cor = max((c - d for c, d in zip(r["correction_ma"], drift)), key=abs)
+        fault = f" (faults: {'; '.join(r['faults'])})" if r["faults"] else ""
+        lines.append(f"| {mode} | {r['steady_error_m'] * 1e3:.4f} mm / {math.degrees(r['steady_error_rad']):.5f}° "
+                     f"| {est:+.3f} mA | {cor:+.3f} mA |{fault}")
+    return "\n".join(lines) + "\n"
+
+
+def _drift(args: argparse.Namespace, cfg) -> int:
+    import json
+
+    from rtctl.cli import UsageError, output_dir
+    from rtctl.experiments.drift import drift_table
+
+    if args.file is not None:
+        raise UsageError("'drift' takes no reference CSV file")
+    duration_s = 600.0 if args.duration is None else args.duration
+    drift_ma = 0.3 if args.drift_ma is None else args.drift_ma
+    if not 10.0 <= duration_s <= 7200.0:
+        raise UsageError(f"--duration must be within [10, 7200] s, got {duration_s:g}")
+    if not 0.0 <= drift_ma <= 5.0:
+        raise UsageError(f"--drift-ma must be within [0, 5] mA, got {drift_ma:g}")
+    out = output_dir(args.out)
+    bar = None
+    if not args.no_progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=int(3 * duration_s / cfg.executive.period_s), unit="cycle", unit_scale=True,
+                   desc="sim drift", leave=False)
+    try:
+        summary = drift_table(cfg, duration_s, drift_ma, seed=args.seed, window_s=min(60.0, duration_s / 4),
+                              progress=None if bar is None else bar.update)
+    finally:
+        if bar is not None:
+            bar.close()
+    table = drift_markdown(summary)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    (out / "table.md").write_text(table)
+    print(table, end="")
+    print(f"wrote {out}/: summary.json, table.md")
     return 0

@@ -41,7 +41,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from rtctl.cli import UsageError
+    from rtctl.cli import UsageError, output_dir
     from rtctl.experiments.campaign import report
     from rtctl.experiments.campaign.cases import select
     from rtctl.experiments.campaign.check import check
@@ -55,11 +55,7 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if args.seed < 0:
         raise UsageError(f"--seed must be a non-negative integer, got {args.seed}")
-    out = Path(args.out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UsageError(f"--out {out}: cannot create: {exc.strerror or exc}") from None
+    out = output_dir(args.out)
     rows = []
     header = f"Fault campaign, {time.strftime('%Y-%m-%d', time.gmtime())}, seed {args.seed}\n"
     for c, b in pairs:
