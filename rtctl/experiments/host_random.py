@@ -141,7 +141,7 @@ class HostRig:
         from rtctl.model import Platform
         from rtctl.service.hoststream import HostPoseSource, HostStreamReceiver
         from rtctl.service.loop_link import LoopLink
-        from sim_backend.driver import SimDriver
+        from rtctl.backends import SIMULATED, backend_class
         from sim_backend.plant import HydraulicPlant
 
         self.cfg = cfg = rconfig.load_dict(override or {})
@@ -153,7 +153,7 @@ class HostRig:
         self.k = 0
         self.poses = HostPoseSource.from_config(cfg.service.host, cfg.control.motion)
         self.rx = HostStreamReceiver(cfg.service.host, LoopLink(), self.poses)
-        self.ex = Executive(cfg, SimDriver(cfg, self.plant), controller, self.platform,
+        self.ex = Executive(cfg, backend_class(SIMULATED)(cfg, self.plant), controller, self.platform,
                             source=_Source(self.poses, lambda: self.k * self.dt), log_stream=io.StringIO(),
                             blackbox_dir=blackbox_dir or tempfile.mkdtemp(prefix="rtctl-host-rig-"))
         self._addr = (cfg.service.host.source_address, 40000)

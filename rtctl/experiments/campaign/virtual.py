@@ -18,10 +18,10 @@ from typing import Any
 import numpy as np
 
 from rtctl import config as rconfig
+from rtctl.backends import SIMULATED, backend_class
 from rtctl.config.loader import merge
 from rtctl.driver import Status
 from rtctl.executive.states import State
-from sim_backend.driver import SimDriver
 
 from .cases import INJECT_AFTER_S, Case, motion
 from .check import RunData
@@ -80,7 +80,7 @@ class _Source:
 class Handle:
     """What a virtual case's ``inject`` may touch."""
 
-    def __init__(self, ex: Any, plant: Any, driver: SimDriver, source: _Source) -> None:
+    def __init__(self, ex: Any, plant: Any, driver: Any, source: _Source) -> None:
         self.ex, self.plant, self.driver, self.source = ex, plant, driver, source
 
     def set_status(self, flag: str) -> None:
@@ -110,7 +110,7 @@ def run_virtual(case: Case, out_dir: Path, seed: int = 0, config_path: str | Non
     plant = HydraulicPlant(cfg, seed=seed)
     plant.reset()
     clock = VirtualClock()
-    driver = SimDriver(cfg, plant, realtime=True, clock=clock)
+    driver = backend_class(SIMULATED)(cfg, plant, realtime=True, clock=clock)   # the registry's simulated rig
     controller = make_controller(cfg, platform=platform, valve_null_ma=plant.truth.valve_null_bias_ma)
     src = _Source(motion(INJECT_AFTER_S + LIMIT_S + 60.0), cfg.executive.period_s, clock)
     events = io.StringIO()
