@@ -287,3 +287,39 @@ def test_export_shows_a_progress_bar_on_a_terminal_for_long_recordings(tmp_path)
     assert "long.csv: 100%" in text and "row" in text, text[-500:]
     text = _export_on_a_terminal(short)
     assert "export: 1000 rows" in text and "%" not in text, text
+
+
+_LOCKED_ARROW = r"""
+import ctypes, json, sys
+libc = ctypes.CDLL("libc.so.6", use_errno=True)
+if libc.mlockall(3) != 0:            # MCL_CURRENT | MCL_FUTURE, as executive.lock_memory does
+    print(json.dumps({"locked": False})); sys.exit(0)
+def rss_kb():
+    return next(int(l.split()[1]) for l in open("/proc/self/status") if l.startswith("VmRSS"))
+if sys.argv[1] == "rtctl":
+    from rtctl.executive.recording import arrow
+    pa = arrow()
+else:
+    import pyarrow as pa
+before = rss_kb()
+pa.allocate_buffer(1000)
+print(json.dumps({"locked": True, "grew_kb": rss_kb() - before, "pool": pa.default_memory_pool().backend_name}))
+"""
+
+
+def test_the_recordings_arrow_pool_does_not_lock_a_gigabyte(tmp_path) -> None:
+    """Under mlockall (executive.lock_memory, on by default) pyarrow's default pool, mimalloc,
+    maps a 1 GiB arena at its first buffer and the lock faults it in whole: the daemon held 1.7 GB
+    resident. The recording module sets the system allocator first; the first buffer then costs
+    nothing like it. pyarrow's own default is run too, so that the bound can fail."""
+    def run(which: str) -> dict:
+        r = subprocess.run([sys.executable, "-c", _LOCKED_ARROW, which], capture_output=True, text=True, timeout=120)
+        assert r.returncode == 0, r.stderr
+        return json.loads(r.stdout)
+
+    ours = run("rtctl")
+    if not ours["locked"]:
+        pytest.skip("mlockall is not permitted here (RLIMIT_MEMLOCK)")
+    assert ours["pool"] == "system" and ours["grew_kb"] < 64 * 1024, ours
+    theirs = run("pyarrow")
+    assert theirs["grew_kb"] > 512 * 1024, theirs     # what the fix is for

@@ -63,6 +63,24 @@ _FLAT: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
 _TYPES = {"cycle": "int64", "state": "int8", "fault": "int8", "fresh": "bool_"}
 
 
+def arrow() -> Any:
+    """pyarrow, its default memory pool the system allocator (set once per process, before the first
+    buffer). pyarrow's own default, mimalloc, maps a 1 GiB arena at its first allocation, which
+    ``mlockall(MCL_FUTURE)`` (``executive.lock_memory``) then locks and faults in whole: measured
+    here, a process that imports numba, numpy and pyarrow under mlockall holds 1.49 GB resident
+    after one 1 kB Arrow buffer with mimalloc and 0.44 GB with the system allocator."""
+    import pyarrow as pa
+
+    global _POOL_SET
+    if not _POOL_SET:
+        pa.set_memory_pool(pa.system_memory_pool())
+        _POOL_SET = True
+    return pa
+
+
+_POOL_SET = False
+
+
 class RecordingError(Exception):
     """A file that is not a readable rtctl recording (the message names the file and what is wrong)."""
 
@@ -93,7 +111,7 @@ def _meta_doc(columns: Sequence[tuple[str, int]], kind: str, meta: dict[str, Any
 
 def arrow_schema(columns: Sequence[tuple[str, int]], kind: str = "recording", meta: dict[str, Any] | None = None):
     """The Arrow schema of a file of these ring columns; each field's metadata holds its unit."""
-    import pyarrow as pa
+    pa = arrow()
 
     fields = [pa.field(name, getattr(pa, typ)(), nullable=False, metadata={"unit": unit})
               for name, unit, typ, _ in flat_columns(columns)]
@@ -102,7 +120,7 @@ def arrow_schema(columns: Sequence[tuple[str, int]], kind: str = "recording", me
 
 def to_table(rows: np.ndarray, schema: Any) -> Any:
     """Ring rows (n, width) float64 as an Arrow table of ``schema`` (one contiguous copy, then views)."""
-    import pyarrow as pa
+    pa = arrow()
 
     cols = np.ascontiguousarray(rows.T)
     arrays = []
@@ -117,7 +135,7 @@ def to_table(rows: np.ndarray, schema: Any) -> Any:
 
 
 def parquet_writer(where: Any, schema: Any):
-    import pyarrow as pa
+    pa = arrow()
     import pyarrow.parquet as pq
 
     floats = [f.name for f in schema if f.type == pa.float64()]
@@ -137,7 +155,7 @@ def _open_new(path: Path, overwrite: bool = False) -> Any:
     """A file for writing, mode 0640, as a pyarrow native file (its writes do not take the GIL, which
     the loop thread would otherwise have to hand over). ``overwrite=False``: an existing file, or a
     symlink under the name, is :class:`FileExistsError`; nothing is written through it."""
-    import pyarrow as pa
+    pa = arrow()
 
     flags = os.O_WRONLY | os.O_CREAT | os.O_CLOEXEC | (os.O_TRUNC if overwrite else os.O_EXCL | os.O_NOFOLLOW)
     fd = os.open(path, flags, 0o640)
@@ -283,7 +301,7 @@ def table_to_rows(table: Any, columns: Sequence[tuple[str, int]]) -> np.ndarray:
 
 
 def _journal_batches(path: Path, recovered: list[bool]) -> Iterator[Any]:
-    import pyarrow as pa
+    pa = arrow()
     import pyarrow.ipc as ipc
 
     with pa.OSFile(str(path)) as f:
@@ -309,7 +327,7 @@ def open_batches(path: str | Path) -> tuple[dict[str, Any], int | None, Iterator
 
     A ``.parquet`` file without its footer (the writer was killed) is read from its ``.arrows``
     journal beside it."""
-    import pyarrow as pa
+    pa = arrow()
     import pyarrow.parquet as pq
 
     p = Path(path)
