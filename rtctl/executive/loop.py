@@ -189,7 +189,7 @@ class Executive:
         self._source_t0 = 0.0
         self._source_active = False
         self._fused = self._fused_controller_arrays(controller) if fast_path else None
-        # the hot kernels, bound to this executive's own arrays by _warm_up (rtctl.jit.bound)
+        # the hot kernels, bound to this executive's own arrays by start() (_bind_hot_path, rtctl.jit.bound)
         self._k_engaged, self._k_record = kc.engaged_pdgc, kc.record_packed
         # the pose-space motion generator between the setpoint source and the limiters (None: off)
         self.motion = MotionGenerator(platform.A, platform.B, self.period_s, MotionBounds.from_config(config)) \
