@@ -296,13 +296,17 @@ if libc.mlockall(3) != 0:            # MCL_CURRENT | MCL_FUTURE, as executive.lo
     print(json.dumps({"locked": False})); sys.exit(0)
 def rss_kb():
     return next(int(l.split()[1]) for l in open("/proc/self/status") if l.startswith("VmRSS"))
-if sys.argv[1] == "rtctl":
-    from rtctl.executive.recording import arrow
-    pa = arrow()
-else:
-    import pyarrow as pa
+import numpy as np
+if sys.argv[1] == "rtctl":           # the daemon's way: the recording module, then its writer
+    from rtctl.executive import recording
+    pa = recording.arrow()
+    schema = pa.schema([pa.field("t_s", pa.float64()), pa.field("cycle", pa.int64())])
+    write = lambda path, table: recording.parquet_writer(path, schema).write_table(table)
+else:                                # pyarrow as it comes
+    import pyarrow as pa, pyarrow.parquet as pq
+    write = lambda path, table: pq.write_table(table, path, compression="zstd")
 before = rss_kb()
-pa.allocate_buffer(1000)
+write(sys.argv[2], pa.table({"t_s": np.arange(1000.0), "cycle": np.arange(1000)}))
 print(json.dumps({"locked": True, "grew_kb": rss_kb() - before, "pool": pa.default_memory_pool().backend_name}))
 """
 
@@ -310,10 +314,13 @@ print(json.dumps({"locked": True, "grew_kb": rss_kb() - before, "pool": pa.defau
 def test_the_recordings_arrow_pool_does_not_lock_a_gigabyte(tmp_path) -> None:
     """Under mlockall (executive.lock_memory, on by default) pyarrow's default pool, mimalloc,
     maps a 1 GiB arena at its first buffer and the lock faults it in whole: the daemon held 1.7 GB
-    resident. The recording module sets the system allocator first; the first buffer then costs
-    nothing like it. pyarrow's own default is run too, so that the bound can fail."""
+    resident. The recording module has Arrow load with the system allocator; a Parquet write
+    through its writer then costs nothing like it. pyarrow as it comes is run too, so that the
+    bound can fail."""
     def run(which: str) -> dict:
-        r = subprocess.run([sys.executable, "-c", _LOCKED_ARROW, which], capture_output=True, text=True, timeout=120)
+        r = subprocess.run([sys.executable, "-c", _LOCKED_ARROW, which, str(tmp_path / f"{which}.parquet")],
+                           capture_output=True, text=True, timeout=120, env={k: v for k, v in os.environ.items()
+                                                                             if k != "ARROW_DEFAULT_MEMORY_POOL"})
         assert r.returncode == 0, r.stderr
         return json.loads(r.stdout)
 

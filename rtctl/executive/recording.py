@@ -64,11 +64,8 @@ _TYPES = {"cycle": "int64", "state": "int8", "fault": "int8", "fresh": "bool_"}
 
 
 def arrow() -> Any:
-    """pyarrow, its default memory pool the system allocator (set once per process, before the first
-    buffer). pyarrow's own default, mimalloc, maps a 1 GiB arena at its first allocation, which
-    ``mlockall(MCL_FUTURE)`` (``executive.lock_memory``) then locks and faults in whole: measured
-    here, a process that imports numba, numpy and pyarrow under mlockall holds 1.49 GB resident
-    after one 1 kB Arrow buffer with mimalloc and 0.44 GB with the system allocator."""
+    """pyarrow, its default memory pool the system allocator (see ``ARROW_DEFAULT_MEMORY_POOL``
+    below; the Python-level default is set here too, once)."""
     import pyarrow as pa
 
     global _POOL_SET
@@ -79,6 +76,13 @@ def arrow() -> Any:
 
 
 _POOL_SET = False
+# pyarrow's own default pool, mimalloc, maps a 1 GiB arena at its first buffer, which
+# ``mlockall(MCL_FUTURE)`` (``executive.lock_memory``) then locks and faults in whole: the daemon held
+# 1.7 GB resident. Arrow's C++ code (the Parquet writer among it) takes its default pool from this
+# variable when pyarrow loads, so it is set here, before any function of this module imports pyarrow;
+# ``pa.set_memory_pool`` alone reaches only the Python-level calls. Measured: a Parquet write under
+# mlockall grows the process by 1026 MiB with mimalloc and by 2 MiB with the system allocator.
+os.environ.setdefault("ARROW_DEFAULT_MEMORY_POOL", "system")
 
 
 class RecordingError(Exception):
