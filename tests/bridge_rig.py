@@ -125,3 +125,24 @@ def true_null_calibration(cfg_path, out, backend: str = "bridge"):
                                         valve_null_ma=np.array(null, dtype=float),
                                         valve_null_uncertainty_ma=np.full(6, 0.01),
                                         method="the emulated rig's true nulls (test)", backend=backend), out)
+
+
+def retry_explained(attempt, tries: int = 3):
+    """The one retry rule of the HIL tests (issue 15): run ``attempt(k)`` for k = 0, 1, … until it
+    passes, at most ``tries`` times. ``attempt`` returns ``(result, failure)``: ``failure`` None when
+    the attempt passed, else ``(what failed, why)`` with ``why`` the stall, measured outside the
+    process that suffered it, that explains the failure (None: nothing does). A failure nothing
+    explains fails the test at once; a run of explained ones fails it after ``tries``. Returns the
+    passing attempt's result and the log of attempts, which is printed."""
+    log: list[str] = []
+    for k in range(tries):
+        result, failure = attempt(k)
+        if failure is None:
+            log.append(f"attempt {k + 1}: passed")
+            print(f"\n{len(log)} attempt(s): {log}")
+            return result, log
+        what, why = failure
+        log.append(f"attempt {k + 1}: {what}; {why or 'no stall explains it'}")
+        if why is None:
+            pytest.fail(f"{what}, and no measured stall explains it; attempts: {log}")
+    pytest.fail(f"{tries} attempts failed, each explained by a measured stall: {log}")

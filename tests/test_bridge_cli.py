@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 import yaml
 
+from bridge_rig import retry_explained
 from sim_backend.stall_watch import StallWatch
 from test_bridge_e2e import ROOT, RTCTL, _rtctl, _wait_line, explaining_stall, run_against_bridge
 
@@ -142,24 +143,22 @@ def test_wire_fault_under_rtctl_run_ends_in_fault_with_valves_off(tmp_path: Path
     hil["driver"]["serial"]["port"] = str(tmp_path / "bridge.pty")
     cfg = tmp_path / "hil.yaml"
     cfg.write_text(yaml.safe_dump(hil))
-    attempts: list[str] = []
-    for attempt in range(3):      # again only for a fault before the wire fault that a measured stall explains
+
+    def attempt(k: int):   # again only for a fault before the wire fault that a measured stall explains
         with StallWatch(cpu=hil["executive"]["cpu_affinity"][0]) as watch:
-            summary, code, out, err, b_out = _run_with_wire_fault_when_engaging(cfg, tmp_path / f"run{attempt}",
-                                                                                8.0, 1.0)
+            summary, code, out, err, b_out = _run_with_wire_fault_when_engaging(cfg, tmp_path / f"run{k}", 8.0, 1.0)
         stopped = [json.loads(x) for x in b_out.splitlines() if '"stopped"' in x][0]
         assert code == 1 and summary["final_state"] == "FAULT" and summary["fault_events"], summary["faults"]
         first = summary["fault_events"][0]
         wire_fault_s = stopped["fault_start_monotonic_s"]
         assert wire_fault_s is not None, "the bridge never began the wire fault"
         if first["t_monotonic_s"] >= wire_fault_s:
-            break
-        why = explaining_stall(first, hil, [(t, ms * 1e-3) for t, ms in stopped["stall_log"]], watch.stalls)
-        attempts.append(f"attempt {attempt + 1}: {summary['faults'][0]}, "
-                        f"{wire_fault_s - first['t_monotonic_s']:.3f} s before the wire fault; {why or 'no stall explains it'}")
-        assert why is not None, attempts
-    print(f"\nwire fault: {len(attempts) + 1} attempt(s) {attempts}; first fault {summary['faults'][0]}, "
-          f"{first['t_monotonic_s'] - wire_fault_s:.3f} s after the wire fault began")
+            return (summary, out, err, stopped, first, wire_fault_s), None
+        return None, (f"{summary['faults'][0]}, {wire_fault_s - first['t_monotonic_s']:.3f} s before the wire fault",
+                      explaining_stall(first, hil, [(t, ms * 1e-3) for t, ms in stopped["stall_log"]], watch.stalls))
+
+    (summary, out, err, stopped, first, wire_fault_s), _ = retry_explained(attempt)
+    print(f"first fault {summary['faults'][0]}, {first['t_monotonic_s'] - wire_fault_s:.3f} s after the wire fault began")
     # STALE_FRAMES too: every garbled answer is a read without a fresh frame, and with the HIL limits
     # 40 of them in a row can come just before the 40th overrun or the 80th CRC error
     assert first["fault"] in ("DRIVER", "OVERRUN", "STALE_FRAMES"), summary["faults"]

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 import yaml
 
-from bridge_rig import need_multicast, need_pty
+from bridge_rig import need_multicast, need_pty, retry_explained
 from sim_backend.stall_watch import StallWatch, overlapping
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -135,12 +135,12 @@ def test_ten_second_step_sequence_over_the_emulated_bridge(transport: str, tmp_p
     cfg = tmp_path / f"hil-{transport}.yaml"
     cfg.write_text(yaml.safe_dump(hil))
     loop_cpu = hil["executive"]["cpu_affinity"][0]   # the emulator runs on the others (bridge-sim)
-    # A retry only for a fault that a stall measured outside the daemon explains (explaining_stall)
-    attempts: list[str] = []
-    for attempt in range(3):
-        truth = tmp_path / f"truth{attempt}.npz"
+
+    def attempt(k: int):
+        # a retry only for a fault that a stall measured outside the daemon explains (explaining_stall)
+        truth = tmp_path / f"truth{k}.npz"
         with StallWatch(cpu=loop_cpu) as watch:
-            summary, code, out, err, b_out, b_err = run_against_bridge(cfg, transport, 10.0, tmp_path / f"run{attempt}",
+            summary, code, out, err, b_out, b_err = run_against_bridge(cfg, transport, 10.0, tmp_path / f"run{k}",
                                                                        "--truth", str(truth))
         stopped = [json.loads(line) for line in b_out.splitlines() if '"stopped"' in line]
         assert stopped, f"bridge-sim did not stop cleanly: {b_err[-2000:]}"
@@ -152,13 +152,11 @@ def test_ten_second_step_sequence_over_the_emulated_bridge(transport: str, tmp_p
                    f"{timing['overruns']} overruns")
         faults = summary["fault_events"]
         if not faults:
-            attempts.append(f"attempt {attempt + 1}: no fault")
-            break
-        why = explaining_stall(faults[0], hil, emu_stalls, watch.stalls)
-        attempts.append(f"attempt {attempt + 1}: {summary['faults'][0]}; {why or 'no stall explains it'}")
-        assert why is not None, (summary["faults"], machine, attempts, err[-2000:])
-    print(f"\ne2e over {transport}: {len(attempts)} attempt(s): {attempts}")
-    assert not faults, (summary["faults"], machine, attempts)
+            return (summary, code, truth, machine, stopped[0]), None
+        return None, (f"{summary['faults'][0]} ({machine}; {err[-500:]})",
+                      explaining_stall(faults[0], hil, emu_stalls, watch.stalls))
+
+    (summary, code, truth, machine, stopped), _ = retry_explained(attempt)
     assert code == 0 and summary["outcome"] == "parked" and summary["final_state"] == "IDLE", (summary["outcome"], machine)
     assert summary["duration_s"] >= 10.0
     health = summary["driver_health"]
@@ -169,4 +167,4 @@ def test_ten_second_step_sequence_over_the_emulated_bridge(transport: str, tmp_p
           f"{health['late_frames']} late; {machine}")
     assert np.all(ss[:3] <= LINEAR_BOUND_M), f"steady-state error {ss[:3] * 1e3} mm"
     assert np.all(ss[3:] <= ANGULAR_BOUND_RAD), f"steady-state error {np.degrees(ss[3:])}°"
-    assert stopped[0]["commands"] > 9000 and stopped[0]["watchdog_trips"] == 0
+    assert stopped["commands"] > 9000 and stopped["watchdog_trips"] == 0

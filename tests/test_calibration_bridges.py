@@ -22,6 +22,7 @@ import pytest
 
 import yaml
 
+from bridge_rig import retry_explained
 from rtctl import config
 from rtctl.calibration import load_calibration
 from rtctl.executive.telemetry import load_recording
@@ -122,22 +123,19 @@ def test_calibrate_over_emulated_bridge(transport, tmp_path) -> None:
     # CPU can take a leg out of the calibration window, as on a real rig. Such a session says
     # nothing about the software: it is run again (at most twice more) only when the stall
     # watcher, a process of its own, measured a freeze that explains the failure (_explaining_stall).
-    attempts = []
-    for attempt in range(3):
-        out = tmp_path / f"attempt-{attempt}"
+    def attempt(k: int):
+        out = tmp_path / f"attempt-{k}"
         out.mkdir()
         with EmulatedBridge({**RELAXED, **SHORT}, transport, _plant) as bridge:
             rig = _rig_file(bridge, out)
             with StallWatch(cpu=LOOP_CPU) as watch:
                 code, err, events = _calibrate(rig, out)
         if code == 0:
-            attempts.append(f"attempt {attempt + 1}: calibrated")
-            break
-        why = _explaining_stall(err, events, watch, config.load(rig))
-        attempts.append(f"attempt {attempt + 1}: exit {code}; {why or 'no stall explains it'}")
-        assert why is not None, (err[-3000:], attempts, f"loop CPU's longest stall {watch.max_gap_s * 1e3:.1f} ms")
-    print(f"\n{transport}: {len(attempts)} attempt(s): {attempts}")
-    assert code == 0, (err[-3000:], attempts)
+            return (out, events), None
+        return None, (f"exit {code} (loop CPU's longest stall {watch.max_gap_s * 1e3:.1f} ms; {err[-2000:]})",
+                      _explaining_stall(err, events, watch, config.load(rig)))
+
+    (out, events), attempts = retry_explained(attempt)
     # the executive ran it: engaged, parked, back in IDLE, no fault and no black box
     assert _states(events) == [("POWER_UP", "IDLE"), ("IDLE", "ENGAGING"), ("ENGAGING", "ENGAGED"),
                                ("ENGAGED", "PARKING"), ("PARKING", "IDLE")], _states(events)
@@ -169,9 +167,8 @@ def test_wire_fault_during_calibration_ends_in_a_controlled_settle(transport, tm
     # A retry only for what a frozen loop gets while the emulated rig runs on (a following-error
     # trip, a leg out of the window) and the stall watcher on the loop's CPU explains
     # (_explaining_stall); the injected fault's own trips, or anything else, are judged at once.
-    attempts = []
-    for attempt in range(3):
-        out = tmp_path / f"attempt-{attempt}"
+    def attempt(k: int):
+        out = tmp_path / f"attempt-{k}"
         out.mkdir()
         with EmulatedBridge({**RELAXED, **SHORT}, transport, _plant) as bridge:
             stop, fired = threading.Event(), threading.Event()
@@ -192,13 +189,12 @@ def test_wire_fault_during_calibration_ends_in_a_controlled_settle(transport, tm
                 time.sleep(0.05)
                 after = bridge.state()
         first = next((e for e in events if e["event"] == "fault"), None)
-        why = None if first is not None and first["fault"] in ("STALE_FRAMES", "DRIVER") else \
-            _explaining_stall(err, events, watch, config.load(rig))
-        attempts.append(f"attempt {attempt + 1}: injected {fired.is_set()}, first fault "
-                        f"{first and first['fault']}; {why or 'judged'}")
-        if why is None:
-            break
-    print(f"\n{transport}: {len(attempts)} attempt(s): {attempts}")
+        if first is not None and first["fault"] in ("STALE_FRAMES", "DRIVER"):
+            return (out, code, err, events, fired, after), None     # the injected fault's: judged below
+        return None, (f"injected {fired.is_set()}, first fault {first and first['fault']} ({err[-2000:]})",
+                      _explaining_stall(err, events, watch, config.load(rig)))
+
+    (out, code, err, events, fired, after), attempts = retry_explained(attempt)
     assert fired.is_set(), (attempts, err[-3000:])
     states = _states(events)
     assert code == 3 and "Traceback" not in err, err[-3000:]
