@@ -299,7 +299,7 @@ def rss_kb():
 import numpy as np
 if sys.argv[1] == "rtctl":           # the daemon's way: the recording module, then its writer
     from rtctl.executive import recording
-    pa = recording.arrow()
+    import pyarrow as pa
     schema = pa.schema([pa.field("t_s", pa.float64()), pa.field("cycle", pa.int64())])
     write = lambda path, table: recording.parquet_writer(path, schema).write_table(table)
 else:                                # pyarrow as it comes

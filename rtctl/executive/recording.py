@@ -63,24 +63,11 @@ _FLAT: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
 _TYPES = {"cycle": "int64", "state": "int8", "fault": "int8", "fresh": "bool_"}
 
 
-def arrow() -> Any:
-    """pyarrow, its default memory pool the system allocator (see ``ARROW_DEFAULT_MEMORY_POOL``
-    below; the Python-level default is set here too, once)."""
-    import pyarrow as pa
-
-    global _POOL_SET
-    if not _POOL_SET:
-        pa.set_memory_pool(pa.system_memory_pool())
-        _POOL_SET = True
-    return pa
-
-
-_POOL_SET = False
 # pyarrow's own default pool, mimalloc, maps a 1 GiB arena at its first buffer, which
 # ``mlockall(MCL_FUTURE)`` (``executive.lock_memory``) then locks and faults in whole: the daemon held
 # 1.7 GB resident. Arrow's C++ code (the Parquet writer among it) takes its default pool from this
-# variable when pyarrow loads, so it is set here, before any function of this module imports pyarrow;
-# ``pa.set_memory_pool`` alone reaches only the Python-level calls. Measured: a Parquet write under
+# variable when pyarrow loads, so it is set here, before any function of this module imports pyarrow
+# (``pa.set_memory_pool`` would reach only the Python-level calls). Measured: a Parquet write under
 # mlockall grows the process by 1026 MiB with mimalloc and by 2 MiB with the system allocator.
 os.environ.setdefault("ARROW_DEFAULT_MEMORY_POOL", "system")
 
@@ -115,7 +102,7 @@ def _meta_doc(columns: Sequence[tuple[str, int]], kind: str, meta: dict[str, Any
 
 def arrow_schema(columns: Sequence[tuple[str, int]], kind: str = "recording", meta: dict[str, Any] | None = None):
     """The Arrow schema of a file of these ring columns; each field's metadata holds its unit."""
-    pa = arrow()
+    import pyarrow as pa
 
     fields = [pa.field(name, getattr(pa, typ)(), nullable=False, metadata={"unit": unit})
               for name, unit, typ, _ in flat_columns(columns)]
@@ -124,7 +111,7 @@ def arrow_schema(columns: Sequence[tuple[str, int]], kind: str = "recording", me
 
 def to_table(rows: np.ndarray, schema: Any) -> Any:
     """Ring rows (n, width) float64 as an Arrow table of ``schema`` (one contiguous copy, then views)."""
-    pa = arrow()
+    import pyarrow as pa
 
     cols = np.ascontiguousarray(rows.T)
     arrays = []
@@ -139,7 +126,7 @@ def to_table(rows: np.ndarray, schema: Any) -> Any:
 
 
 def parquet_writer(where: Any, schema: Any):
-    pa = arrow()
+    import pyarrow as pa
     import pyarrow.parquet as pq
 
     floats = [f.name for f in schema if f.type == pa.float64()]
@@ -159,7 +146,7 @@ def _open_new(path: Path, overwrite: bool = False) -> Any:
     """A file for writing, mode 0640, as a pyarrow native file (its writes do not take the GIL, which
     the loop thread would otherwise have to hand over). ``overwrite=False``: an existing file, or a
     symlink under the name, is :class:`FileExistsError`; nothing is written through it."""
-    pa = arrow()
+    import pyarrow as pa
 
     flags = os.O_WRONLY | os.O_CREAT | os.O_CLOEXEC | (os.O_TRUNC if overwrite else os.O_EXCL | os.O_NOFOLLOW)
     fd = os.open(path, flags, 0o640)
@@ -305,7 +292,7 @@ def table_to_rows(table: Any, columns: Sequence[tuple[str, int]]) -> np.ndarray:
 
 
 def _journal_batches(path: Path, recovered: list[bool]) -> Iterator[Any]:
-    pa = arrow()
+    import pyarrow as pa
     import pyarrow.ipc as ipc
 
     with pa.OSFile(str(path)) as f:
@@ -331,7 +318,7 @@ def open_batches(path: str | Path) -> tuple[dict[str, Any], int | None, Iterator
 
     A ``.parquet`` file without its footer (the writer was killed) is read from its ``.arrows``
     journal beside it."""
-    pa = arrow()
+    import pyarrow as pa
     import pyarrow.parquet as pq
 
     p = Path(path)

@@ -58,19 +58,18 @@ def _with_pdgc(config: RigConfig, **options: Any) -> RigConfig:
 
 
 def hold_with_drift(config: RigConfig, mode: str, drift_ma: np.ndarray, duration_s: float, *, seed: int = 3,
-                    valve_null_ma: np.ndarray | None = None, record_every: int = 100,
+                    record_every: int = 100,
                     progress: Callable[[int], None] | None = None, **pdgc: Any) -> DriftRun:
     """Hold :data:`HOLD_POSE_M_RAD` for ``duration_s`` on a plant of ``seed`` whose nulls drift by
     ``drift_ma`` (6, mA) over the run, with ``control.pdgc.null_estimation = mode`` and the
-    ``pdgc`` options given. The controller starts from ``valve_null_ma`` (default: the plant's
-    true nulls at the start, as a fresh calibration gives them)."""
+    ``pdgc`` options given. The controller starts from the plant's true nulls at the start, as a
+    fresh calibration gives them."""
     cfg = _with_pdgc(config, null_estimation=mode, **pdgc)
     drift_ma = np.asarray(drift_ma, dtype=float)
     sim = dataclasses.replace(config.sim, valve_null_drift_ma_per_s=tuple((drift_ma / duration_s).tolist()))
     plant = HydraulicPlant(dataclasses.replace(config, sim=sim), seed=seed)
-    null = np.array(plant.truth.valve_null_bias_ma if valve_null_ma is None else valve_null_ma, dtype=float)
     null_at_start = np.array(plant.truth.valve_null_bias_ma, dtype=float)
-    ctrl = make_controller(cfg, platform=Platform(cfg), valve_null_ma=null)
+    ctrl = make_controller(cfg, platform=Platform(cfg), valve_null_ma=null_at_start.copy())
     pose = np.array(HOLD_POSE_M_RAD)
     plant.reset(pose)
     ctrl.reset(pose_guess=pose)
