@@ -29,7 +29,7 @@ __all__ = ["Fault", "FaultKind", "CHANNELS"]
 
 FaultKind = Literal["sensor_stuck", "sensor_dropped", "sensor_spiking", "valve_stuck_open",
                     "supply_loss", "external_leak", "payload_change", "pump_trip", "dump_stuck_closed",
-                    "oil_temperature", "supply_burst"]
+                    "oil_temperature", "supply_burst", "precharge_lost"]
 CHANNELS = ("length", "pressure")
 
 
@@ -119,6 +119,13 @@ class Fault:
     @classmethod
     def oil_temperature(cls, temperature_c: float) -> "Fault":
         return cls("oil_temperature", value=_number("temperature_c", temperature_c, -40.0, 200.0))
+
+    @classmethod
+    def precharge_lost(cls, remaining_fraction: float = 0.02) -> "Fault":
+        """The accumulator's nitrogen leaked out (a torn bladder, a leaking gas valve): its precharge
+        is this fraction of the configured one. Inject it with the supply at or below the lowered
+        precharge (the accumulator holding no oil), e.g. at the start of a depressurised rig."""
+        return cls("precharge_lost", value=_number("remaining_fraction", remaining_fraction, 0.0, 1.0))
 
     @classmethod
     def supply_burst(cls, coefficient_m3_per_s_sqrt_pa: float) -> "Fault":

@@ -416,6 +416,13 @@ class HydraulicPlant:
             self._pu_y[pu.Y_T] = fault.value
         elif k == "supply_burst":
             self._pu_p[pu.P_LEAK] = fault.value
+        elif k == "precharge_lost":
+            pre = self._pu_p_base[pu.P_PRE] * fault.value
+            if self._pu_y[pu.Y_P] > pre:
+                raise ValueError(f"inject precharge_lost: the supply ({self._pu_y[pu.Y_P] / 1e5:.1f} bar) is above "
+                                 f"the lowered precharge ({pre / 1e5:.1f} bar): the accumulator holds oil; inject "
+                                 "it depressurised")
+            self._pu_p[pu.P_PRE] = pre
         elif k == "external_leak":
             self._hp[fault.index, kn.H_LEAK_EXT] = fault.value
         elif k == "payload_change":

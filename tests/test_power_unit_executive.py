@@ -218,6 +218,29 @@ def test_pump_trip_settles_on_the_accumulator(tmp_path) -> None:
         rig.close()
 
 
+@pytest.mark.parametrize("remaining, trips", [(0.02, True), (0.4, True), (0.8, False)])
+def test_a_lost_precharge_is_found_by_the_charge_time(tmp_path, remaining, trips) -> None:
+    """The accumulator's gas at a fraction of its precharge takes less oil between the check's
+    pressure and the ready pressure: below about half, PRESSURISING ends in ACCUMULATOR, the
+    energy removed and ENGAGE refused; a healthy-enough one (80 %) still reaches IDLE."""
+    rig = Rig(tmp_path, DISCHARGED)
+    try:
+        rig.plant.inject(PlantFault.precharge_lost(remaining))
+        rig.run(10.0, until=lambda ex: ex.state in (State.IDLE, State.FAULT) and ex.cycle > 60)
+        if not trips:
+            assert rig.ex.state is State.IDLE, rig.ex.fault_log
+            return
+        assert rig.ex.state is State.FAULT and rig.ex.fault is Fault.ACCUMULATOR, rig.ex.fault_log
+        assert "accumulator_charge_min_s" in rig.ex.fault_cause and "precharge" in rig.ex.fault_cause
+        r = rig.ex.request("engage")
+        rig.run(1.0)
+        assert r.result[0] is False, r.result
+        assert not rig.driver.pump_run and not rig.driver.dump_closed   # the energy removed
+        assert not rig.driver.valves_enabled
+    finally:
+        rig.close()
+
+
 def test_a_dump_valve_that_does_not_open_is_a_fault(tmp_path) -> None:
     rig = Rig(tmp_path)
     try:

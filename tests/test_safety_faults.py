@@ -29,7 +29,7 @@ def _check_fault(rig: Rig, fault: Fault | tuple[Fault, ...], words: str = "", in
     faults = fault if isinstance(fault, tuple) else (fault,)
     assert rig.ex.state is State.FAULT and rig.ex.fault in faults, (rig.ex.state, rig.ex.fault_log)
     assert words in rig.ex.fault_cause
-    # the open-loop settle from neutral: 0.4 m at 0.7 x 0.05 m/s at most (safety.open_loop_settle_fraction)
+    # the open-loop settle from neutral: 0.4 m at 0.6 x 0.05 m/s at most (safety.open_loop_settle_fraction)
     rig.run(15.0, until=lambda ex: not ex.driver.valves_enabled)
     assert not rig.driver.valves_enabled, "the settle did not finish"
     lengths, vel = _fault_rows(rig)

@@ -1030,6 +1030,15 @@ class PowerUnitConfig:
         0.1, 3600.0, unit="s",
         doc="DEPRESSURISING must fall below depressurised_pa within this")
     depressurise_after_park: bool = opt("a PARK that reaches the settled position goes on to DEPRESSURISING")
+    accumulator_check_from_pa: float = num(
+        0.0, 1e8, unit="Pa",
+        doc="the accumulator's precharge check: PRESSURISING times the supply from this pressure (just above "
+            "the nitrogen precharge, where the gas starts to take oil) to supply_ready_pa, when it starts below it")
+    accumulator_charge_min_s: float = num(
+        0.0, 3600.0, unit="s",
+        doc="... and that charge faster than this is ACCUMULATOR: the gas is low or lost, the supply has "
+            "no reserve for a settle (a charged accumulator fills with oil there; without its gas only the "
+            "lines' oil compresses); 0: no check")
     oil_temperature_max_c: float = num(
         0.0, 200.0, unit="°C",
         doc="the oil-temperature reading above this (or the thermostat input open): OVER_TEMPERATURE (dump)")
@@ -1047,6 +1056,9 @@ class PowerUnitConfig:
             raise ConfigError(_key(prefix, "supply_low_pa"), f"must be below supply_ready_pa ({self.supply_ready_pa:g} Pa)")
         if self.depressurised_pa >= self.supply_low_pa:
             raise ConfigError(_key(prefix, "depressurised_pa"), f"must be below supply_low_pa ({self.supply_low_pa:g} Pa)")
+        if self.accumulator_check_from_pa >= self.supply_ready_pa:
+            raise ConfigError(_key(prefix, "accumulator_check_from_pa"),
+                              f"must be below supply_ready_pa ({self.supply_ready_pa:g} Pa)")
 
 
 @dataclass(frozen=True)

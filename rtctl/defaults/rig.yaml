@@ -180,7 +180,8 @@ sim:
     dump_orifice_m3_per_s_sqrt_pa: 1.3e-6   # 6 L/s at 21 MPa: the accumulator is empty in ~2 s
     pilot_time_s: 0.08         # the blocking manifold closes over ~0.2 s after the dump valve opens (a soft stop)
     pilot_min_pa: 3.0e6
-    descent_flow_m3ps: 3.8e-5  # the descent flow regulators: 25 mm/s down at any load
+    descent_flow_m3ps: 3.0e-5  # the descent flow regulators: 20 mm/s down at any load (sized for the
+                               # landing: a leg reaching its cushion jolts the others ~20 mm/s above it)
     descent_knee_pa: 5.0e5
     oil_heat_capacity_j_per_k: 3.3e5   # 175 kg of oil
     cooler_w_per_k: 2000.0
@@ -300,8 +301,9 @@ safety:                        # the supervisor (rtctl/executive/safety.py)
                                # (0.6 m/s: 0.63 s); shorter only where the soft stroke needs it
   pressure_rail_time_s: 0.1    # a load pressure on its transducer's rail this long: SENSOR_RANGE (a jump
                                # of the host target drove one past 25 MPa for 26 ms: real, not a failure)
-  open_loop_settle_fraction: 0.7  # open-loop settle: valve flow for at most 0.7 x the settle speed (a leg
-                               # landing jolted the others 12-15 mm/s above their ~40 mm/s descent at 1.0)
+  open_loop_settle_fraction: 0.6  # open-loop settle: valve flow for at most 0.6 x the settle speed (a leg
+                               # landing jolted the others 12-15 mm/s above their ~40 mm/s descent at 1.0;
+                               # at 0.7 the platform's rocking reached 47-48 of the 50 mm/s)
   following_error_max_m: 0.01  # |commanded - measured| leg length while engaged
   length_rate_max_mps: 1.5     # a reading moving faster than this is implausible
   stuck_time_s: 0.2            # a reading frozen this long ...
@@ -339,6 +341,9 @@ power_unit:                    # pump, dump valve and safety chain (rtctl/execut
   depressurise_after_park: false   # true: every PARK goes on to DEPRESSURISING; false: the supply stays up
                                # between host sessions (a host's next ENGAGE needs it), rtctl depressurise ends it;
                                # rtctl run depressurises at the end of its session either way
+  accumulator_check_from_pa: 11.0e6   # the precharge check: the charge from here (the precharge, 100 bar, +10 %) ...
+  accumulator_charge_min_s: 1.2       # ... to supply_ready_pa faster than this: ACCUMULATOR. The simulated rig's
+                               # 20 L on its 180 L/min pump: 1.9 s; the gas at half its precharge 1.1 s, lost 0.1 s
   oil_temperature_max_c: 65.0  # above: OVER_TEMPERATURE (dump)
   runaway_speed_margin_mps: 0.1   # ACT_RUNAWAY: a leg this much faster than its valve command explains,
   runaway_time_s: 0.03            #   or against it, for this long (dump)

@@ -110,6 +110,8 @@ class PowerUnit:
         self.dump_since_s: float | None = None
         self.came_down: list[str] = []  # how the platform came down, per fault (the record)
         self.filter_warned = False
+        self.charge_from_s: float | None = None   # the precharge check: the supply passed check_from_pa (loop time)
+        self.charge_armed: bool | None = None   # ... having started below it; None: no reading yet
         v, h = config.valve, config.hydraulics
         self._rated_ma = v.rated_current_ma
         self._vmax_per_u = v.rated_flow_m3ps * math.sqrt(2.0 * (h.supply_pressure_pa - h.return_pressure_pa)
@@ -183,6 +185,8 @@ class PowerUnit:
     def begin_pressurise(self, cause: str) -> None:
         self.t0_s = self.ex.t_s
         self.dumped = False
+        self.charge_from_s = None
+        self.charge_armed = None   # decided on PRESSURISING's first reading (POWER_UP reads no supply)
         self._outputs(True, False)   # the pump starts unloaded: the dump valve still open
         self.ex.supervisor.goto(_S_PRESS, cause)
 
@@ -200,8 +204,15 @@ class PowerUnit:
             pump_in = bool(self.inputs & _PUMP)
             if pump_in and not ex.driver.dump_closed and since >= pc.dump_close_delay_s:
                 self._outputs(True, True)
+            if self.charge_armed is None and math.isfinite(self.supply_pa):
+                self.charge_armed = self.supply_pa < pc.accumulator_check_from_pa
+            if self.charge_from_s is None and self.supply_pa >= pc.accumulator_check_from_pa:
+                self.charge_from_s = t_s
             if ex.driver.dump_closed and pump_in and self.supply_pa >= pc.supply_ready_pa:
-                ex.supervisor.goto(_S_IDLE, f"supply ready: {self.supply_pa / 1e5:.1f} bar")
+                if self._charged_too_fast(t_s):
+                    ex.supervisor.trip(Fault.ACCUMULATOR, self._charge_cause(t_s))
+                else:
+                    ex.supervisor.goto(_S_IDLE, f"supply ready: {self.supply_pa / 1e5:.1f} bar")
             elif since > pc.pressurise_timeout_s:
                 ex.supervisor.trip(Fault.SUPPLY_NOT_READY,
                                    f"the supply reads {self.supply_pa / 1e5:.1f} bar after {since:.1f} s, below "
@@ -215,6 +226,20 @@ class PowerUnit:
             elif since > pc.depressurise_timeout_s:
                 ex.supervisor.trip(Fault.TIMEOUT, f"DEPRESSURISING took longer than {pc.depressurise_timeout_s:g} s "
                                    f"(the supply reads {self.supply_pa / 1e5:.1f} bar)")
+
+    def _charged_too_fast(self, t_s: float) -> bool:
+        """The charge from accumulator_check_from_pa to supply_ready_pa took less than
+        accumulator_charge_min_s: the accumulator's gas took (almost) no oil."""
+        pc = self.cfg
+        return (pc.accumulator_charge_min_s > 0.0 and self.charge_armed and self.charge_from_s is not None
+                and t_s - self.charge_from_s < pc.accumulator_charge_min_s)
+
+    def _charge_cause(self, t_s: float) -> str:
+        pc = self.cfg
+        return (f"the supply rose from {pc.accumulator_check_from_pa / 1e5:g} to {self.supply_pa / 1e5:.1f} bar in "
+                f"{t_s - self.charge_from_s:.2f} s, faster than power_unit.accumulator_charge_min_s = "
+                f"{pc.accumulator_charge_min_s:g} s: the accumulator's gas precharge is low or lost, and the supply "
+                "has no reserve for a settle; check and recharge its nitrogen before ENGAGE")
 
     def _dump_failed(self, t_s: float) -> bool:
         """The dump valve has been open for power_unit.depressurise_timeout_s / 10 (at least 1 s)

@@ -60,6 +60,7 @@ class Fault(enum.IntEnum):
     SUPPLY_NOT_READY = 23  # PRESSURISING did not reach power_unit.supply_ready_pa in time
     DUMP_VALVE = 24       # the dump valve was opened and the supply did not discharge
     SENSOR_PRESSURE = 25  # a load pressure reading disagrees with the 13-body model (flat, spiking, off)
+    ACCUMULATOR = 26      # PRESSURISING charged the accumulator too fast: its gas precharge is low or lost
 
 
 #: Faults after which the measured lengths cannot be trusted: the settle runs open loop.

@@ -139,6 +139,13 @@ def _cases() -> list[Case]:
              options={"early_engage": True},
              note="ENGAGE during PRESSURISING is refused, naming the supply; the platform engages once the pump has "
                   "charged the accumulator"),
+        Case("hpu-precharge-lost", v, sim, "the accumulator's nitrogen has leaked to 2 % of its precharge; "
+             "the power unit starts depressurised", _plant(F.precharge_lost(0.02)), ("ACCUMULATOR",),
+             override={"sim": {"power_unit": {"initial": "depressurised", "initial_pressure_pa": 0.0}}},
+             options={"at_start": True},
+             note="PRESSURISING times the charge from power_unit.accumulator_check_from_pa to the ready pressure: "
+                  "without its gas the accumulator takes no oil and the supply rises in 0.13 s (1.9 s charged); "
+                  "ACCUMULATOR, the energy removed, never ENGAGED"),
         Case("external-leak", v, sim, "leg 3 leaks externally (2e-11 m³/(s·Pa), ~3 L/min at 150 bar)",
              _plant(F.external_leak(3, 2e-11)), (), "park",
              note="the loop compensates a leak within its capacity: no fault is expected"),

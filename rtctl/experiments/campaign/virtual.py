@@ -122,9 +122,13 @@ def run_virtual(case: Case, out_dir: Path, seed: int = 0, config_path: str | Non
     ex = Executive(cfg, driver, controller, platform, source=src, clock=clock, sleep=clock.sleep,
                    blackbox_dir=str(out_dir / "blackbox"), log_stream=events)
     h = Handle(ex, plant, driver, src)
+    at_start = bool(case.options.get("at_start"))   # a fault of the rig before it ever engages
     n_max = int((60.0 + INJECT_AFTER_S + LIMIT_S + OBSERVE_S + DOWN_S) / cfg.executive.period_s)
     truth_l, truth_v = np.full((n_max, 6), np.nan), np.full((n_max, 6), np.nan)
     tl: dict[str, Any] = {"engaged": None, "inject": None, "end": None, "park": None, "error": ""}
+    if at_start:
+        case.inject(h)
+        tl["inject"] = 0.0
     wall0 = time.perf_counter()
 
     def until(e: Any) -> bool:
@@ -144,6 +148,8 @@ def run_virtual(case: Case, out_dir: Path, seed: int = 0, config_path: str | Non
                 e.request("engage")
             elif st is State.ENGAGED:
                 tl["engaged"] = t
+            elif at_start and st is State.FAULT:
+                tl["engaged"] = t   # found before ENGAGE: the end follows as for any fault
             elif t > 60.0:
                 tl["error"] = f"did not reach ENGAGED within 60 s (state {st.name}, {e.fault_cause})"
                 return True

@@ -47,6 +47,7 @@ FAULT_MAP = {"ESTOP": "ESTOP", "REQUESTED": "ESTOP", "HARD_LIMIT": "LIMIT_SWITCH
              # a load pressure the model refutes the torque (force) monitor
              "GATE_OPEN": "ESTOP", "MAINTENANCE_KEY": "ESTOP", "ACT_RUNAWAY": "ACT_RUNAWAY",
              "SUPPLY_LOSS": "DRIVE_BUS", "SUPPLY_NOT_READY": "DRIVE_BUS", "DUMP_VALVE": "DRIVE_BUS",
+             "ACCUMULATOR": "DRIVE_BUS",
              "PUMP_TRIP": "MOTOR_THERMAL", "OVER_TEMPERATURE": "MOTOR_THERMAL", "SENSOR_PRESSURE": "TORQUE_MON"}
 _STATE_MAP = {"POWER_UP": "POWER_UP", "IDLE": "IDLE", "ENGAGING": "STANDBY", "ENGAGED": "ENGAGED",
               "PARKING": "PARKING", "FAULT": "FAULT1",
