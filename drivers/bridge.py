@@ -16,6 +16,12 @@ write) as a poll, and sends the next poll as soon as it has its answer, or gives
 that the answer is waiting when the next read comes (only a read with nothing outstanding, the
 first, must get a whole round trip within the budget).
 
+Protocol version (``driver.protocol_version``): asked for in the config handshake, which the bridge
+must confirm. Under v2 the driver has ``power_io``: the pump-run and dump-close outputs go in every
+command (a change is sent at once, as disabling the valves is), and every measurement carries the
+power byte's inputs, the supply pressure and the oil temperature of the newest feedback that had
+them (every second cycle on classic CAN). Under v1 it has none (NaN, no inputs).
+
 Start-up (``configure``): the config handshake, then a link probe (``driver.link_probe_exchanges``
 round trips, one per period) whose figures are in ``link`` and against which the read budget is
 checked (:meth:`BridgeDriver._probe_link`).
@@ -31,7 +37,8 @@ import numpy as np
 
 from rtctl.driver import Driver, DriverInitError, DriverOperationError, ErrorKind, Measurement, Status
 
-from .messages import FLAG_ESTOP, PROTOCOL_VERSION, STATUS_FLAG_MASK, Command, ConfigMessage, Feedback, StatusReport
+from .messages import (FLAG_ESTOP, POWER_INPUT_MASK, POWER_OUT_DUMP_CLOSED, POWER_OUT_PUMP_RUN, STATUS_FLAG_MASK,
+                       Command, ConfigMessage, Feedback, StatusReport)
 from .scaling import Scaling
 from .wire import FrameDecodeError
 
@@ -60,6 +67,8 @@ class BridgeDriver(Driver):
         self.probe_exchanges = dc.link_probe_exchanges
         self.budget_policy = dc.read_budget_policy
         self.period_s = config.executive.period_s
+        self.version = int(dc.protocol_version)
+        self.power_io = self.version >= 2     # the contract's: v2 carries the power unit's I/O
         self.link: dict[str, float | int | str] = {}   # the start-up probe's figures (see _probe_link)
         self.warnings: list[str] = []
         self._cmd = Command(0, False, [self.scaling.null_code] * 6)
@@ -123,20 +132,21 @@ class BridgeDriver(Driver):
         while True:
             now = self.clock()
             if now >= next_send:
-                self._link_send(ConfigMessage(want, PROTOCOL_VERSION))
+                self._link_send(ConfigMessage(want, self.version))
                 next_send = now + 0.05
             self._link_poll(min(0.01, max(t_end - now, 0.0)))
             st = self.bridge_status
-            if self.status_time_s >= 0 and st.watchdog_ms_x10 == want and st.version == PROTOCOL_VERSION:
+            if self.status_time_s >= 0 and st.watchdog_ms_x10 == want and st.version == self.version:
                 self._exchange_null()    # and the first command round trip, off the cyclic path
                 if self.probe_exchanges > 0:
                     self._probe_link()
                 return
             if self.clock() >= t_end:
                 seen = ("no heartbeat" if self.status_time_s < 0 else
-                        f"heartbeat with watchdog {st.watchdog_ms_x10 / 10:g} ms, version {st.version}")
+                        f"heartbeat with watchdog {st.watchdog_ms_x10 / 10:g} ms, version "
+                        f"{st.version or 'not confirmed (a bridge of protocol v1 sends no CONFIG_ACK)'}")
                 raise DriverInitError(f"{self.transport} bridge did not confirm the config (watchdog "
-                                      f"{want / 10:g} ms, version {PROTOCOL_VERSION}) within "
+                                      f"{want / 10:g} ms, version {self.version}, driver.protocol_version) within "
                                       f"{self.reply_timeout_s * 1e3:g} ms: {seen}")
 
     def _probe_link(self) -> None:
@@ -239,6 +249,10 @@ class BridgeDriver(Driver):
         out.seq = fb.seq
         out.status = Status(fb.flags & STATUS_FLAG_MASK)
         out.estop = bool(fb.flags & FLAG_ESTOP)
+        if self.power_io and fb.power_seq >= 0:
+            out.supply_pressure_pa = s.code_to_supply(fb.supply_code)
+            out.oil_temperature_c = s.code_to_oil(fb.oil_code)
+            out.power_inputs = fb.power & POWER_INPUT_MASK
         return True
 
     def _wait_answer(self, timeout_s: float) -> bool:
@@ -287,6 +301,11 @@ class BridgeDriver(Driver):
         if not on and self._linked:
             self._send_cmd()        # disabling takes effect now, not at the next write
 
+    def _do_power_outputs(self, pump_run: bool, dump_closed: bool) -> None:
+        self._cmd.pump_run, self._cmd.dump_close = pump_run, dump_closed
+        if self._linked:
+            self._send_cmd()        # at once, not at the next write (as disabling the valves)
+
     def _send_cmd(self) -> None:
         self._seq = (self._seq + 1) % self.seq_modulo
         cmd = self._cmd
@@ -296,6 +315,14 @@ class BridgeDriver(Driver):
         self._link_send(cmd)
 
     # ---- reporting ------------------------------------------------------------------------
+    def _power_stats(self) -> dict[str, bool]:
+        """v2: the power unit's outputs as the bridge reports it drives them (after its watchdog or
+        shutdown both are off: pump stopped, dump valve open)."""
+        if not self.power_io or self._fb.power_seq < 0:
+            return {}
+        p = self._fb.power
+        return {"bridge_pump_run": bool(p & POWER_OUT_PUMP_RUN), "bridge_dump_closed": bool(p & POWER_OUT_DUMP_CLOSED)}
+
     def stats(self) -> dict[str, float | int | str]:
         """Health counters, bridge heartbeat and link figures, for status output and logs."""
         st = self.bridge_status
@@ -305,5 +332,6 @@ class BridgeDriver(Driver):
                 "read_budget_ms": round(self.read_budget_s * 1e3, 3),
                 "bridge_commands_received": st.commands_received, "bridge_frame_errors": st.frame_errors,
                 "bridge_watchdog_trips": st.watchdog_trips, "bridge_flags": st.flags,
+                "protocol_version": self.version, **self._power_stats(),
                 "heartbeat_age_s": round(age, 4), "last_error": self.last_error}
 

@@ -100,7 +100,7 @@ class CanBridgeDriver(BridgeDriver):
         self.fd = bool(config.driver.can.fd)
         self.bus = bus
         self._own_bus = bus is None
-        self._asm = cp.FeedbackAssembler()
+        self._asm = cp.FeedbackAssembler(self.version)
         self._incomplete_seen = 0
         self._dups_seen = 0
         self._msgs: list[can.Message] = []

@@ -9,56 +9,92 @@ from __future__ import annotations
 
 from . import bridge_spec as spec
 
-__all__ = ["Command", "Feedback", "StatusReport", "ConfigMessage", "PROTOCOL_VERSION",
-           "FLAG_ESTOP", "STATUS_FLAG_MASK", "ENABLE"]
+__all__ = ["Command", "Feedback", "StatusReport", "ConfigMessage", "PROTOCOL_VERSION", "PROTOCOL_VERSIONS",
+           "FLAG_ESTOP", "STATUS_FLAG_MASK", "ENABLE", "PUMP_RUN", "DUMP_CLOSE", "CMD_FLAG_MASK", "POWER_INPUT_MASK",
+           "POWER_OUT_PUMP_RUN", "POWER_OUT_DUMP_CLOSED", "uses_v2"]
 
 PROTOCOL_VERSION = spec.PROTOCOL_VERSION
+PROTOCOL_VERSIONS = spec.PROTOCOL_VERSIONS
 
 ENABLE = 1 << spec.CMD_FLAGS["ENABLE"]        # command flags: bit 0 enables the valve amplifiers
+PUMP_RUN = 1 << spec.CMD_FLAGS["PUMP_RUN"]    # v2: the pump contactor's coil
+DUMP_CLOSE = 1 << spec.CMD_FLAGS["DUMP_CLOSE"]  # v2: the dump valve's solenoid (energised: closed)
+CMD_FLAG_MASK = ENABLE | PUMP_RUN | DUMP_CLOSE
+# the v2 power byte: the six inputs (rtctl.driver.PowerInput's bits), then the two outputs as driven
+POWER_INPUT_MASK = sum(1 << b for n, b in spec.POWER_BITS.items() if not n.startswith("OUT_"))
+POWER_OUT_PUMP_RUN = 1 << spec.POWER_BITS["OUT_PUMP_RUN"]
+POWER_OUT_DUMP_CLOSED = 1 << spec.POWER_BITS["OUT_DUMP_CLOSED"]
 # Feedback/status flags: bits 0-4 are rtctl.driver.Status; bit 7 is the e-stop input.
 STATUS_FLAG_MASK = 0x1F
 FLAG_ESTOP = 1 << spec.STATUS_FLAGS["ESTOP"]
 
 
 class Command:
-    """Host → bridge, every cycle: six D/A codes, the amplifier enable, a sequence number."""
+    """Host → bridge, every cycle: six D/A codes, the amplifier enable, a sequence number, and (v2)
+    the power unit's two outputs: ``pump_run`` and ``dump_close`` (the dump valve's solenoid
+    energised, i.e. the valve held closed)."""
 
-    __slots__ = ("seq", "enable", "codes")
+    __slots__ = ("seq", "enable", "codes", "pump_run", "dump_close")
 
-    def __init__(self, seq: int = 0, enable: bool = False, codes: list[int] | None = None) -> None:
+    def __init__(self, seq: int = 0, enable: bool = False, codes: list[int] | None = None, pump_run: bool = False,
+                 dump_close: bool = False) -> None:
         self.seq = seq
         self.enable = enable
         self.codes = list(codes) if codes is not None else [0] * 6
+        self.pump_run = pump_run
+        self.dump_close = dump_close
 
     def __eq__(self, other: object) -> bool:
-        return isinstance(other, Command) and (self.seq, self.enable, self.codes) == (other.seq, other.enable, other.codes)
+        return isinstance(other, Command) and (self.seq, self.enable, self.codes, self.pump_run, self.dump_close) == (
+            other.seq, other.enable, other.codes, other.pump_run, other.dump_close)
 
     def __repr__(self) -> str:
-        return f"Command(seq={self.seq}, enable={self.enable}, codes={self.codes})"
+        return (f"Command(seq={self.seq}, enable={self.enable}, codes={self.codes}, pump_run={self.pump_run}, "
+                f"dump_close={self.dump_close})")
+
+
+def uses_v2(cmd: Command) -> bool:
+    """The command asks for something only protocol v2 carries (a power-unit output)."""
+    return bool(cmd.pump_run or cmd.dump_close)
 
 
 class Feedback:
     """Bridge → host, in reply to each command (same ``seq``): six length and six pressure codes,
     status flags. ``pressures_seq`` is the seq of the cycle the pressure codes came from (on
-    classic CAN each pressure group is sent every fourth cycle)."""
+    classic CAN each pressure group is sent every fourth cycle). ``version`` 2 adds the power unit:
+    ``power`` (the inputs and outputs, spec.POWER_BITS), the supply pressure and oil temperature
+    codes, and ``power_seq``, the seq they came from (on classic CAN every second cycle)."""
 
-    __slots__ = ("seq", "flags", "length_codes", "pressure_codes", "pressures_seq")
+    __slots__ = ("seq", "flags", "length_codes", "pressure_codes", "pressures_seq", "version", "power",
+                 "supply_code", "oil_code", "power_seq")
 
     def __init__(self, seq: int = 0, flags: int = 0, length_codes: list[int] | None = None,
-                 pressure_codes: list[int] | None = None, pressures_seq: int = -1) -> None:
+                 pressure_codes: list[int] | None = None, pressures_seq: int = -1, version: int = 1,
+                 power: int = 0, supply_code: int = 0, oil_code: int = 0, power_seq: int = -1) -> None:
         self.seq = seq
         self.flags = flags
         self.length_codes = list(length_codes) if length_codes is not None else [0] * 6
         self.pressure_codes = list(pressure_codes) if pressure_codes is not None else [0] * 6
         self.pressures_seq = pressures_seq
+        self.version = version
+        self.power = power
+        self.supply_code = supply_code
+        self.oil_code = oil_code
+        self.power_seq = power_seq
+
+    def _key(self) -> tuple:
+        # a v1 feedback has no power unit: it equals a v2 one whose power fields are all zero
+        v2 = (self.power, self.supply_code, self.oil_code) if self.version >= 2 else (0, 0, 0)
+        return self.seq, self.flags, self.length_codes, self.pressure_codes, v2
 
     def __eq__(self, other: object) -> bool:
-        return isinstance(other, Feedback) and (self.seq, self.flags, self.length_codes, self.pressure_codes) == (
-            other.seq, other.flags, other.length_codes, other.pressure_codes)
+        return isinstance(other, Feedback) and self._key() == other._key()
 
     def __repr__(self) -> str:
+        v2 = (f", power={self.power:#x}, supply_code={self.supply_code}, oil_code={self.oil_code}"
+              if self.version >= 2 else "")
         return (f"Feedback(seq={self.seq}, flags={self.flags:#x}, length_codes={self.length_codes}, "
-                f"pressure_codes={self.pressure_codes})")
+                f"pressure_codes={self.pressure_codes}, version={self.version}{v2})")
 
 
 class StatusReport:

@@ -7,6 +7,8 @@ The conventions are those of the boards (and of the simulated boards in sim_back
   LSB = rated/2^(bits−1), codes clipped to [0, 2^bits − 1].
 * A/D, leg length: unipolar over [length_min_m, length_max_m], LSB = range/2^bits.
 * A/D, load pressure: bipolar over ± full scale, code 2^(bits−1) is 0 Pa, LSB = 2·FS/2^bits.
+* A/D, supply pressure and oil temperature (protocol v2): unipolar over [0, supply_full_scale_pa]
+  and [oil_temperature_min_c, oil_temperature_max_c], at the pressure A/D's width.
 
 The wire carries 12-bit valve codes and 16-bit A/D codes, so wider converters are rejected.
 Host-side corrections (``driver.scaling``: offsets and valve polarity) are applied only when
@@ -34,7 +36,8 @@ class Scaling:
     def __init__(self, *, rated_current_ma: float, dac_bits: int, length_min_m: float, length_max_m: float,
                  length_bits: int, pressure_full_scale_pa: float, pressure_bits: int,
                  length_offset_m: Sequence[float] = (0.0,) * 6, pressure_offset_pa: Sequence[float] = (0.0,) * 6,
-                 valve_polarity: Sequence[int] = (1,) * 6) -> None:
+                 valve_polarity: Sequence[int] = (1,) * 6, supply_full_scale_pa: float = 4e7,
+                 oil_temperature_min_c: float = -20.0, oil_temperature_max_c: float = 130.0) -> None:
         self.dac_bits = int(dac_bits)
         self.dac_half = 1 << (self.dac_bits - 1)
         self.dac_top = (1 << self.dac_bits) - 1
@@ -50,6 +53,9 @@ class Scaling:
         self.length_offset_m = tuple(float(v) for v in length_offset_m)
         self.pressure_offset_pa = tuple(float(v) for v in pressure_offset_pa)
         self.valve_polarity = tuple(int(v) for v in valve_polarity)
+        self.supply_lsb_pa = float(supply_full_scale_pa) / (1 << self.pressure_bits)
+        self.oil_min_c = float(oil_temperature_min_c)
+        self.oil_lsb_c = (float(oil_temperature_max_c) - self.oil_min_c) / (1 << self.pressure_bits)
 
     @classmethod
     def from_config(cls, cfg, *, corrections: bool = True) -> "Scaling":
@@ -65,7 +71,9 @@ class Scaling:
                      valve_polarity=sc.valve_polarity) if corrections else {}
         return cls(rated_current_ma=cfg.valve.rated_current_ma, dac_bits=s.dac_bits,
                    length_min_m=s.length_min_m, length_max_m=s.length_max_m, length_bits=s.length_adc_bits,
-                   pressure_full_scale_pa=s.pressure_full_scale_pa, pressure_bits=s.pressure_adc_bits, **extra)
+                   pressure_full_scale_pa=s.pressure_full_scale_pa, pressure_bits=s.pressure_adc_bits,
+                   supply_full_scale_pa=s.supply_full_scale_pa, oil_temperature_min_c=s.oil_temperature_min_c,
+                   oil_temperature_max_c=s.oil_temperature_max_c, **extra)
 
     # ---- valve currents (host encodes, bridge decodes) ------------------------------------------
     @property
@@ -98,3 +106,22 @@ class Scaling:
 
     def code_to_pressure(self, code: int, leg: int = 0) -> float:
         return (code - self.pressure_half) * self.pressure_lsb_pa + self.pressure_offset_pa[leg]
+
+    # ---- the power unit's analog inputs (protocol v2; bridge encodes, host decodes) ---------------
+    def _unipolar(self, x: float, lo: float, lsb: float) -> int:
+        if not math.isfinite(x):
+            return 0                      # no such input (NaN): code 0
+        code = math.floor((x - lo) / lsb + 0.5)
+        return 0 if code < 0 else (self.pressure_top if code > self.pressure_top else code)
+
+    def supply_to_code(self, pressure_pa: float) -> int:
+        return self._unipolar(pressure_pa, 0.0, self.supply_lsb_pa)
+
+    def code_to_supply(self, code: int) -> float:
+        return code * self.supply_lsb_pa
+
+    def oil_to_code(self, temperature_c: float) -> int:
+        return self._unipolar(temperature_c, self.oil_min_c, self.oil_lsb_c)
+
+    def code_to_oil(self, code: int) -> float:
+        return self.oil_min_c + code * self.oil_lsb_c

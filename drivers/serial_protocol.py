@@ -2,6 +2,10 @@
 ``type | fields | CRC-16`` (little-endian fields, CRC-16/CCITT-FALSE over type and fields, sent
 big-endian), COBS-encoded and terminated by a 0x00 delimiter. A receiver resynchronises on the
 next delimiter after any garbage; every message carries a 16-bit sequence number or counter.
+
+Protocol v2 (drivers/bridge_spec.py): the command's flags byte carries the pump-run and dump-close
+outputs (bits 1, 2), and the bridge answers with ``FEEDBACK_V2`` (the v1 feedback and the power
+byte, supply pressure and oil temperature codes) instead of ``FEEDBACK``.
 """
 
 from __future__ import annotations
@@ -9,23 +13,27 @@ from __future__ import annotations
 import struct
 
 from . import bridge_spec as spec
-from .messages import Command, ConfigMessage, Feedback, StatusReport  # noqa: F401 (re-exported)
+from .messages import (CMD_FLAG_MASK, DUMP_CLOSE, ENABLE, PUMP_RUN, Command, ConfigMessage, Feedback,  # noqa: F401
+                       StatusReport)
 from .wire import FrameDecodeError, cobs_decode, cobs_encode, crc16
 
-__all__ = ["T_COMMAND", "T_FEEDBACK", "T_STATUS", "T_CONFIG", "MAX_FRAME", "encode_message", "decode_message",
+__all__ = ["T_COMMAND", "T_FEEDBACK", "T_FEEDBACK_V2", "T_STATUS", "T_CONFIG", "MAX_FRAME", "encode_message", "decode_message",
            "Deframer"]
 
 T_COMMAND = spec.SERIAL_MESSAGES["COMMAND"]["type"]    # host → bridge, every cycle
 T_FEEDBACK = spec.SERIAL_MESSAGES["FEEDBACK"]["type"]  # bridge → host, in reply to each command
 T_STATUS = spec.SERIAL_MESSAGES["STATUS"]["type"]      # bridge → host, every 10 ms and in reply to a config message
 T_CONFIG = spec.SERIAL_MESSAGES["CONFIG"]["type"]      # host → bridge, at configure()
+T_FEEDBACK_V2 = spec.SERIAL_MESSAGES["FEEDBACK_V2"]["type"]  # bridge → host, v2: FEEDBACK with the power unit
 
 _CMD = struct.Struct(spec.serial_struct_format("COMMAND"))
 _FB = struct.Struct(spec.serial_struct_format("FEEDBACK"))
 _STATUS = struct.Struct(spec.serial_struct_format("STATUS"))
 _CONFIG = struct.Struct(spec.serial_struct_format("CONFIG"))
-_LAYOUTS = {T_COMMAND: _CMD, T_FEEDBACK: _FB, T_STATUS: _STATUS, T_CONFIG: _CONFIG}
-_NAMES = {T_COMMAND: "command", T_FEEDBACK: "feedback", T_STATUS: "status", T_CONFIG: "config"}
+_FB2 = struct.Struct(spec.serial_struct_format("FEEDBACK_V2"))
+_LAYOUTS = {T_COMMAND: _CMD, T_FEEDBACK: _FB, T_STATUS: _STATUS, T_CONFIG: _CONFIG, T_FEEDBACK_V2: _FB2}
+_NAMES = {T_COMMAND: "command", T_FEEDBACK: "feedback", T_STATUS: "status", T_CONFIG: "config",
+          T_FEEDBACK_V2: "feedback v2"}
 MAX_FRAME = spec.SERIAL_MAX_FRAME   # longest encoded frame (bytes, without delimiter); a longer run is garbage
 
 
@@ -40,8 +48,13 @@ def encode_message(msg: Command | Feedback | StatusReport | ConfigMessage) -> by
         for k, c in enumerate(codes):
             if not 0 <= c <= 0xFFF:
                 raise FrameDecodeError("value", f"valve {k}: D/A code {c} is outside 0..4095")
-        return _seal(_CMD.pack(T_COMMAND, msg.seq & 0xFFFF, 1 if msg.enable else 0, *codes))
+        flags = (ENABLE if msg.enable else 0) | (PUMP_RUN if msg.pump_run else 0) | (DUMP_CLOSE if msg.dump_close else 0)
+        return _seal(_CMD.pack(T_COMMAND, msg.seq & 0xFFFF, flags, *codes))
     if isinstance(msg, Feedback):
+        if msg.version >= 2:
+            return _seal(_FB2.pack(T_FEEDBACK_V2, msg.seq & 0xFFFF, msg.flags & 0xFF, *msg.length_codes,
+                                   *msg.pressure_codes, msg.power & 0xFF, msg.supply_code & 0xFFFF,
+                                   msg.oil_code & 0xFFFF))
         return _seal(_FB.pack(T_FEEDBACK, msg.seq & 0xFFFF, msg.flags & 0xFF, *msg.length_codes, *msg.pressure_codes))
     if isinstance(msg, StatusReport):
         return _seal(_STATUS.pack(T_STATUS, msg.counter & 0xFFFF, msg.flags & 0xFF, msg.commands_received & 0xFFFF,
@@ -70,13 +83,15 @@ def decode_message(frame: bytes | bytearray | memoryview) -> Command | Feedback 
     f = layout.unpack(body)
     t = f[0]
     if t == T_COMMAND:
-        if f[2] & 0xFE:
+        if f[2] & ~CMD_FLAG_MASK & 0xFF:
             raise FrameDecodeError("value", f"serial command seq {f[1]}: reserved flag bits 0x{f[2]:02X}")
         if any(c > 0xFFF for c in f[3:9]):
             raise FrameDecodeError("value", f"serial command seq {f[1]}: a D/A code exceeds 12 bits")
-        return Command(f[1], bool(f[2] & 1), list(f[3:9]))
+        return Command(f[1], bool(f[2] & ENABLE), list(f[3:9]), bool(f[2] & PUMP_RUN), bool(f[2] & DUMP_CLOSE))
     if t == T_FEEDBACK:
         return Feedback(f[1], f[2], list(f[3:9]), list(f[9:15]), f[1])
+    if t == T_FEEDBACK_V2:
+        return Feedback(f[1], f[2], list(f[3:9]), list(f[9:15]), f[1], 2, f[15], f[16], f[17], f[1])
     if t == T_STATUS:
         return StatusReport(*f[1:])
     return ConfigMessage(f[1], f[2])

@@ -10,6 +10,11 @@ The plant is advanced as in sim_backend/bridge_emulator.py: to the present when 
 (once for those that arrived together), holding the previous outputs; at rest until the first A/D sample (the first host command); with the
 amplifiers disabled it gets the valves' true null (the blocking manifold). This process's own stalls
 (a poll returning more than 1 ms late) are not rig time when ``stall_discount`` is on.
+
+The power unit (protocol v2): the firmware's first power-outputs message hands the plant's pump and
+dump valve to it (as sim_backend/bridge_emulator.py does at a v2 CONFIG; before, the rig's power unit
+is not the bridge's); from then on every A/D answer carries the safety chain's contacts
+(sim_backend/safety_chain.py) as board.h's input bits, and the supply pressure and oil temperature.
 """
 
 from __future__ import annotations
@@ -25,16 +30,32 @@ import numpy as np
 
 from drivers.scaling import Scaling
 
+from rtctl.driver import PowerInput
+
 from .bridge_faults import FAULT_MODES, WireFault
+from .safety_chain import SafetyChain, analog_inputs
 
-__all__ = ["AnalogFrontEnd", "IN_ESTOP", "IN_SUPPLY_LOW"]
+__all__ = ["AnalogFrontEnd", "IN_ESTOP", "IN_SUPPLY_LOW", "board_inputs"]
 
-IN_ESTOP = 0x01        # board.h BOARD_IN_ESTOP
+IN_ESTOP = 0x01        # board.h BOARD_IN_ESTOP (the loop is open)
 IN_SUPPLY_LOW = 0x02   # board.h BOARD_IN_SUPPLY_LOW
+#: board.h's contact bits (each set when healthy) for the PowerInput bits they carry
+BOARD_CONTACTS = {PowerInput.GATE_CLOSED: 0x04, PowerInput.RUN_KEY: 0x08, PowerInput.PUMP_RUNNING: 0x10,
+                  PowerInput.FILTER_OK: 0x20, PowerInput.OIL_TEMP_OK: 0x40}
 STALL_DISCOUNT_S = 0.001
-_STATE = struct.Struct("<c4B8I")
+_STATE = struct.Struct("<c4B8I3B")
 _OUTPUTS = struct.Struct("<cB6H")
-_ADC = struct.Struct("<cB6H6H")
+_POWER = struct.Struct("<cBB")
+_ADC = struct.Struct("<cB6H6H2H")
+
+
+def board_inputs(power_inputs: int, supply_low: bool) -> int:
+    """board.h's input bits for the six PowerInput bits ``power_inputs`` and the supply switch."""
+    bits = (0 if power_inputs & PowerInput.ESTOP_LOOP_CLOSED else IN_ESTOP) | (IN_SUPPLY_LOW if supply_low else 0)
+    for pi, b in BOARD_CONTACTS.items():
+        if power_inputs & pi:
+            bits |= b
+    return bits
 _FAULT = struct.Struct("<cBddddIB")
 
 
@@ -54,6 +75,12 @@ class AnalogFrontEnd:
         self.codes = [s.null_code] * 6       # the D/A codes
         self.currents_ma = np.zeros(6)       # what the V/I stages drive (0 when disabled)
         self.inputs = 0
+        self.supply_low = False
+        self.chain = SafetyChain()           # the contacts a test sets
+        self.power_owned = False             # the firmware drives the power unit's outputs (v2)
+        self.pump_run = False
+        self.dump_closed = False
+        self._power_plant = hasattr(plant, "set_power_outputs")
         self.samples = 0
         self.events: list[tuple[float, str]] = []
         self.stall_log: deque[tuple[float, float]] = deque(maxlen=4096)   # both processes' stalls
@@ -110,7 +137,9 @@ class AnalogFrontEnd:
             s = self.scaling
             lc = [s.length_to_code(x) for x in m.lengths_m]
             pc = [s.pressure_to_code(x) for x in m.load_pressures_pa]
-            self.sock.send(_ADC.pack(b"A", self.inputs, *lc, *pc))
+            supply_pa, oil_c = analog_inputs(m)
+            self.sock.send(_ADC.pack(b"A", self._inputs_now(), *lc, *pc, s.supply_to_code(supply_pa),
+                                     s.oil_to_code(oil_c)))
         elif kind == b"O":
             _, en, *codes = _OUTPUTS.unpack(msg[:_OUTPUTS.size])
             self.enabled = bool(en)
@@ -118,6 +147,12 @@ class AnalogFrontEnd:
             s = self.scaling
             for k in range(6):
                 self.currents_ma[k] = s.code_to_current(codes[k]) if self.enabled else 0.0
+        elif kind == b"P":
+            _, pump, dump = _POWER.unpack(msg[:_POWER.size])
+            self.power_owned = True
+            self.pump_run, self.dump_closed = bool(pump), bool(dump)
+            if self._power_plant:
+                self.plant.set_power_outputs(self.pump_run, self.dump_closed)
         elif kind == b"V":
             t, _, what = msg[1:].decode(errors="replace").partition(" ")
             self.events.append((float(t), what))
@@ -130,7 +165,8 @@ class AnalogFrontEnd:
             self.state = {"fw_enabled": bool(v[1]), "tripped": bool(v[2]), "armed": bool(v[3]),
                           "bridge_fault": bool(v[4]), "commands": v[5], "watchdog_trips": v[6],
                           "frame_errors": v[7], "frames_sent": v[8], "fw_stalls": v[9],
-                          "fw_stalled_s": v[10] * 1e-6, "fw_max_stall_s": v[11] * 1e-6, "watchdog_s": v[12] * 1e-6}
+                          "fw_stalled_s": v[10] * 1e-6, "fw_max_stall_s": v[11] * 1e-6, "watchdog_s": v[12] * 1e-6,
+                          "version": v[13], "fw_pump_run": bool(v[14]), "fw_dump_closed": bool(v[15])}
         elif kind == b"R":
             self.ready = True
 
@@ -160,12 +196,23 @@ class AnalogFrontEnd:
         self.wait(lambda: self.state is not None, timeout_s)
         return self.state
 
-    def set_inputs(self, *, estop: bool | None = None, supply_low: bool | None = None) -> None:
+    def _inputs_now(self) -> int:
+        """board.h's input bits now: the e-stop and supply switches, and (once the firmware drives
+        the power unit) the chain's contacts with the plant's contactor and thermostat."""
+        if self.power_owned:
+            self.inputs = board_inputs(self.chain.inputs(self.plant, self.pump_run), self.supply_low)
+        else:
+            self.inputs = (IN_ESTOP if self.chain.estop else 0) | (IN_SUPPLY_LOW if self.supply_low else 0)
+        return self.inputs
+
+    def set_inputs(self, *, estop: bool | None = None, supply_low: bool | None = None, **contacts: bool) -> None:
+        """Set the digital inputs (``contacts``: gate_closed, run_key, filter_ok) and tell the firmware."""
         if estop is not None:
-            self.inputs = (self.inputs & ~IN_ESTOP) | (IN_ESTOP if estop else 0)
+            self.chain.estop = bool(estop)
         if supply_low is not None:
-            self.inputs = (self.inputs & ~IN_SUPPLY_LOW) | (IN_SUPPLY_LOW if supply_low else 0)
-        self._send(struct.pack("<cB", b"I", self.inputs))
+            self.supply_low = bool(supply_low)
+        self.chain.set(**contacts)
+        self._send(struct.pack("<cB", b"I", self._inputs_now()))
 
     def set_fault(self, fault: WireFault, *, from_now: bool = True) -> None:
         """Inject ``fault`` in the firmware's transport; its schedule counts from now, or from the

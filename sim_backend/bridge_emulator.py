@@ -11,10 +11,18 @@ while after the emulator finds the rig settled, not leaked down towards its end 
 valves disabled the plant gets their true null (the blocking safety manifold, as in
 sim_backend/driver.py): a disabled rig moves only by leakage.
 
-Watchdog: once the host has enabled the valves, a gap of more than the watchdog time (from the
-config, or as the host's CONFIG message sets it) between valid commands nulls the currents,
-disables the amplifiers and latches the BRIDGE_WATCHDOG flag. A command with the enable bit clear
-re-arms it; a later enable powers the valves again.
+Protocol versions (drivers/bridge_spec.py): protocol v1 from power-up; a CONFIG of a version in
+PROTOCOL_VERSIONS switches to it, one of another is refused (BRIDGE_FAULT, outputs off and kept off
+until a CONFIG is accepted). Under v2 the commands carry the power unit's outputs (pump run, dump
+valve closed), which drive the plant's, and the feedback its inputs (sim_backend/safety_chain.py);
+at v1 a command asking for them is refused as a frame error, and the plant's power unit is not the
+bridge's (it stays as it was built: a rig whose pump and dump valve are wired elsewhere).
+
+Watchdog: once the host has energised an output (the valves' enable, or under v2 the pump or the
+dump valve), a gap of more than the watchdog time (from the config, or as the host's CONFIG message
+sets it) between valid commands shuts down (:meth:`BridgeEmulator._shutdown`: amplifiers disabled,
+pump off and dump valve open, currents nulled) and latches the BRIDGE_WATCHDOG flag. A command with
+every output clear re-arms it; a later one energises them again.
 
 Stalls of this process: a real bridge never stalls, but the emulator is a process on a shared (here
 virtual) machine, and the whole machine can be frozen for tens of milliseconds (measured: both
@@ -35,11 +43,13 @@ from collections.abc import Callable
 
 import numpy as np
 
-from drivers.messages import FLAG_ESTOP, PROTOCOL_VERSION, Command, ConfigMessage, Feedback, StatusReport
+from drivers.messages import (FLAG_ESTOP, POWER_OUT_DUMP_CLOSED, POWER_OUT_PUMP_RUN, PROTOCOL_VERSIONS, Command,
+                               ConfigMessage, Feedback, StatusReport, uses_v2)
 from drivers.scaling import Scaling
 from rtctl.driver import Status
 
 from .bridge_links import BridgeLink
+from .safety_chain import SafetyChain, analog_inputs
 
 __all__ = ["BridgeEmulator", "STATUS_PERIOD_S"]
 
@@ -65,7 +75,12 @@ class BridgeEmulator:
         self.currents_ma = np.zeros(6)      # what the D/A puts out now
         self.enabled = False
         self.tripped = False
-        self.estop = False
+        self.faulted = False                # a CONFIG was refused: outputs off until one is accepted
+        self.version = min(PROTOCOL_VERSIONS)   # protocol v1 until a CONFIG asks for another
+        self.pump_run = False               # v2: the power unit's outputs as driven (de-energised)
+        self.dump_closed = False
+        self.chain = SafetyChain()          # the contacts a test sets (e-stop, gate, key, filter)
+        self._power_plant = hasattr(plant, "set_power_outputs")
         self.extra_flags = Status.NONE      # flags a test wants to raise (SUPPLY_LOW, ...)
         self.commands = 0
         self.watchdog_trips = 0
@@ -92,6 +107,15 @@ class BridgeEmulator:
         # settled pose while the host warms up, and the executive would never find it settled.
         bias = getattr(getattr(plant, "truth", None), "valve_null_bias_ma", None)
         self._null = np.zeros(6) if bias is None else np.array(bias, dtype=float)
+
+    @property
+    def estop(self) -> bool:
+        """The e-stop input: the loop is open (the ESTOP flag; under v2 also the power byte)."""
+        return self.chain.estop
+
+    @estop.setter
+    def estop(self, on: bool) -> None:
+        self.chain.estop = bool(on)
 
     # ---- the loop ---------------------------------------------------------------------------
     def run(self, duration_s: float | None = None) -> None:
@@ -149,6 +173,11 @@ class BridgeEmulator:
         self._last_cmd_t += dt_s
 
     def _on_command(self, cmd: Command) -> None:
+        if self.version < 2 and uses_v2(cmd):
+            # a field this version reserves: the frame is invalid, as a reserved bit set is
+            self.link.frame_errors += 1
+            self._event(f"command {cmd.seq} refused: power-unit outputs in protocol v{self.version}")
+            return
         now = self.clock()
         self._advance(now)
         # a command waiting here proves the host alive, however long this process was stalled (a
@@ -158,38 +187,62 @@ class BridgeEmulator:
             self.link.t0 = now               # the fault schedule counts from the host's first command
         self.commands += 1
         self.last_cmd_seq = cmd.seq
-        if not cmd.enable:
+        if not (cmd.enable or cmd.pump_run or cmd.dump_close):
             if self.tripped:
                 self._event("watchdog re-armed by a disabled command")
             self.tripped = False
             self._armed = False
         elif not self.tripped:
             self._armed = True
-        self.enabled = cmd.enable and not self.tripped
+        ok = not self.tripped and not self.faulted
+        self.enabled = cmd.enable and ok
         if self.enabled:
             s = self.scaling
             for k in range(6):
                 self.currents_ma[k] = s.code_to_current(cmd.codes[k])
         else:
             self.currents_ma[:] = 0.0
+        self._power_outputs(cmd.pump_run and ok, cmd.dump_close and ok)
         self._reply(cmd.seq)
 
+    def _power_outputs(self, pump_run: bool, dump_closed: bool) -> None:
+        """Drive the power unit's outputs (the plant's, under v2)."""
+        self.pump_run, self.dump_closed = bool(pump_run), bool(dump_closed)
+        if self.version >= 2 and self._power_plant:
+            self.plant.set_power_outputs(self.pump_run, self.dump_closed)
+
+    def _shutdown(self) -> None:
+        """The one shutdown path (watchdog, refused config): the outputs first (amplifiers disabled,
+        pump off, dump valve open), then the currents nulled."""
+        self.enabled = False
+        self._power_outputs(False, False)
+        self.currents_ma[:] = 0.0
+
     def _on_config(self, msg: ConfigMessage) -> None:
-        if msg.version != PROTOCOL_VERSION:
-            self._event(f"config refused: protocol version {msg.version}, this bridge speaks {PROTOCOL_VERSION}")
-            self.extra_flags |= Status.BRIDGE_FAULT
+        refused = msg.version not in PROTOCOL_VERSIONS
+        if refused:
+            self._event(f"config refused: protocol version {msg.version}, this bridge speaks "
+                        f"{', '.join(map(str, PROTOCOL_VERSIONS))}")
+            self.faulted = True
+            self._shutdown()
         else:
+            self.faulted = False
             self.watchdog_s = msg.watchdog_ms_x10 * 1e-4
-            self._event(f"config: watchdog {self.watchdog_s * 1e3:g} ms")
-        self.link.send_status(self._status_report())
+            if msg.version < 2:
+                self._power_outputs(False, False)   # a version without them cannot hold them
+            self.version = msg.version
+            if self.version >= 2:
+                self._power_outputs(self.pump_run, self.dump_closed)   # the plant's outputs are now the bridge's
+            self._event(f"config: watchdog {self.watchdog_s * 1e3:g} ms, protocol v{self.version}")
+        self.link.send_config_reply(self._status_report(), refused)
 
     def _trip(self, now: float) -> None:
         self.tripped = True
-        self.enabled = False
-        self.currents_ma[:] = 0.0
+        self._shutdown()
         self.watchdog_trips += 1
         self._event(f"watchdog: no command for {1e3 * (now - self._last_cmd_t):.1f} ms "
-                    f"(limit {1e3 * self.watchdog_s:g} ms): valves nulled and disabled")
+                    f"(limit {1e3 * self.watchdog_s:g} ms): valves nulled and disabled"
+                    + (", pump off, dump valve open" if self.version >= 2 else ""))
 
     def _advance(self, now: float) -> None:
         dt = now - self._plant_t
@@ -209,6 +262,8 @@ class BridgeEmulator:
             f |= Status.VALVES_ENABLED
         if self.tripped:
             f |= Status.BRIDGE_WATCHDOG
+        if self.faulted:
+            f |= Status.BRIDGE_FAULT
         if self.estop:
             f |= FLAG_ESTOP
         return f
@@ -224,6 +279,12 @@ class BridgeEmulator:
             if lc == 0 or lc == s.length_top or pc == 0 or pc == s.pressure_top:
                 rail = Status.SENSOR_FAULT   # an input at a rail: open, shorted or out of range
         fb.seq, fb.flags = seq, self._flags() | rail
+        fb.version = self.version
+        if self.version >= 2:
+            supply_pa, oil_c = analog_inputs(m)
+            fb.power = (self.chain.inputs(self.plant, self.pump_run) | (POWER_OUT_PUMP_RUN if self.pump_run else 0)
+                        | (POWER_OUT_DUMP_CLOSED if self.dump_closed else 0))
+            fb.supply_code, fb.oil_code = s.supply_to_code(supply_pa), s.oil_to_code(oil_c)
         self.link.send_feedback(fb)
 
     def _status_report(self) -> StatusReport:
@@ -235,6 +296,7 @@ class BridgeEmulator:
         st.watchdog_trips = self.watchdog_trips
         st.last_cmd_seq = self.last_cmd_seq
         st.watchdog_ms_x10 = int(round(self.watchdog_s * 1e4))
+        st.version = self.version
         return st
 
     def _event(self, what: str) -> None:

@@ -5,7 +5,8 @@ host's interpreter lock, as on a real rig the bridge does not share its CPU.
 ``with EmulatedBridge(config, "can" | "serial", plant_factory) as br:`` yields a handle whose
 ``config`` points the host driver at the emulator (CAN: the udp_multicast group and a port of its
 own; serial: the pty's slave path), and whose ``state()``, ``set_fault()``, ``set_estop()``,
-``kill()`` drive and inspect the bridge.
+``set_chain()`` (the safety chain's contacts), ``inject()`` (a plant fault), ``kill()`` drive and
+inspect the bridge.
 """
 
 from __future__ import annotations
@@ -46,8 +47,9 @@ def hil_override(transport: str, *, port: int | None = None, pty_path: str | Non
         drv["can"] = {"interface": "udp_multicast", "channel": GROUP, "udp_port": port or 43113, "fd": fd}
     else:
         drv["serial"] = {"port": pty_path}
-    # bridge protocol v1 carries no power-unit I/O: the emulated rig has no dump valve to drive
-    out: dict[str, Any] = {"driver": drv, "power_unit": {"dump_valve": "none"}}
+    # bridge protocol v2 (the default driver.protocol_version) carries the power unit's I/O: the
+    # emulated rig's dump valve is the bridge's to drive
+    out: dict[str, Any] = {"driver": drv}
     for k, v in (extra or {}).items():
         if k == "driver":
             drv.update({kk: vv for kk, vv in v.items() if not isinstance(vv, dict)})
@@ -114,10 +116,16 @@ def _child(config, transport: str, plant_factory: Callable[[Any], Any], master_f
                     link.t0 = emu.clock()
                 elif cmd == "estop":
                     emu.estop = bool(arg)
+                elif cmd == "chain":
+                    emu.chain.set(**arg)
+                elif cmd == "inject":
+                    emu.plant.inject(arg)
                 conn.send({"enabled": emu.enabled, "tripped": emu.tripped, "currents_ma": list(emu.currents_ma),
                            "commands": emu.commands, "watchdog_trips": emu.watchdog_trips,
                            "events": list(emu.events), "frames_sent": link.sent, "frame_errors": link.frame_errors,
-                           "max_stall_s": emu.max_stall_s, "stall_log": list(emu.stall_log)})
+                           "max_stall_s": emu.max_stall_s, "stall_log": list(emu.stall_log),
+                           "version": emu.version, "pump_run": emu.pump_run, "dump_closed": emu.dump_closed,
+                           **plant_state(emu.plant)})
             if link.fault.mode == "crash" and link.fault.active(emu.clock() - link.t0):
                 raise BridgeCrash("injected crash")
             emu.poll(emu.next_timeout(emu.clock(), cap_s=0.002))
@@ -126,6 +134,16 @@ def _child(config, transport: str, plant_factory: Callable[[Any], Any], master_f
     finally:
         link.close()
     conn.send({"stopped": True, "events": list(emu.events), "stall_log": list(emu.stall_log)})
+
+
+def plant_state(plant) -> dict[str, Any]:
+    """What a test reads of the rig behind a bridge: its true leg lengths and supply pressure."""
+    if not hasattr(plant, "true_legs"):
+        return {}
+    lengths, speeds = plant.true_legs()
+    return {"true_lengths_m": [float(x) for x in lengths], "true_speeds_mps": [float(x) for x in speeds],
+            "supply_pa": float(plant.supply_pressure_pa), "plant_dump_closed": bool(plant.dump_closed),
+            "plant_pump_run": bool(plant.pump_run)}
 
 
 class BridgeHandle:
@@ -150,6 +168,14 @@ class BridgeHandle:
 
     def set_estop(self, on: bool) -> dict[str, Any]:
         return self._ask("estop", on)
+
+    def set_chain(self, **contacts: bool) -> dict[str, Any]:
+        """Safety-chain contacts by name (gate_closed, run_key, filter_ok, estop)."""
+        return self._ask("chain", contacts)
+
+    def inject(self, fault: Any) -> dict[str, Any]:
+        """A plant fault (sim_backend.faults.Fault) in the rig behind the bridge."""
+        return self._ask("inject", fault)
 
     def alive(self) -> bool:
         return self.proc is not None and self.proc.is_alive()

@@ -47,6 +47,10 @@ class BridgeLink:
     def send_status(self, st: StatusReport) -> None:
         self._send_frames(self._status_frames(st))
 
+    def send_config_reply(self, st: StatusReport, refused: bool) -> None:
+        """The answer to a CONFIG: a STATUS (on serial it carries the version spoken now)."""
+        self.send_status(st)
+
     def _send_frames(self, frames: list) -> None:
         f = self.fault
         now = self.clock()
@@ -96,6 +100,10 @@ class CanBridgeLink(BridgeLink):
     def _status_frames(self, st: StatusReport) -> list:
         return [cp.encode_status(st)]
 
+    def send_config_reply(self, st: StatusReport, refused: bool) -> None:
+        """STATUS, then CONFIG_ACK: CAN's STATUS has no room for the version spoken now."""
+        self._send_frames([cp.encode_status(st), cp.encode_config_ack(st, refused)])
+
     def _recv_raw(self, timeout_s: float) -> list:
         out: list = []
         t_end = self.clock() + timeout_s
@@ -113,7 +121,7 @@ class CanBridgeLink(BridgeLink):
                     out.append(cp.decode_config(msg.data))
                 elif self._asm.feed(msg.arbitration_id, msg.data):
                     a = self._asm.cmd
-                    out.append(Command(a.seq, a.enable, a.codes))
+                    out.append(Command(a.seq, a.enable, a.codes, a.pump_run, a.dump_close))
             except FrameDecodeError:
                 self.frame_errors += 1
 

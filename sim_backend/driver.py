@@ -25,7 +25,9 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from rtctl.driver import Driver, DriverState, Measurement, PowerInput, Status
+from rtctl.driver import Driver, DriverState, Measurement, Status
+
+from .safety_chain import chain_inputs
 
 __all__ = ["SimDriver", "PlantLike"]
 
@@ -36,10 +38,6 @@ class PlantLike(Protocol):
     def reset(self, pose: Any = None) -> None: ...
     def step(self, currents_ma: np.ndarray, dt_s: float) -> None: ...
     def measure(self) -> Any: ...
-
-
-_PI_ESTOP, _PI_GATE, _PI_KEY, _PI_PUMP, _PI_FILTER, _PI_TEMP = (int(PowerInput.ESTOP_LOOP_CLOSED), int(PowerInput.GATE_CLOSED),
-    int(PowerInput.RUN_KEY), int(PowerInput.PUMP_RUNNING), int(PowerInput.FILTER_OK), int(PowerInput.OIL_TEMP_OK))
 
 
 class SimDriver(Driver):
@@ -150,10 +148,8 @@ class SimDriver(Driver):
         if self._power:
             out.supply_pressure_pa = m.supply_pressure_pa
             out.oil_temperature_c = m.oil_temperature_c
-            plant.estop_loop_open = bool(self.estop)   # the loop cuts the contactor's coil
-            out.power_inputs = ((0 if self.estop else _PI_ESTOP) | (_PI_GATE if self.gate_closed else 0)
-                                | (_PI_KEY if self.run_key else 0) | (_PI_PUMP if plant.pump_contactor else 0)
-                                | (_PI_FILTER if self.filter_ok else 0) | (_PI_TEMP if plant.oil_temperature_ok else 0))
+            out.power_inputs = chain_inputs(plant, self.pump_run, self.estop, self.gate_closed, self.run_key,
+                                            self.filter_ok)
         return True
 
     def _do_power_outputs(self, pump_run: bool, dump_closed: bool) -> None:

@@ -28,7 +28,8 @@ from rtctl.config import load_dict
 
 from .analog_frontend import AnalogFrontEnd
 from .bridge_faults import WireFault
-from .bridge_harness import HIL_PRIORITY, BridgeHandle, hil_override, pin_cpus, realtime_priority, spare_cpus
+from .bridge_harness import (HIL_PRIORITY, BridgeHandle, hil_override, pin_cpus, plant_state, realtime_priority,
+                             spare_cpus)
 
 __all__ = ["FirmwareBridge", "FIRMWARE_DIR", "default_firmware", "build_firmware", "firmware_args", "serve"]
 
@@ -123,11 +124,16 @@ def _child(config, listener: socket.socket, plant_factory, conn, cpus) -> None:
                 fe.set_inputs(estop=bool(arg))
             elif cmd == "supply_low":
                 fe.set_inputs(supply_low=bool(arg))
+            elif cmd == "chain":
+                fe.set_inputs(**arg)
+            elif cmd == "inject":
+                fe.plant.inject(arg)
             fw = fe.query() if not fe.closed else None
             st = {"enabled": fe.enabled, "currents_ma": list(fe.currents_ma), "events": list(fe.events),
                   "max_stall_s": fe.max_stall_s, "stall_log": list(fe.stall_log), "alive": fw is not None,
                   "tripped": None, "commands": None, "watchdog_trips": None, "frames_sent": None,
-                  "frame_errors": None}
+                  "frame_errors": None, "version": None, "pump_run": fe.pump_run, "dump_closed": fe.dump_closed,
+                  **plant_state(fe.plant)}
             st.update(fw or {})
             conn.send(st)
         fe.poll(0.002)

@@ -128,7 +128,7 @@ def test_watchdog_idle_until_enabled_and_config_sets_its_time(emu) -> None:
     assert e.tripped
     link.inbox.append(ConfigMessage(200, 9))
     e.poll(0.0)
-    assert "protocol version 9" in e.events[-1][1] and e.extra_flags & Status.BRIDGE_FAULT
+    assert "protocol version 9" in e.events[-1][1] and e.faulted and e._flags() & Status.BRIDGE_FAULT
 
 
 def test_heartbeat_every_10_ms_and_estop_flag(emu) -> None:

@@ -8,6 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from drivers import bridge_spec as spec
 from drivers import can_protocol as cp
 from drivers import serial_protocol as sp
 from drivers.messages import Command, ConfigMessage, Feedback, StatusReport
@@ -167,7 +168,7 @@ def test_can_host_decoder_rejects(can_id: int, data: bytes, kind: str, text: str
 
 def test_can_bridge_decoder_rejects_reserved_bits_and_status_config_round_trip() -> None:
     with pytest.raises(FrameDecodeError, match="reserved bits"):
-        cp.CommandAssembler().feed(cp.CMD_V012_ID, bytes([0, 0x02, 0, 0, 0, 0]))
+        cp.CommandAssembler().feed(cp.CMD_V012_ID, bytes([0, 0x08, 0, 0, 0, 0]))   # bit 11: reserved in v2 too
     st_ = StatusReport(7, 0x83, 200, 3, 1, 99, 50)
     i, d = cp.encode_status(st_)
     assert cp.decode_status(d) == st_
@@ -177,8 +178,10 @@ def test_can_bridge_decoder_rejects_reserved_bits_and_status_config_round_trip()
 
 # ---- serial --------------------------------------------------------------------------------------
 messages = st.one_of(
-    st.builds(Command, st.integers(0, 65535), st.booleans(), codes12),
+    st.builds(Command, st.integers(0, 65535), st.booleans(), codes12, st.booleans(), st.booleans()),
     st.builds(Feedback, st.integers(0, 65535), st.integers(0, 255), codes16, codes16),
+    st.builds(lambda s_, f, lc, pc, p, sc, oc: Feedback(s_, f, lc, pc, s_, 2, p, sc, oc, s_), st.integers(0, 65535),
+              st.integers(0, 255), codes16, codes16, st.integers(0, 255), st.integers(0, 65535), st.integers(0, 65535)),
     st.builds(StatusReport, *[st.integers(0, 65535)] * 1, st.integers(0, 255), *[st.integers(0, 65535)] * 5,
               st.integers(0, 255)),
     st.builds(ConfigMessage, st.integers(0, 65535), st.integers(0, 255)),
@@ -232,3 +235,62 @@ def test_serial_decoder_names_the_problem() -> None:
     d = sp.Deframer()
     assert d.feed(b"\x01" * 200 + b"\x00" + good + b"\x00") == [Command(3, True, [2048] * 6)]
     assert d.errors["framing"] == 1 and "no delimiter within 64 bytes" in d.last_error
+
+
+# ---- protocol v2: the power unit ---------------------------------------------------------------
+@settings(max_examples=150)
+@given(st.integers(0, 255), st.booleans(), st.booleans(), st.booleans(), codes12, st.booleans())
+def test_v2_command_outputs_round_trip_on_every_transport(seq, enable, pump, dump, codes, fd) -> None:
+    cmd = Command(seq, enable, codes, pump, dump)
+    asm = cp.CommandAssembler()
+    assert [asm.feed(i, d) for i, d in cp.encode_command(cmd, fd=fd)][-1] and asm.cmd == cmd
+    assert sp.decode_message(sp.encode_message(cmd)[:-1]) == cmd
+    # where the spec puts them: the flags' bits (on CAN: the frame's bits 8 + k)
+    frame = dict(cp.encode_command(cmd, fd=fd))[cp.CMD_FD_ID if fd else cp.CMD_V012_ID]
+    v = int.from_bytes(frame, "little")
+    assert (v >> (8 + spec.CMD_FLAGS["PUMP_RUN"])) & 1 == pump and (v >> (8 + spec.CMD_FLAGS["DUMP_CLOSE"])) & 1 == dump
+
+
+@settings(max_examples=150)
+@given(st.integers(0, 255), st.integers(0, 255), codes16, codes16, st.integers(0, 255), st.integers(0, 65535),
+       st.integers(0, 65535), st.booleans())
+def test_v2_feedback_carries_the_power_unit_every_second_cycle_on_classic_can(seq, flags, lc, pc, power, sc, oc,
+                                                                               fd) -> None:
+    fb = Feedback(seq, flags, lc, pc, seq, 2, power, sc, oc, seq)
+    frames = cp.encode_feedback(fb, fd=fd)
+    ids = [i for i, _ in frames]
+    assert len(frames) == (1 if fd else 3)          # classic: three frames every cycle, as in v1's busiest
+    if not fd:
+        assert (cp.FB_POWER_ID in ids) == bool(seq & 1) and ids[-2:] == [cp.FB_L345_ID, cp.FB_L012_ID]
+    asm = cp.FeedbackAssembler(2)
+    assert [asm.feed(i, d) for i, d in frames][-1]
+    if fd or seq & 1:
+        assert (asm.fb.power, asm.fb.supply_code, asm.fb.oil_code, asm.fb.power_seq) == (power, sc, oc, seq)
+    else:
+        assert asm.fb.power_seq == -1
+    assert sp.decode_message(sp.encode_message(fb)[:-1]) == fb
+    # a v1 feedback has none of it: the v1 frames, and the v1 serial message
+    v1 = Feedback(seq, flags, lc, pc)
+    assert cp.FB_POWER_ID not in [i for i, _ in cp.encode_feedback(v1, fd=fd)]
+    assert sp.encode_message(v1)[:-1] != sp.encode_message(fb)[:-1]
+
+
+def test_v2_config_ack_names_the_version_the_bridge_speaks() -> None:
+    asm = cp.FeedbackAssembler(2)
+    assert asm.status.version == 0                    # nothing confirmed yet
+    asm.feed(*cp.encode_config_ack(StatusReport(watchdog_ms_x10=500, version=2)))
+    assert asm.status_new and asm.status.version == 2 and asm.status.watchdog_ms_x10 == 500
+    asm.feed(*cp.encode_status(StatusReport(3, 0, watchdog_ms_x10=500)))
+    assert asm.status.version == 2                    # a STATUS does not carry it on CAN: kept
+    asm.feed(*cp.encode_config_ack(StatusReport(watchdog_ms_x10=500, version=1), refused=True))
+    assert asm.status.version == 1 and asm.config_refused
+    with pytest.raises(FrameDecodeError, match="reserved bits"):
+        asm.feed(cp.CONFIG_ACK_ID, bytes([0, 0, 2, 0x02]))
+
+
+def test_power_bits_are_the_drivers_power_inputs() -> None:
+    from rtctl.driver import PowerInput
+
+    inputs = {k: 1 << v for k, v in spec.POWER_BITS.items() if not k.startswith("OUT_")}
+    assert inputs == {p.name: int(p) for p in PowerInput if p.value}
+    assert spec.CMD_FLAGS_SINCE == {"ENABLE": 1, "PUMP_RUN": 2, "DUMP_CLOSE": 2}

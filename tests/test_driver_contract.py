@@ -313,7 +313,7 @@ def test_configure_fails_clearly_without_a_bridge(transport) -> None:
         drv.open()
         stack.callback(drv.close)
         with pytest.raises(DriverInitError, match=f"{'CAN' if transport == 'can' else 'serial'} bridge did not "
-                                                  r"confirm the config \(watchdog 5 ms, version 1\) within 50 ms: no heartbeat"):
+                                                  r"confirm the config \(watchdog 5 ms, version 2, driver.protocol_version\) within 50 ms: no heartbeat"):
             drv.configure()
 
 
@@ -333,3 +333,85 @@ def test_reads_without_writes_recover_after_a_silent_spell(rig) -> None:
     time.sleep(0.01)
     got = [drv.read().fresh for _ in range(10)]
     assert sum(got) >= 8, got
+
+
+# ---- bridge protocol v2: the power unit's I/O, judged on both implementations -------------------
+def _fresh_where(drv, cond, tries: int = 40) -> Measurement:
+    """The first fresh answer to a new command for which ``cond`` holds (classic CAN carries the
+    power unit every second cycle)."""
+    m = None
+    for _ in range(tries):
+        drv.write(np.zeros(6))
+        m = drv.read()
+        if m.fresh and cond(m):
+            return m
+    raise AssertionError(f"no such answer in {tries} tries: last {m}, {drv.health.as_dict()}")
+
+
+def test_v2_power_outputs_inputs_and_the_watchdog_opening_the_dump_valve(rig) -> None:
+    from rtctl.driver import POWER_INPUTS_OK, PowerInput
+
+    if rig.bridge is None:
+        pytest.skip("the simulated backend's power unit is tested in tests/test_power_unit_*.py")
+    drv, br = rig.drv, rig.bridge
+    _up(drv)
+    assert drv.power_io and drv.stats()["protocol_version"] == 2
+    # from power-up both outputs are de-energised: pump off, dump valve open; every contact healthy
+    m = _fresh_where(drv, lambda m: m.power_inputs != 0)
+    assert m.power_inputs == POWER_INPUTS_OK & ~PowerInput.PUMP_RUNNING, PowerInput(m.power_inputs)
+    # the test plant has no power unit: its analog inputs read code 0 (0 Pa, the range's bottom)
+    assert m.supply_pressure_pa == 0.0 and m.oil_temperature_c == pytest.approx(drv.config.sensors.oil_temperature_min_c)
+    st = br.state()
+    assert not st["pump_run"] and not st["dump_closed"]
+    drv.set_power_outputs(True, True)
+    m = _fresh_where(drv, lambda m: m.power_inputs & PowerInput.PUMP_RUNNING)
+    st = br.state()
+    assert st["pump_run"] and st["dump_closed"], st
+    assert drv.stats()["bridge_pump_run"] and drv.stats()["bridge_dump_closed"]
+    br.set_chain(gate_closed=False)
+    _fresh_where(drv, lambda m: not m.power_inputs & PowerInput.GATE_CLOSED)
+    br.set_chain(gate_closed=True, run_key=False)
+    m = _fresh_where(drv, lambda m: not m.power_inputs & PowerInput.RUN_KEY)
+    assert m.power_inputs & PowerInput.GATE_CLOSED
+    br.set_chain(run_key=True)
+    # the host falls silent with the pump running and the dump valve closed (valves disabled):
+    # the bridge's watchdog stops the pump and opens the dump valve
+    time.sleep(3 * drv.watchdog_ms * 1e-3)
+    st = br.state()
+    assert st["tripped"] and not st["pump_run"] and not st["dump_closed"], st
+    assert any("pump off, dump valve open" in e for _, e in st["events"]), st["events"][-3:]
+    m = _fresh_where(drv, lambda m: not drv.stats().get("bridge_pump_run", True))
+    assert m.status & Status.BRIDGE_WATCHDOG and not drv.stats()["bridge_dump_closed"]
+    assert br.state()["dump_closed"] is False          # latched: the host's pump and dump bits are refused
+    drv.set_power_outputs(False, False)               # every output off: re-armed
+    _fresh_where(drv, lambda m: not m.status & Status.BRIDGE_WATCHDOG)
+    drv.set_power_outputs(True, False)
+    _fresh_where(drv, lambda m: m.power_inputs & PowerInput.PUMP_RUNNING)
+    assert br.state()["pump_run"]
+
+
+@pytest.mark.parametrize("transport", ["serial", "can"])
+@pytest.mark.parametrize("impl", ["emulator", "firmware"])
+def test_protocol_v1_carries_no_power_io_and_its_bridge_refuses_a_power_output(rt_host, transport, impl) -> None:
+    override = {"driver": {**RELAXED["driver"], "protocol_version": 1}}
+    with emulated(transport, override, impl=impl) as br:
+        drv = host_driver(br)
+        try:
+            _up(drv)
+            assert not drv.power_io and drv.stats()["protocol_version"] == 1
+            m = _fresh_after_write(drv)
+            assert np.isnan(m.supply_pressure_pa) and np.isnan(m.oil_temperature_c) and m.power_inputs == 0
+            drv.set_power_outputs(True, True)       # nothing to drive over v1: the bridge's stay off
+            _fresh_after_write(drv)
+            st = br.state()
+            assert not st["pump_run"] and not st["dump_closed"]
+            # a command that asks for a power output anyway is invalid under v1: counted, not answered
+            errors = st["frame_errors"]
+            drv._cmd.pump_run = drv._cmd.dump_close = True
+            drv._send_cmd()
+            assert not drv._wait_answer(0.1)
+            st = br.state()
+            assert st["frame_errors"] > errors and not st["pump_run"] and not st["dump_closed"], st
+            assert any("refused: power-unit outputs in protocol v1" in e for _, e in st["events"]), st["events"][-3:]
+        finally:
+            drv.close()

@@ -59,7 +59,7 @@ def _can_garbage(port: int, rng: random.Random) -> None:
                   msgpack.packb({**real, "arbitration_id": 2 ** 40}, use_bin_type=True),
                   msgpack.packb({**real, "channel": "x" * 300, "extra": [1, {"a": 2}]}, use_bin_type=True),
                   msgpack.packb([1, 2, 3])]
-    for version in (2, 1):        # a version it does not speak, then its own
+    for version in (3, 2):        # a version it does not speak, then its own
         datagrams.append(msgpack.packb({**real, "arbitration_id": 0x070, "dlc": 4, "data": bytes([208, 7, version, 0])},
                                        use_bin_type=True))
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -96,7 +96,7 @@ def test_linux_build_under_asan_and_ubsan_survives_a_bad_wire(rt_host, asan_buil
         time.sleep(0.3)                      # the host fell silent with the valves on: the watchdog trips
         st = br.state()
         assert st["alive"] and st["frame_errors"] > 0 and st["commands"] > 300, st
-        assert any("config refused: protocol version 2" in e for _, e in st["events"]), st["events"]
+        assert any("config refused: protocol version 3" in e for _, e in st["events"]), st["events"]
         assert st["watchdog_trips"] >= 1 and st["tripped"] and not st["enabled"]
         drv.close()
     assert br.proc.exitcode == 0, br.stderr[-3000:]

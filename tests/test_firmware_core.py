@@ -40,19 +40,19 @@ def core():
     lib.tb_can_decode.argtypes = [ctypes.c_uint32, u8p, ctypes.c_int, u32p]
     lib.tb_deframe_byte.argtypes = [ctypes.c_uint8, u32p]
     lib.tb_encode_feedback.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_uint16, ctypes.c_uint8, u16p, u16p,
-                                       ctypes.c_char_p]
+                                       ctypes.c_char_p, ctypes.c_int, ctypes.c_uint8, ctypes.c_uint16, ctypes.c_uint16]
     lib.tb_encode_feedback.restype = ctypes.c_uint
     return lib
 
 
-def _out(n: int = 13):
+def _out(n: int = 15):
     return (ctypes.c_uint32 * n)()
 
 
 def _msg(out) -> Command | ConfigMessage:
     """The C decoder's output as the Python message it stands for."""
     if out[0] == 1:
-        return Command(out[1], bool(out[2]), list(out[3:9]))
+        return Command(out[1], bool(out[2]), list(out[3:9]), bool(out[13]), bool(out[14]))
     return ConfigMessage(out[9], out[10])
 
 
@@ -225,7 +225,8 @@ def test_can_decoder_and_set_assembly_agree_with_the_python_codec(core, frames) 
                 want, msg = "ok", cp.decode_config(data)
             else:
                 done = asm.feed(can_id, data)
-                want, msg = "ok", (Command(asm.cmd.seq, asm.cmd.enable, asm.cmd.codes) if done else None)
+                want, msg = "ok", (Command(asm.cmd.seq, asm.cmd.enable, asm.cmd.codes, asm.cmd.pump_run,
+                                           asm.cmd.dump_close) if done else None)
         except FrameDecodeError as exc:
             want, msg = exc.kind, None
         assert r == want, (hex(can_id), bytes(data).hex(), r, want)
@@ -236,24 +237,33 @@ def test_can_decoder_and_set_assembly_agree_with_the_python_codec(core, frames) 
 
 @settings(max_examples=150)
 @given(st.integers(0, 0xFFFF), st.integers(0, 255), st.lists(st.integers(0, 0xFFFF), min_size=12, max_size=12),
-       st.sampled_from(["serial", "can", "can-fd"]))
-def test_feedback_encoders_decode_with_the_host_codecs(core, seq, flags, codes, transport) -> None:
+       st.sampled_from(["serial", "can", "can-fd"]), st.sampled_from(spec.PROTOCOL_VERSIONS), st.integers(0, 255),
+       st.integers(0, 0xFFFF), st.integers(0, 0xFFFF))
+def test_feedback_encoders_decode_with_the_host_codecs(core, seq, flags, codes, transport, version, power, supply,
+                                                       oil) -> None:
     lc, pc = (ctypes.c_uint16 * 6)(*codes[:6]), (ctypes.c_uint16 * 6)(*codes[6:])
     buf = ctypes.create_string_buffer(128)
-    n = core.tb_encode_feedback(transport == "can-fd", transport == "serial", seq, flags, lc, pc, buf)
+    n = core.tb_encode_feedback(transport == "can-fd", transport == "serial", seq, flags, lc, pc, buf, version, power,
+                                supply, oil)
     raw = buf.raw[:n]
+    v2 = version >= 2
     if transport == "serial":
         assert raw[-1] == 0 and b"\x00" not in raw[:-1]
         fb = sp.decode_message(raw[:-1])
-        assert fb == Feedback(seq, flags, codes[:6], codes[6:])
+        assert fb == Feedback(seq, flags, codes[:6], codes[6:], seq, version, power, supply, oil)
+        assert fb.version == version
         return
-    asm = cp.FeedbackAssembler()
+    asm = cp.FeedbackAssembler(version)
     done, i = False, 0
     while i < n:
         can_id, ln = raw[i] | raw[i + 1] << 8, raw[i + 2]
         done = asm.feed(can_id, raw[i + 3:i + 3 + ln])
         i += 3 + ln
     assert done and asm.fb.seq == seq & 0xFF and asm.fb.flags == flags and asm.fb.length_codes == codes[:6]
+    if v2 and (transport == "can-fd" or seq & 1):
+        assert (asm.fb.power, asm.fb.supply_code, asm.fb.oil_code, asm.fb.power_seq) == (power, supply, oil, seq & 0xFF)
+    else:
+        assert asm.fb.power_seq == -1
     g = cp.pressure_group(seq) if transport == "can" else -2
     want_p = codes[6:] if g == -2 else [codes[6 + k] if g >= 0 and k // 3 == g else 0 for k in range(6)]
     assert asm.fb.pressure_codes == want_p

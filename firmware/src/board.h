@@ -10,14 +10,22 @@
 
 #include "bridge_proto.h"
 
-/* board_inputs() bits: the digital inputs the bridge reports */
-#define BOARD_IN_ESTOP 0x01u      /* the e-stop loop is open */
-#define BOARD_IN_SUPPLY_LOW 0x02u /* the supply pressure switch reads low */
+/* board_inputs() bits: the digital inputs the bridge reports. The power unit's contacts (0x04 up)
+ * are each set when the contact is in its healthy state, so that a broken wire reads unsafe. */
+#define BOARD_IN_ESTOP 0x01u        /* the e-stop loop is open */
+#define BOARD_IN_SUPPLY_LOW 0x02u   /* the supply pressure switch reads low */
+#define BOARD_IN_GATE_CLOSED 0x04u  /* the gate / door interlock is closed */
+#define BOARD_IN_RUN_KEY 0x08u      /* the maintenance key is at RUN */
+#define BOARD_IN_PUMP_RUNNING 0x10u /* the pump contactor's auxiliary contact: pulled in */
+#define BOARD_IN_FILTER_OK 0x20u    /* the filter's differential-pressure switch: not clogged */
+#define BOARD_IN_OIL_TEMP_OK 0x40u  /* the tank thermostat: oil below its switch temperature */
 
 /* One simultaneous sample of the analog inputs, as codes of the protocol's width (16 bits). */
 struct board_sample {
     uint16_t length[BP_VALVES];
     uint16_t pressure[BP_VALVES];
+    uint16_t supply;            /* the power unit's supply pressure transducer */
+    uint16_t oil_temperature;   /* the tank's oil temperature sensor */
 };
 
 /* Events the core reports (for a log; a board may ignore them). */
@@ -27,10 +35,15 @@ enum bridge_event {
     EV_CONFIG,          /* a: the watchdog time in µs */
     EV_CONFIG_REFUSED,  /* a: the version asked for, b: the version spoken */
     EV_SHUTDOWN,        /* a: enum shutdown_reason */
+    EV_COMMAND_REFUSED, /* a command asked for outputs its version does not carry; a: seq, b: version */
 };
 
 /* Amplifier enable output (the relay / driver enable in series with the e-stop loop). */
 void board_amp_enable(bool on);
+/* The power unit's two outputs: the pump contactor's coil, and the dump valve's solenoid (energised:
+ * the valve held closed; de-energised it opens, so that a dead output fails safe). The core calls it
+ * only once a host has configured a version that carries them; a board drives both off at reset. */
+void board_power_outputs(bool pump_run, bool dump_closed);
 /* Write the six valve D/A codes (protocol codes, BP_DAC_BITS wide; the board scales them). */
 void board_dac_write(const uint16_t codes[BP_VALVES]);
 /* Sample all analog inputs at one instant. */

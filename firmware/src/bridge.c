@@ -7,13 +7,29 @@
 
 static bool due(uint32_t now, uint32_t t) { return (int32_t)(now - t) >= 0; }
 
+/* v2: the power unit's outputs (only once a host has configured v2: before, they are not the bridge's) */
+static void power_set(struct bridge *b, bool pump_run, bool dump_closed)
+{
+    if (b->version < 2 || (pump_run == b->pump_run && dump_closed == b->dump_closed))
+        return;
+    board_power_outputs(pump_run, dump_closed);
+    b->pump_run = pump_run;
+    b->dump_closed = dump_closed;
+}
+
+static void null_codes(struct bridge *b)
+{
+    for (unsigned k = 0; k < BP_VALVES; k++)
+        b->codes[k] = b->null_code;
+    board_dac_write(b->codes);
+}
+
 static void outputs_off(struct bridge *b)
 {
     board_amp_enable(false);      /* first: a disabled amplifier drives no coil, whatever the D/A says */
     b->enabled = false;
-    for (unsigned k = 0; k < BP_VALVES; k++)
-        b->codes[k] = b->null_code;
-    board_dac_write(b->codes);
+    power_set(b, false, false);   /* the pump off, the dump valve open: the accumulators discharge */
+    null_codes(b);
 }
 
 void bridge_shutdown(struct bridge *b, enum shutdown_reason why)
@@ -26,6 +42,7 @@ void bridge_init(struct bridge *b, const struct bridge_params *p, uint32_t now_u
 {
     memset(b, 0, sizeof *b);
     b->p = *p;
+    b->version = BP_VERSION_MIN;
     b->null_code = (uint16_t)(1u << (p->dac_bits - 1));
     b->length_top = (uint16_t)((1u << p->length_bits) - 1u);
     b->pressure_top = (uint16_t)((1u << p->pressure_bits) - 1u);
@@ -62,7 +79,7 @@ static void send_status(struct bridge *b)
         .watchdog_trips = (uint16_t)b->watchdog_trips,
         .last_cmd_seq = b->last_cmd_seq,
         .watchdog_ms_x10 = (uint16_t)((b->p.watchdog_us + 50u) / 100u),
-        .version = BP_VERSION,
+        .version = b->version,
     };
     if (b->p.transport == BRIDGE_SERIAL) {
         uint8_t out[BP_SERIAL_OUT_MAX];
@@ -74,6 +91,35 @@ static void send_status(struct bridge *b)
         if (board_can_send(f.id, f.data, f.len, false))
             b->frame_errors++;
     }
+}
+
+static void send_config_ack(struct bridge *b, bool refused)
+{
+    struct bp_can_frame f;
+    bp_can_encode_config_ack((uint16_t)((b->p.watchdog_us + 50u) / 100u), b->version, refused, &f);
+    if (board_can_send(f.id, f.data, f.len, false))
+        b->frame_errors++;
+}
+
+/* v2: the power byte: the inputs (set when healthy) and the outputs as driven */
+static uint8_t power_byte(const struct bridge *b)
+{
+    static const struct {
+        uint32_t in;
+        uint8_t bit;
+    } map[] = {{BOARD_IN_GATE_CLOSED, BP_POWER_GATE_CLOSED}, {BOARD_IN_RUN_KEY, BP_POWER_RUN_KEY},
+               {BOARD_IN_PUMP_RUNNING, BP_POWER_PUMP_RUNNING}, {BOARD_IN_FILTER_OK, BP_POWER_FILTER_OK},
+               {BOARD_IN_OIL_TEMP_OK, BP_POWER_OIL_TEMP_OK}};
+    uint32_t in = board_inputs();
+    uint32_t p = (in & BOARD_IN_ESTOP) ? 0u : BP_POWER_ESTOP_LOOP_CLOSED;
+    for (unsigned i = 0; i < sizeof map / sizeof map[0]; i++)
+        if (in & map[i].in)
+            p |= map[i].bit;
+    if (b->pump_run)
+        p |= BP_POWER_OUT_PUMP_RUN;
+    if (b->dump_closed)
+        p |= BP_POWER_OUT_DUMP_CLOSED;
+    return (uint8_t)p;
 }
 
 static void reply(struct bridge *b, uint16_t seq)
@@ -91,6 +137,10 @@ static void reply(struct bridge *b, uint16_t seq)
     }
     fb.seq = seq;
     fb.flags = (uint8_t)(bridge_flags(b) | rail);
+    fb.version = b->version;
+    fb.power = b->version >= 2 ? power_byte(b) : 0;
+    fb.supply = s.supply;
+    fb.oil_temperature = s.oil_temperature;
     if (b->p.transport == BRIDGE_SERIAL) {
         uint8_t out[BP_SERIAL_OUT_MAX];
         if (board_serial_send(out, (uint16_t)bp_serial_encode_feedback(&fb, out)))
@@ -106,40 +156,59 @@ static void reply(struct bridge *b, uint16_t seq)
 
 static void on_command(struct bridge *b, const struct bp_msg *m, uint32_t now)
 {
+    if ((m->pump_run || m->dump_close) && b->version < 2) {
+        /* a field this version reserves: an invalid frame, as a reserved bit set is */
+        b->frame_errors++;
+        board_event(EV_COMMAND_REFUSED, m->seq, b->version);
+        return;
+    }
     b->last_cmd_us = now;
     b->commands++;
     b->last_cmd_seq = m->seq;
-    if (!m->enable) {
+    if (!m->enable && !m->pump_run && !m->dump_close) {
         if (b->tripped)
             board_event(EV_REARMED, 0, 0);
-        b->tripped = false;       /* the host has seen the fault: re-armed */
+        b->tripped = false;       /* the host has seen the fault, every output off: re-armed */
         b->armed = false;
     } else if (!b->tripped) {
-        b->armed = true;
+        b->armed = true;          /* an output is energised: the watchdog guards it */
     }
-    if (m->enable && !b->tripped && !b->faulted) {
+    bool ok = !b->tripped && !b->faulted;
+    if (m->enable && ok) {
         memcpy(b->codes, m->code, sizeof b->codes);
         board_dac_write(b->codes);
         board_amp_enable(true);   /* after the codes: the coil sees the commanded current at once */
         b->enabled = true;
     } else if (b->enabled) {
-        outputs_off(b);
+        board_amp_enable(false);
+        b->enabled = false;
+        null_codes(b);
     }
+    power_set(b, m->pump_run && ok, m->dump_close && ok);
     reply(b, m->seq);
 }
 
 static void on_config(struct bridge *b, const struct bp_msg *m)
 {
-    if (m->version != BP_VERSION) {
+    bool refused = m->version < BP_VERSION_MIN || m->version > BP_VERSION;
+    if (refused) {
         board_event(EV_CONFIG_REFUSED, m->version, BP_VERSION);
         b->faulted = true;
         bridge_shutdown(b, SHUTDOWN_VERSION_REFUSED);
     } else {
+        if (m->version < 2)
+            power_set(b, false, false);   /* a version without them cannot hold them */
+        bool take_over = m->version >= 2 && b->version < 2;
+        b->version = m->version;
+        if (take_over)                    /* from now on the power unit's outputs are the bridge's */
+            board_power_outputs(b->pump_run, b->dump_closed);
         b->p.watchdog_us = (uint32_t)m->watchdog_ms_x10 * 100u;
         b->faulted = false;
-        board_event(EV_CONFIG, b->p.watchdog_us, 0);
+        board_event(EV_CONFIG, b->p.watchdog_us, b->version);
     }
     send_status(b);
+    if (b->p.transport != BRIDGE_SERIAL)
+        send_config_ack(b, refused);      /* CAN's STATUS has no room for the version */
 }
 
 static void dispatch(struct bridge *b, enum bp_result r, const struct bp_msg *m, uint32_t now)

@@ -1,6 +1,7 @@
-/* The bridge: protocol v1 on one transport, the valve outputs, sample-on-command, the status
- * heartbeat and the hardware watchdog (docs/bridge-protocol.md, docs/firmware.md). Portable: it
- * knows no board, it calls board.h. The board calls the entry points below, from one context
+/* The bridge: protocol v1 and v2 on one transport, the valve outputs, (v2) the power unit's
+ * outputs and inputs, sample-on-command, the status heartbeat and the hardware watchdog
+ * (docs/bridge-protocol.md, docs/firmware.md). It speaks v1 from reset until a CONFIG asks for
+ * another version it speaks. Portable: it knows no board, it calls board.h. The board calls the entry points below, from one context
  * (its main loop), with the time now in microseconds. */
 #ifndef BRIDGE_H
 #define BRIDGE_H
@@ -31,9 +32,11 @@ struct bridge_params {
 struct bridge {
     struct bridge_params p;
     uint16_t null_code, length_top, pressure_top;
+    uint8_t version;              /* the protocol version spoken: BP_VERSION_MIN until a CONFIG */
     /* outputs */
     bool enabled;                 /* the amplifier enable as last written */
     uint16_t codes[BP_VALVES];    /* the D/A codes as last written */
+    bool pump_run, dump_closed;   /* v2: the power unit's outputs as last written (off: dump open) */
     /* watchdog */
     bool armed, tripped, faulted; /* faulted: BRIDGE_FAULT (version refused, board fault) */
     uint32_t last_cmd_us;
@@ -58,7 +61,8 @@ void bridge_tick(struct bridge *b, uint32_t now_us);
 uint32_t bridge_next_deadline_us(const struct bridge *b, uint32_t now_us);
 /* The board reports a fault of its own (a converter not answering, ...): shut down, BRIDGE_FAULT. */
 void bridge_board_fault(struct bridge *b);
-/* The one shutdown path: amplifier enable off first, then the D/A codes to null. */
+/* The one shutdown path: the outputs first (amplifier enable off; under v2 the pump off and the dump
+ * valve de-energised, i.e. open), then the D/A codes to null. */
 void bridge_shutdown(struct bridge *b, enum shutdown_reason why);
 /* The status flags now (without the sample's sensor fault). */
 uint8_t bridge_flags(const struct bridge *b);

@@ -17,7 +17,7 @@ void bp_can_asm_init(struct bp_can_asm *a)
 bool bp_can_is_bridge_id(uint32_t id)
 {
     return id == BP_CAN_FB_P012_ID || id == BP_CAN_FB_P345_ID || id == BP_CAN_FB_L345_ID || id == BP_CAN_FB_L012_ID ||
-           id == BP_CAN_FB_FD_ID || id == BP_CAN_STATUS_ID;
+           id == BP_CAN_FB_FD_ID || id == BP_CAN_STATUS_ID || id == BP_CAN_FB_POWER_ID || id == BP_CAN_CONFIG_ACK_ID;
 }
 
 static void asm_open(struct bp_can_asm *a, int seq)
@@ -73,6 +73,8 @@ enum bp_result bp_can_decode_host(struct bp_can_asm *a, uint32_t id, const uint8
                      &out->code[BP_CAN_CMD_FD_CODE_FIRST]);
         out->seq = (uint16_t)get_bits(d, BP_CAN_CMD_FD_SEQ_OFF, BP_CAN_CMD_FD_SEQ_W);
         out->enable = get_bits(d, BP_CAN_CMD_FD_ENABLE_OFF, BP_CAN_CMD_FD_ENABLE_W) != 0;
+        out->pump_run = get_bits(d, BP_CAN_CMD_FD_PUMP_RUN_OFF, BP_CAN_CMD_FD_PUMP_RUN_W) != 0;
+        out->dump_close = get_bits(d, BP_CAN_CMD_FD_DUMP_CLOSE_OFF, BP_CAN_CMD_FD_DUMP_CLOSE_W) != 0;
         out->kind = BP_COMMAND;
         return BP_OK;
     case BP_CAN_CMD_V345_ID: {
@@ -98,6 +100,8 @@ enum bp_result bp_can_decode_host(struct bp_can_asm *a, uint32_t id, const uint8
         memcpy(out->code, a->part, sizeof out->code);
         out->seq = (uint16_t)seq;
         out->enable = get_bits(d, BP_CAN_CMD_V012_ENABLE_OFF, BP_CAN_CMD_V012_ENABLE_W) != 0;
+        out->pump_run = get_bits(d, BP_CAN_CMD_V012_PUMP_RUN_OFF, BP_CAN_CMD_V012_PUMP_RUN_W) != 0;
+        out->dump_close = get_bits(d, BP_CAN_CMD_V012_DUMP_CLOSE_OFF, BP_CAN_CMD_V012_DUMP_CLOSE_W) != 0;
         out->kind = BP_COMMAND;
         return BP_OK;
     }
@@ -131,9 +135,22 @@ unsigned bp_can_encode_feedback(const struct bp_feedback *fb, bool fd, struct bp
                    &fb->length[BP_CAN_FB_FD_LENGTH_FIRST]);
         pack_codes(f->data, BP_CAN_FB_FD_PRESSURE_OFF, BP_CAN_FB_FD_PRESSURE_W, BP_CAN_FB_FD_PRESSURE_N,
                    &fb->pressure[BP_CAN_FB_FD_PRESSURE_FIRST]);
+        if (fb->version >= BP_CAN_FB_FD_POWER_SINCE) {
+            put_bits(f->data, BP_CAN_FB_FD_POWER_OFF, BP_CAN_FB_FD_POWER_W, fb->power);
+            put_bits(f->data, BP_CAN_FB_FD_SUPPLY_PRESSURE_OFF, BP_CAN_FB_FD_SUPPLY_PRESSURE_W, fb->supply);
+            put_bits(f->data, BP_CAN_FB_FD_OIL_TEMPERATURE_OFF, BP_CAN_FB_FD_OIL_TEMPERATURE_W, fb->oil_temperature);
+        }
         return 1;
     }
     unsigned n = 0;
+    if (fb->version >= BP_CAN_FB_POWER_SINCE && (fb->seq & 1u)) {   /* odd seq: no pressure frame, the power one */
+        struct bp_can_frame *f = &out[n++];
+        frame_init(f, BP_CAN_FB_POWER_ID, BP_CAN_FB_POWER_LEN);
+        put_bits(f->data, BP_CAN_FB_POWER_SEQ_OFF, BP_CAN_FB_POWER_SEQ_W, fb->seq & MASK(BP_CAN_FB_POWER_SEQ_W));
+        put_bits(f->data, BP_CAN_FB_POWER_POWER_OFF, BP_CAN_FB_POWER_POWER_W, fb->power);
+        put_bits(f->data, BP_CAN_FB_POWER_SUPPLY_PRESSURE_OFF, BP_CAN_FB_POWER_SUPPLY_PRESSURE_W, fb->supply);
+        put_bits(f->data, BP_CAN_FB_POWER_OIL_TEMPERATURE_OFF, BP_CAN_FB_POWER_OIL_TEMPERATURE_W, fb->oil_temperature);
+    }
     unsigned r = fb->seq & 3u;   /* which pressure group follows this seq (see pressure_group()) */
     if (r == 0 || r == 2) {
         struct bp_can_frame *f = &out[n++];
@@ -178,6 +195,14 @@ void bp_can_encode_status(const struct bp_status *st, struct bp_can_frame *f)
 #undef PUT
 }
 
+void bp_can_encode_config_ack(uint16_t watchdog_ms_x10, uint8_t version, bool refused, struct bp_can_frame *f)
+{
+    frame_init(f, BP_CAN_CONFIG_ACK_ID, BP_CAN_CONFIG_ACK_LEN);
+    put_bits(f->data, BP_CAN_CONFIG_ACK_WATCHDOG_MS_X10_OFF, BP_CAN_CONFIG_ACK_WATCHDOG_MS_X10_W, watchdog_ms_x10);
+    put_bits(f->data, BP_CAN_CONFIG_ACK_VERSION_OFF, BP_CAN_CONFIG_ACK_VERSION_W, version);
+    put_bits(f->data, BP_CAN_CONFIG_ACK_REFUSED_OFF, BP_CAN_CONFIG_ACK_REFUSED_W, refused ? 1u : 0u);
+}
+
 /* ---- serial ---- */
 void bp_deframer_init(struct bp_deframer *d)
 {
@@ -216,6 +241,7 @@ static size_t serial_size(uint8_t type)
     case BP_SER_FEEDBACK_TYPE: return BP_SER_FEEDBACK_SIZE;
     case BP_SER_STATUS_TYPE: return BP_SER_STATUS_SIZE;
     case BP_SER_CONFIG_TYPE: return BP_SER_CONFIG_SIZE;
+    case BP_SER_FEEDBACK_V2_TYPE: return BP_SER_FEEDBACK_V2_SIZE;
     default: return 0;
     }
 }
@@ -248,7 +274,7 @@ enum bp_result bp_serial_decode(const uint8_t *frame, size_t n, struct bp_msg *o
     if (raw[0] != BP_SER_COMMAND_TYPE)
         return BP_IGNORED;
     uint8_t flags = raw[BP_SER_COMMAND_FLAGS_OFF];
-    if (flags & (uint8_t)~BP_CMD_ENABLE)
+    if (flags & (uint8_t)~(BP_CMD_ENABLE | BP_CMD_PUMP_RUN | BP_CMD_DUMP_CLOSE))
         return BP_E_VALUE;
     for (unsigned k = 0; k < BP_SER_COMMAND_CODE_N; k++) {
         uint16_t c = get_u16(&raw[BP_SER_COMMAND_CODE_OFF + BP_SER_COMMAND_CODE_W * k]);
@@ -258,6 +284,8 @@ enum bp_result bp_serial_decode(const uint8_t *frame, size_t n, struct bp_msg *o
     }
     out->seq = get_u16(&raw[BP_SER_COMMAND_SEQ_OFF]);
     out->enable = (flags & BP_CMD_ENABLE) != 0;
+    out->pump_run = (flags & BP_CMD_PUMP_RUN) != 0;
+    out->dump_close = (flags & BP_CMD_DUMP_CLOSE) != 0;
     out->kind = BP_COMMAND;
     return BP_OK;
 }
@@ -274,7 +302,20 @@ static size_t seal(uint8_t *body, size_t n, uint8_t *out)
 
 size_t bp_serial_encode_feedback(const struct bp_feedback *fb, uint8_t *out)
 {
-    uint8_t b[BP_SER_FEEDBACK_SIZE + 2];
+    uint8_t b[BP_SER_FEEDBACK_V2_SIZE + 2];
+    if (fb->version >= BP_SER_FEEDBACK_V2_SINCE) {
+        b[0] = BP_SER_FEEDBACK_V2_TYPE;
+        put_u16(&b[BP_SER_FEEDBACK_V2_SEQ_OFF], fb->seq);
+        b[BP_SER_FEEDBACK_V2_FLAGS_OFF] = fb->flags;
+        for (unsigned k = 0; k < BP_VALVES; k++) {
+            put_u16(&b[BP_SER_FEEDBACK_V2_LENGTH_OFF + BP_SER_FEEDBACK_V2_LENGTH_W * k], fb->length[k]);
+            put_u16(&b[BP_SER_FEEDBACK_V2_PRESSURE_OFF + BP_SER_FEEDBACK_V2_PRESSURE_W * k], fb->pressure[k]);
+        }
+        b[BP_SER_FEEDBACK_V2_POWER_OFF] = fb->power;
+        put_u16(&b[BP_SER_FEEDBACK_V2_SUPPLY_PRESSURE_OFF], fb->supply);
+        put_u16(&b[BP_SER_FEEDBACK_V2_OIL_TEMPERATURE_OFF], fb->oil_temperature);
+        return seal(b, BP_SER_FEEDBACK_V2_SIZE, out);
+    }
     b[0] = BP_SER_FEEDBACK_TYPE;
     put_u16(&b[BP_SER_FEEDBACK_SEQ_OFF], fb->seq);
     b[BP_SER_FEEDBACK_FLAGS_OFF] = fb->flags;

@@ -1,4 +1,4 @@
-/* Protocol v1 codecs (docs/bridge-protocol.md), laid out by bridge_proto.h (generated from
+/* Protocol v1 and v2 codecs (docs/bridge-protocol.md), laid out by bridge_proto.h (generated from
  * drivers/bridge_spec.py). The bridge side only: decode host frames, encode bridge frames. Every
  * function does bounded work: at most one frame of BP_SERIAL_MAX_FRAME or 32 bytes. */
 #ifndef PROTO_H
@@ -27,6 +27,7 @@ struct bp_msg {
     enum bp_kind kind;
     uint16_t seq;             /* command: 8 bits on CAN, 16 on serial */
     bool enable;
+    bool pump_run, dump_close; /* v2 outputs (decoded whatever the version: the bridge judges them) */
     uint16_t code[BP_VALVES]; /* valve D/A codes, BP_DAC_BITS wide */
     uint16_t watchdog_ms_x10; /* config */
     uint8_t version;          /* config */
@@ -37,6 +38,9 @@ struct bp_feedback {
     uint8_t flags;
     uint16_t length[BP_VALVES];
     uint16_t pressure[BP_VALVES];
+    uint8_t version;              /* 2: the power unit's fields below are sent */
+    uint8_t power;                /* BP_POWER_* bits */
+    uint16_t supply, oil_temperature;
 };
 
 struct bp_status {
@@ -70,9 +74,11 @@ enum bp_result bp_can_decode_host(struct bp_can_asm *a, uint32_t id, const uint8
 /* The frames of one feedback set in send order; returns their number (1 to 3). */
 unsigned bp_can_encode_feedback(const struct bp_feedback *fb, bool fd, struct bp_can_frame out[3]);
 void bp_can_encode_status(const struct bp_status *st, struct bp_can_frame *out);
+/* v2: the answer to a CONFIG, the version spoken from now on. */
+void bp_can_encode_config_ack(uint16_t watchdog_ms_x10, uint8_t version, bool refused, struct bp_can_frame *out);
 
 /* ---- serial ---- */
-/* Longest encoded message with its delimiter (the feedback: 30 bytes, one COBS code byte, 0x00). */
+/* Longest encoded message with its delimiter (FEEDBACK_V2: 35 bytes, one COBS code byte, 0x00). */
 #define BP_SERIAL_OUT_MAX 40u
 
 struct bp_deframer {

@@ -6,6 +6,7 @@ char tb_ops[TB_MAX_OPS + 1];
 unsigned tb_n_ops;
 uint16_t tb_dac[BP_VALVES];
 int tb_amp = -1;
+int tb_pump = -1, tb_dump = -1;
 struct bp_can_frame tb_frames[TB_MAX_FRAMES];
 unsigned tb_n_frames;
 uint8_t tb_serial[TB_SERIAL_MAX];
@@ -26,6 +27,13 @@ void board_amp_enable(bool on)
 {
     tb_amp = on;
     op(on ? 'E' : 'e');
+}
+
+void board_power_outputs(bool pump_run, bool dump_closed)
+{
+    tb_pump = pump_run;
+    tb_dump = dump_closed;
+    op(pump_run || dump_closed ? 'P' : 'p');
 }
 
 void board_dac_write(const uint16_t codes[BP_VALVES])
@@ -81,6 +89,9 @@ void tb_reset(int transport, uint32_t watchdog_us, int dac_bits, int length_bits
                               (uint8_t)pressure_bits};
     memset(tb_events, 0, sizeof tb_events);
     tb_inputs = 0;
+    tb_pump = tb_dump = -1;
+    tb_sample.supply = 40000;
+    tb_sample.oil_temperature = 20000;
     for (unsigned k = 0; k < BP_VALVES; k++) {
         tb_sample.length[k] = (uint16_t)(1000 + k);
         tb_sample.pressure[k] = (uint16_t)(30000 + k);
@@ -125,7 +136,14 @@ void tb_set_sample(const uint16_t *lengths, const uint16_t *pressures)
 
 void tb_set_inputs(uint32_t bits) { tb_inputs = bits; }
 
-/* enabled, tripped, armed, faulted, commands, watchdog_trips, frame_errors, amp, dac[6] */
+void tb_set_power_sample(uint16_t supply, uint16_t oil_temperature)
+{
+    tb_sample.supply = supply;
+    tb_sample.oil_temperature = oil_temperature;
+}
+
+/* enabled, tripped, armed, faulted, commands, watchdog_trips, frame_errors, amp, dac[6], version,
+ * pump_run, dump_closed (the core's), pump, dump (the board's outputs: -1 never written) */
 void tb_state(uint32_t *out)
 {
     const struct bridge *b = &tb_bridge;
@@ -134,13 +152,20 @@ void tb_state(uint32_t *out)
     memcpy(out, v, sizeof v);
     for (unsigned k = 0; k < BP_VALVES; k++)
         out[8 + k] = tb_dac[k];
+    out[14] = b->version;
+    out[15] = b->pump_run;
+    out[16] = b->dump_closed;
+    out[17] = (uint32_t)tb_pump;
+    out[18] = (uint32_t)tb_dump;
 }
 
 const char *tb_op_log(void) { return tb_ops; }
 
-/* out: kind, seq, enable, codes[6], watchdog_ms_x10, version */
+/* out: kind, seq, enable, codes[6], watchdog_ms_x10, version, -, -, pump_run, dump_close */
 static void msg_out(const struct bp_msg *m, uint32_t *out)
 {
+    out[13] = m->pump_run;
+    out[14] = m->dump_close;
     out[0] = m->kind;
     out[1] = m->seq;
     out[2] = m->enable;
@@ -192,9 +217,11 @@ int tb_deframe_byte(uint8_t byte, uint32_t *out)
 }
 
 unsigned tb_encode_feedback(int fd, int serial, uint16_t seq, uint8_t flags, const uint16_t *lengths,
-                            const uint16_t *pressures, uint8_t *out)
+                            const uint16_t *pressures, uint8_t *out, int version, uint8_t power, uint16_t supply,
+                            uint16_t oil_temperature)
 {
-    struct bp_feedback fb = {.seq = seq, .flags = flags};
+    struct bp_feedback fb = {.seq = seq, .flags = flags, .version = (uint8_t)version, .power = power,
+                             .supply = supply, .oil_temperature = oil_temperature};
     memcpy(fb.length, lengths, sizeof fb.length);
     memcpy(fb.pressure, pressures, sizeof fb.pressure);
     if (serial)

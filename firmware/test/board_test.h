@@ -11,11 +11,13 @@
 #define TB_MAX_OPS 256
 #define TB_SERIAL_MAX 4096
 
-/* the log of output operations, in order: 'e' enable off, 'E' enable on, 'D' D/A write */
+/* the log of output operations, in order: 'e' enable off, 'E' enable on, 'D' D/A write,
+ * 'p' power outputs both off (pump off, dump valve open), 'P' power outputs with one energised */
 extern char tb_ops[TB_MAX_OPS + 1];
 extern unsigned tb_n_ops;
 extern uint16_t tb_dac[BP_VALVES];
 extern int tb_amp;
+extern int tb_pump, tb_dump;   /* the power outputs as last written (-1: never) */
 
 extern struct bp_can_frame tb_frames[TB_MAX_FRAMES];
 extern unsigned tb_n_frames;

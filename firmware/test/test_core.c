@@ -72,29 +72,52 @@ static void test_bits(void)
 }
 
 /* ---- the bridge on a manual clock ---- */
-static void serial_cmd(uint16_t seq, int enable, uint16_t code, uint32_t now)
+/* A message body of n bytes (room for its CRC after it): sealed, framed, and fed to the bridge. */
+static void rx_sealed(uint8_t *body, size_t n, uint32_t now)
 {
-    uint8_t body[BP_SER_COMMAND_SIZE + 2], out[64];
-    body[0] = BP_SER_COMMAND_TYPE;
-    put_u16(&body[BP_SER_COMMAND_SEQ_OFF], seq);
-    body[BP_SER_COMMAND_FLAGS_OFF] = enable ? BP_CMD_ENABLE : 0;
-    for (unsigned k = 0; k < 6; k++)
-        put_u16(&body[BP_SER_COMMAND_CODE_OFF + 2 * k], (uint16_t)(code + k));
-    uint16_t crc = crc16_ccitt(body, BP_SER_COMMAND_SIZE, 0xFFFF);
-    body[BP_SER_COMMAND_SIZE] = (uint8_t)(crc >> 8);
-    body[BP_SER_COMMAND_SIZE + 1] = (uint8_t)crc;
-    size_t n = cobs_encode(body, sizeof body, out);
-    out[n++] = 0;
-    bridge_serial_rx(&tb_bridge, out, (uint32_t)n, now);
+    uint8_t out[64];
+    uint16_t crc = crc16_ccitt(body, n, 0xFFFF);
+    body[n] = (uint8_t)(crc >> 8);
+    body[n + 1] = (uint8_t)crc;
+    size_t m = cobs_encode(body, n + 2, out);
+    out[m++] = 0;
+    bridge_serial_rx(&tb_bridge, out, (uint32_t)m, now);
 }
 
-/* Decode the serial bytes the bridge sent, frame by frame: the newest feedback's flags (and seq) and
- * the number of frames of `type`. */
-static int scan_serial(uint8_t type, unsigned *count, uint16_t *seq)
+static void serial_cmd_flags(uint16_t seq, uint8_t flags, uint16_t code, uint32_t now)
+{
+    uint8_t body[BP_SER_COMMAND_SIZE + 2];
+    body[0] = BP_SER_COMMAND_TYPE;
+    put_u16(&body[BP_SER_COMMAND_SEQ_OFF], seq);
+    body[BP_SER_COMMAND_FLAGS_OFF] = flags;
+    for (unsigned k = 0; k < 6; k++)
+        put_u16(&body[BP_SER_COMMAND_CODE_OFF + 2 * k], (uint16_t)(code + k));
+    rx_sealed(body, BP_SER_COMMAND_SIZE, now);
+}
+
+static void serial_cmd(uint16_t seq, int enable, uint16_t code, uint32_t now)
+{
+    serial_cmd_flags(seq, enable ? BP_CMD_ENABLE : 0, code, now);
+}
+
+static void serial_config(uint16_t watchdog_ms_x10, uint8_t version, uint32_t now)
+{
+    uint8_t body[BP_SER_CONFIG_SIZE + 2];
+    body[0] = BP_SER_CONFIG_TYPE;
+    put_u16(&body[BP_SER_CONFIG_WATCHDOG_MS_X10_OFF], watchdog_ms_x10);
+    body[BP_SER_CONFIG_VERSION_OFF] = version;
+    rx_sealed(body, BP_SER_CONFIG_SIZE, now);
+}
+
+/* Decode the serial bytes the bridge sent, frame by frame: the newest feedback's flags (and seq), the
+ * newest FEEDBACK_V2's power byte and supply code (-1: none), and the number of frames of `type`. */
+static int scan_serial(uint8_t type, unsigned *count, uint16_t *seq, int *power, uint16_t *supply)
 {
     int flags = -1;
     size_t start = 0;
     *count = 0;
+    if (power)
+        *power = -1;
     for (size_t i = 0; i < tb_n_serial; i++) {
         if (tb_serial[i] != 0)
             continue;
@@ -102,10 +125,15 @@ static int scan_serial(uint8_t type, unsigned *count, uint16_t *seq)
         int n = cobs_decode(tb_serial + start, i - start, raw);
         if (n > 0 && raw[0] == type)
             ++*count;
-        if (n > 0 && raw[0] == BP_SER_FEEDBACK_TYPE) {
+        if (n > 0 && (raw[0] == BP_SER_FEEDBACK_TYPE || raw[0] == BP_SER_FEEDBACK_V2_TYPE)) {
             flags = raw[BP_SER_FEEDBACK_FLAGS_OFF];
             if (seq)
                 *seq = get_u16(&raw[BP_SER_FEEDBACK_SEQ_OFF]);
+        }
+        if (n > 0 && raw[0] == BP_SER_FEEDBACK_V2_TYPE && power) {
+            *power = raw[BP_SER_FEEDBACK_V2_POWER_OFF];
+            if (supply)
+                *supply = get_u16(&raw[BP_SER_FEEDBACK_V2_SUPPLY_PRESSURE_OFF]);
         }
         start = i + 1;
     }
@@ -116,13 +144,13 @@ static int scan_serial(uint8_t type, unsigned *count, uint16_t *seq)
 static int last_feedback_flags(uint16_t *seq)
 {
     unsigned c;
-    return scan_serial(BP_SER_FEEDBACK_TYPE, &c, seq);
+    return scan_serial(BP_SER_FEEDBACK_TYPE, &c, seq, NULL, NULL);
 }
 
 static unsigned count_serial_type(uint8_t type)
 {
     unsigned c;
-    scan_serial(type, &c, NULL);
+    scan_serial(type, &c, NULL, NULL, NULL);
     return c;
 }
 
@@ -173,28 +201,13 @@ static void test_heartbeat_and_config(void)
     bridge_tick(&tb_bridge, 500001);
     CHECK(count_serial_type(BP_SER_STATUS_TYPE) == 1);
     /* a config of another version is refused: BRIDGE_FAULT, valves kept off */
-    uint8_t body[BP_SER_CONFIG_SIZE + 2], out[16];
-    body[0] = BP_SER_CONFIG_TYPE;
-    put_u16(&body[BP_SER_CONFIG_WATCHDOG_MS_X10_OFF], 200);
-    body[BP_SER_CONFIG_VERSION_OFF] = 2;
-    uint16_t crc = crc16_ccitt(body, BP_SER_CONFIG_SIZE, 0xFFFF);
-    body[BP_SER_CONFIG_SIZE] = (uint8_t)(crc >> 8);
-    body[BP_SER_CONFIG_SIZE + 1] = (uint8_t)crc;
-    size_t n = cobs_encode(body, sizeof body, out);
-    out[n++] = 0;
     tb_clear();
-    bridge_serial_rx(&tb_bridge, out, (uint32_t)n, 600000);
+    serial_config(200, BP_VERSION + 1, 600000);
     CHECK(tb_bridge.faulted && tb_events[EV_CONFIG_REFUSED] == 1 && count_serial_type(BP_SER_STATUS_TYPE) == 1);
     CHECK(tb_bridge.p.watchdog_us == 5000);
     serial_cmd(9, 1, 3000, 601000);
     CHECK(!tb_bridge.enabled && tb_amp == 0 && (last_feedback_flags(NULL) & BP_FLAG_BRIDGE_FAULT));
-    body[BP_SER_CONFIG_VERSION_OFF] = BP_VERSION;   /* the right version: accepted, watchdog set */
-    crc = crc16_ccitt(body, BP_SER_CONFIG_SIZE, 0xFFFF);
-    body[BP_SER_CONFIG_SIZE] = (uint8_t)(crc >> 8);
-    body[BP_SER_CONFIG_SIZE + 1] = (uint8_t)crc;
-    n = cobs_encode(body, sizeof body, out);
-    out[n++] = 0;
-    bridge_serial_rx(&tb_bridge, out, (uint32_t)n, 602000);
+    serial_config(200, BP_VERSION, 602000);   /* a version it speaks: accepted, watchdog set */
     CHECK(!tb_bridge.faulted && tb_bridge.p.watchdog_us == 20000);
     serial_cmd(10, 1, 3000, 603000);
     CHECK(tb_bridge.enabled && tb_amp == 1);
@@ -222,6 +235,101 @@ static void test_sample_flags_and_resync(void)
     uint16_t seq = 0;
     CHECK(tb_bridge.frame_errors == errors + 1 && last_feedback_flags(&seq) == 0 && seq == 10);
     CHECK(tb_bridge.commands == 3);
+}
+
+/* the newest serial FEEDBACK_V2's power byte (and supply code), or -1 */
+static int last_power(uint16_t *supply)
+{
+    unsigned c;
+    int power;
+    scan_serial(BP_SER_FEEDBACK_V2_TYPE, &c, NULL, &power, supply);
+    return power;
+}
+
+static void test_v2_power_unit(void)
+{
+    const uint8_t POWER = BP_CMD_PUMP_RUN | BP_CMD_DUMP_CLOSE;
+    tb_reset(BRIDGE_SERIAL, 5000, 12, 16, 16, 0);
+    /* v1 (from reset): a command with a power output is invalid, nothing is applied or answered */
+    uint32_t errors = tb_bridge.frame_errors;
+    serial_cmd_flags(1, BP_CMD_ENABLE | BP_CMD_PUMP_RUN, 3000, 1000);
+    CHECK(tb_bridge.frame_errors == errors + 1 && tb_bridge.commands == 0 && !tb_bridge.enabled && tb_pump == -1);
+    CHECK(tb_events[EV_COMMAND_REFUSED] == 1 && last_feedback_flags(NULL) == -1);
+    serial_cmd(2, 1, 3000, 1000);                 /* v1 shuts down as before: the power outputs are not its */
+    tb_clear();
+    bridge_tick(&tb_bridge, 7000);
+    CHECK(tb_bridge.tripped && strcmp(tb_ops, "eD") == 0 && tb_pump == -1);
+    serial_cmd(3, 0, 2048, 8000);
+    /* v2: accepted; the bridge takes over the outputs, de-energised (pump off, dump valve open) */
+    tb_clear();
+    serial_config(50, 2, 9000);
+    CHECK(tb_bridge.version == 2 && !tb_bridge.faulted && tb_pump == 0 && tb_dump == 0 && strcmp(tb_ops, "p") == 0);
+    tb_inputs = BOARD_IN_GATE_CLOSED | BOARD_IN_RUN_KEY | BOARD_IN_FILTER_OK | BOARD_IN_OIL_TEMP_OK;
+    serial_cmd_flags(4, POWER, 2048, 10000);      /* pressurising: pump on, dump closed, valves disabled */
+    CHECK(tb_pump == 1 && tb_dump == 1 && !tb_bridge.enabled && tb_bridge.armed);
+    uint16_t supply = 0;
+    CHECK(last_power(&supply) == (BP_POWER_ESTOP_LOOP_CLOSED | BP_POWER_GATE_CLOSED | BP_POWER_RUN_KEY |
+                                  BP_POWER_FILTER_OK | BP_POWER_OIL_TEMP_OK | BP_POWER_OUT_PUMP_RUN |
+                                  BP_POWER_OUT_DUMP_CLOSED) && supply == 40000);
+    tb_inputs = BOARD_IN_ESTOP | BOARD_IN_PUMP_RUNNING;   /* a broken e-stop loop, the contactor in */
+    serial_cmd_flags(5, POWER | BP_CMD_ENABLE, 3000, 11000);
+    CHECK(last_power(NULL) == (BP_POWER_PUMP_RUNNING | BP_POWER_OUT_PUMP_RUN | BP_POWER_OUT_DUMP_CLOSED));
+    CHECK(tb_bridge.enabled && tb_amp == 1);
+    /* the watchdog: the host falls silent with everything energised; the outputs drop first */
+    tb_clear();
+    bridge_tick(&tb_bridge, 11000 + 5001);
+    CHECK(tb_bridge.tripped && tb_amp == 0 && tb_pump == 0 && tb_dump == 0 && tb_dac[0] == 2048);
+    CHECK(strcmp(tb_ops, "epD") == 0);            /* enable off, pump off and dump open, then the codes */
+    serial_cmd_flags(6, POWER, 2048, 20000);      /* latched: asking for the pump is refused too */
+    CHECK(tb_pump == 0 && tb_dump == 0 && (last_power(NULL) & (BP_POWER_OUT_PUMP_RUN | BP_POWER_OUT_DUMP_CLOSED)) == 0);
+    serial_cmd_flags(7, 0, 2048, 21000);          /* every output off: re-armed */
+    CHECK(!tb_bridge.tripped);
+    serial_cmd_flags(8, POWER, 2048, 22000);
+    CHECK(tb_pump == 1 && tb_dump == 1);
+    bridge_tick(&tb_bridge, 22000 + 5001);        /* the pump alone arms the watchdog (valves off) */
+    CHECK(tb_bridge.tripped && tb_pump == 0 && tb_dump == 0);
+    serial_cmd_flags(9, 0, 2048, 30000);
+    serial_cmd_flags(10, POWER, 2048, 31000);
+    tb_clear();
+    bridge_shutdown(&tb_bridge, SHUTDOWN_BOARD);  /* the one shutdown path: the same order */
+    CHECK(strcmp(tb_ops, "epD") == 0 && tb_pump == 0 && tb_dump == 0);
+    /* back to v1: a version without power outputs cannot hold them */
+    serial_cmd_flags(11, POWER, 2048, 32000);
+    serial_config(50, 1, 33000);
+    CHECK(tb_bridge.version == 1 && tb_pump == 0 && tb_dump == 0);
+    /* a version this bridge does not speak: refused, it keeps the one it spoke */
+    serial_config(50, 2, 34000);
+    serial_cmd_flags(12, POWER, 2048, 35000);
+    serial_config(50, BP_VERSION + 1, 36000);
+    CHECK(tb_bridge.faulted && tb_bridge.version == 2 && tb_pump == 0 && tb_dump == 0);
+}
+
+static void test_can_config_ack(void)
+{
+    tb_reset(BRIDGE_CAN, 5000, 12, 16, 16, 0);
+    uint8_t cfg[4] = {0};
+    put_bits(cfg, BP_CAN_CONFIG_WATCHDOG_MS_X10_OFF, 16, 500);
+    put_bits(cfg, BP_CAN_CONFIG_VERSION_OFF, 8, 2);
+    bridge_can_rx(&tb_bridge, BP_CAN_CONFIG_ID, false, false, cfg, 4, 0);
+    CHECK(tb_n_frames == 2 && tb_frames[0].id == BP_CAN_STATUS_ID && tb_frames[1].id == BP_CAN_CONFIG_ACK_ID);
+    CHECK(get_bits(tb_frames[1].data, BP_CAN_CONFIG_ACK_VERSION_OFF, 8) == 2 &&
+          get_bits(tb_frames[1].data, BP_CAN_CONFIG_ACK_WATCHDOG_MS_X10_OFF, 16) == 500 &&
+          get_bits(tb_frames[1].data, BP_CAN_CONFIG_ACK_REFUSED_OFF, 1) == 0);
+    /* an odd seq: FB_POWER opens the feedback, three frames as in v1's busiest cycle */
+    uint8_t v345[6] = {0}, v012[6] = {0};
+    put_bits(v345, 0, 8, 5);
+    put_bits(v012, 0, 8, 5);
+    put_bits(v012, BP_CAN_CMD_V012_PUMP_RUN_OFF, 1, 1);
+    tb_clear();
+    bridge_can_rx(&tb_bridge, BP_CAN_CMD_V345_ID, false, false, v345, 6, 0);
+    bridge_can_rx(&tb_bridge, BP_CAN_CMD_V012_ID, false, false, v012, 6, 0);
+    CHECK(tb_pump == 1 && tb_dump == 0 && tb_n_frames == 3 && tb_frames[0].id == BP_CAN_FB_POWER_ID);
+    CHECK(get_bits(tb_frames[0].data, BP_CAN_FB_POWER_POWER_OFF, 8) & BP_POWER_OUT_PUMP_RUN);
+    put_bits(cfg, BP_CAN_CONFIG_VERSION_OFF, 8, BP_VERSION + 1);
+    tb_clear();
+    bridge_can_rx(&tb_bridge, BP_CAN_CONFIG_ID, false, false, cfg, 4, 0);
+    CHECK(tb_n_frames == 2 && get_bits(tb_frames[1].data, BP_CAN_CONFIG_ACK_REFUSED_OFF, 1) == 1 &&
+          get_bits(tb_frames[1].data, BP_CAN_CONFIG_ACK_VERSION_OFF, 8) == 2 && tb_pump == 0);
 }
 
 static void can_frame(uint32_t id, const uint8_t *d, uint8_t n, uint32_t now)
@@ -264,7 +372,9 @@ static uint16_t frames_digest(void)
     for (int t = BRIDGE_SERIAL; t <= BRIDGE_CAN_FD; t++) {
         tb_reset(t, 5000, 12, 16, 16, 0);
         for (uint16_t seq = 0; seq < 6; seq++) {
-            struct bp_feedback fb = {.seq = (uint16_t)(seq * 4099u), .flags = (uint8_t)(seq * 37u)};
+            struct bp_feedback fb = {.seq = (uint16_t)(seq * 4099u), .flags = (uint8_t)(seq * 37u),
+                                     .version = (uint8_t)(1u + (seq & 1u)), .power = (uint8_t)(seq * 53u),
+                                     .supply = (uint16_t)(seq * 7001u), .oil_temperature = (uint16_t)(seq * 313u)};
             for (unsigned k = 0; k < BP_VALVES; k++) {
                 fb.length[k] = (uint16_t)(seq * 1000u + k * 77u);
                 fb.pressure[k] = (uint16_t)(65535u - seq * 999u - k);
@@ -300,6 +410,8 @@ int main(void)
     test_heartbeat_and_config();
     test_sample_flags_and_resync();
     test_can_sets();
+    test_v2_power_unit();
+    test_can_config_ack();
     printf("frame digest 0x%04X\n", (unsigned)frames_digest());
     printf("%d checks, %d failed\n", checks, failures);
     return failures != 0;

@@ -28,6 +28,7 @@ def render() -> str:
            "#ifndef BRIDGE_PROTO_H", "#define BRIDGE_PROTO_H", ""]
     d = out.append
     d(f"#define BP_VERSION {spec.PROTOCOL_VERSION}u")
+    d(f"#define BP_VERSION_MIN {min(spec.PROTOCOL_VERSIONS)}u")
     d(f"#define BP_VALVES {spec.VALVES}u")
     d(f"#define BP_DAC_BITS {spec.WIRE_DAC_BITS}u")
     d(f"#define BP_ADC_BITS {spec.WIRE_ADC_BITS}u")
@@ -36,8 +37,11 @@ def render() -> str:
     d("")
     for name, bit in spec.CMD_FLAGS.items():
         d(f"#define BP_CMD_{name} (1u << {bit})")
+        d(f"#define BP_CMD_{name}_SINCE {spec.CMD_FLAGS_SINCE[name]}u")
     for name, bit in spec.STATUS_FLAGS.items():
         d(f"#define BP_FLAG_{name} (1u << {bit})")
+    for name, bit in spec.POWER_BITS.items():
+        d(f"#define BP_POWER_{name} (1u << {bit})")
     d("")
     for fname, f in spec.CAN_FRAMES.items():
         p = f"BP_CAN_{fname}"
@@ -49,6 +53,8 @@ def render() -> str:
             q = f"{p}_{fld[0].upper()}"
             d(f"#define {q}_OFF {fld[1]}u")
             d(f"#define {q}_W {fld[2]}u")
+            if fld[0] in f.get("field_since", {}):
+                d(f"#define {q}_SINCE {f['field_since'][fld[0]]}u")
             if len(fld) > 3:
                 d(f"#define {q}_N {fld[3]}u")
                 d(f"#define {q}_FIRST {fld[4]}u")

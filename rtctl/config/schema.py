@@ -241,10 +241,20 @@ class SensorsConfig:
         0.0, 1e7, unit="Pa",
         doc="1-sigma noise of a pressure reading (the simulated sensors)")
     dac_bits: int = num(8, 24, doc="width of the valve D/A, over ± rated current; at most 12 on the bridges")
+    supply_full_scale_pa: float = num(
+        1e5, 1e9, unit="Pa",
+        doc="bridge protocol v2: supply pressure at the top of its A/D range (code 0 is 0 Pa; "
+            "pressure_adc_bits wide); at least the relief pressure")
+    oil_temperature_min_c: float = num(
+        -100.0, 300.0, unit="°C", doc="bridge protocol v2: oil temperature at A/D code 0 (pressure_adc_bits wide)")
+    oil_temperature_max_c: float = num(
+        -100.0, 300.0, unit="°C", doc="bridge protocol v2: oil temperature at the top of its A/D range")
 
     def validate(self, prefix: str) -> None:
         if self.length_max_m <= self.length_min_m:
             raise ConfigError(_key(prefix, "length_max_m"), "must be above length_min_m")
+        if self.oil_temperature_max_c <= self.oil_temperature_min_c:
+            raise ConfigError(_key(prefix, "oil_temperature_max_c"), "must be above oil_temperature_min_c")
 
 
 @dataclass(frozen=True)
@@ -769,6 +779,10 @@ class DriverConfig:
         "refuse", "raise",
         doc="a read budget below the start-up probe's p99 round trip: refuse to start, or raise it "
             "(to 1.25 x p99, at most 90 % of the period) with a warning")
+    protocol_version: int = num(
+        1, 2,
+        doc="bridges: the bridge protocol version asked for at configure (docs/bridge-protocol.md); 2 carries "
+            "the power unit's I/O (pump, dump valve, safety chain, supply pressure, oil temperature), 1 does not")
     can: DriverCanConfig
     serial: DriverSerialConfig
     scaling: DriverScalingConfig

@@ -61,6 +61,9 @@ sensors:                       # what the A/D and D/A boards see
   pressure_full_scale_pa: 25.0e6
   pressure_noise_pa: 2.0e4
   dac_bits: 12                 # valve command over +/- rated current
+  supply_full_scale_pa: 40.0e6 # bridge protocol v2: supply pressure over [0, this]
+  oil_temperature_min_c: -20.0 # bridge protocol v2: oil temperature over [min, max]
+  oil_temperature_max_c: 130.0
 
 control:
   controller: pdgc             # pdgc | pid
@@ -248,6 +251,7 @@ driver:                        # the rig's I/O: simulated in-process, or a hardw
   error_limit: 10              # leaky bucket: +2 per wire error, -1 per good frame; fault at this level
   link_probe_exchanges: 200    # bridges: round trips measured at start-up, one per period (0: none)
   read_budget_policy: raise    # their p99 above read_budget_ms: raise the budget, with a warning | refuse to start
+  protocol_version: 2          # bridges: 2 carries the power unit's I/O (pump, dump valve, chain); 1 does not
   can:
     interface: socketcan       # any python-can interface; udp_multicast for the emulator
     channel: can0              # for udp_multicast: the multicast group, e.g. 239.74.163.2

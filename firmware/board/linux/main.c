@@ -128,7 +128,7 @@ static void send_outputs(void)
 
 static void send_state(void)
 {
-    uint8_t m[5 + 4 * 8];
+    uint8_t m[5 + 4 * 8 + 3];
     m[0] = AN_STATE;
     m[1] = br.enabled;
     m[2] = br.tripped;
@@ -138,6 +138,9 @@ static void send_state(void)
                      (uint32_t)(stalled_ns / 1000), (uint32_t)(max_stall_ns / 1000), br.p.watchdog_us};
     for (int i = 0; i < 8; i++)
         put32(&m[5 + 4 * i], v[i]);
+    m[37] = br.version;
+    m[38] = br.pump_run;
+    m[39] = br.dump_closed;
     an_send(m, sizeof m);
 }
 
@@ -215,6 +218,12 @@ void board_amp_enable(bool on)
     send_outputs();
 }
 
+void board_power_outputs(bool pump_run, bool dump_closed)
+{
+    uint8_t m[3] = {AN_POWER, pump_run, dump_closed};
+    an_send(m, sizeof m);
+}
+
 void board_dac_write(const uint16_t codes[BP_VALVES])
 {
     memcpy(dac, codes, sizeof dac);
@@ -236,12 +245,14 @@ void board_adc_sample(struct board_sample *out)
             stop_now = true;
             break;
         }
-        if (m[0] == AN_ADC && n >= 2 + 4 * BP_VALVES) {
+        if (m[0] == AN_ADC && n >= 2 + 4 * BP_VALVES + 4) {
             inputs = m[1];
             for (unsigned k = 0; k < BP_VALVES; k++) {
                 out->length[k] = get_u16(&m[2 + 2 * k]);
                 out->pressure[k] = get_u16(&m[2 + 2 * BP_VALVES + 2 * k]);
             }
+            out->supply = get_u16(&m[2 + 4 * BP_VALVES]);
+            out->oil_temperature = get_u16(&m[4 + 4 * BP_VALVES]);
             return;
         }
         an_handle(m, n);
@@ -364,14 +375,22 @@ void board_event(enum bridge_event ev, uint32_t a, uint32_t b)
 {
     switch (ev) {
     case EV_WATCHDOG_TRIP:
-        event_text("watchdog: no command for %.1f ms (limit %g ms): valves nulled and disabled", a * 1e-3, b * 1e-3);
+        event_text("watchdog: no command for %.1f ms (limit %g ms): valves nulled and disabled%s", a * 1e-3, b * 1e-3,
+                   br.version >= 2 ? ", pump off, dump valve open" : "");
         break;
     case EV_REARMED: event_text("watchdog re-armed by a disabled command"); break;
-    case EV_CONFIG: event_text("config: watchdog %g ms", a * 1e-3); break;
-    case EV_CONFIG_REFUSED:
-        event_text("config refused: protocol version %u, this bridge speaks %u", (unsigned)a, (unsigned)b);
+    case EV_CONFIG: event_text("config: watchdog %g ms, protocol v%u", a * 1e-3, (unsigned)b); break;
+    case EV_COMMAND_REFUSED:
+        event_text("command %u refused: power-unit outputs in protocol v%u", (unsigned)a, (unsigned)b);
         break;
-    case EV_SHUTDOWN: event_text("shutdown (reason %u): amplifiers disabled, valves nulled", (unsigned)a); break;
+    case EV_CONFIG_REFUSED:
+        event_text("config refused: protocol version %u, this bridge speaks %u to %u", (unsigned)a,
+                   (unsigned)BP_VERSION_MIN, (unsigned)b);
+        break;
+    case EV_SHUTDOWN:
+        event_text("shutdown (reason %u): amplifiers disabled, valves nulled%s", (unsigned)a,
+                   br.version >= 2 ? ", pump off, dump valve open" : "");
+        break;
     }
 }
 

@@ -1,7 +1,8 @@
 /* The STM32G474 board: the bridge on a microcontroller (docs/firmware.md). It drives an AD5676R
  * DAC (six valve channels, feeding the V/I stages), three AD7606 ADCs sampled at one instant (18
- * inputs), the amplifier enable and the e-stop loop, FDCAN1 or USART1, and the IWDG as the last
- * line. It knows no protocol: it moves frames and bytes between the wire and the core. */
+ * inputs), the amplifier enable and the e-stop loop, the power unit's two outputs (pump, dump valve)
+ * and five contacts, FDCAN1 or USART1, and the IWDG as the last line. It knows no protocol: it
+ * moves frames and bytes between the wire and the core. */
 #include <stdbool.h>
 #include <stdint.h>
 #include <string.h>
@@ -97,16 +98,38 @@ static void iwdg_init(void)
     IWDG_KR = IWDG_KEY_RELOAD;
 }
 
-/* ---- amplifier enable, e-stop loop, supply switch ---- */
+/* ---- amplifier enable, power unit outputs, e-stop loop and the chain's contacts ---- */
+#define POWER_OFF_BSRR ((1u << (PUMP_RUN_PIN + 16)) | (1u << (DUMP_CLOSE_PIN + 16)))
+
+static const struct {
+    uint8_t pin;
+    uint32_t bit;
+} contacts[] = {{GATE_PIN, BOARD_IN_GATE_CLOSED}, {RUN_KEY_PIN, BOARD_IN_RUN_KEY}, {PUMP_FB_PIN, BOARD_IN_PUMP_RUNNING},
+                {FILTER_OK_PIN, BOARD_IN_FILTER_OK}, {OIL_TEMP_OK_PIN, BOARD_IN_OIL_TEMP_OK}};
+
 static void io_init(void)
 {
-    pin_set(IO_PORT, AMP_ENABLE_PIN, false);
+    /* the outputs' latches low before they are outputs: no glitch energises anything */
+    GPIO_BSRR(IO_PORT) = (1u << (AMP_ENABLE_PIN + 16)) | POWER_OFF_BSRR;
     pin_mode(IO_PORT, AMP_ENABLE_PIN, GPIO_MODE_OUT);
+    pin_mode(IO_PORT, PUMP_RUN_PIN, GPIO_MODE_OUT);
+    pin_mode(IO_PORT, DUMP_CLOSE_PIN, GPIO_MODE_OUT);
     pin_mode(IO_PORT, ESTOP_PIN, GPIO_MODE_IN);
     pin_pull(IO_PORT, ESTOP_PIN, GPIO_PULL_DOWN);      /* a broken wire reads as an open loop */
     pin_mode(IO_PORT, SUPPLY_OK_PIN, GPIO_MODE_IN);
     pin_pull(IO_PORT, SUPPLY_OK_PIN, GPIO_PULL_DOWN);
+    for (unsigned i = 0; i < sizeof contacts / sizeof contacts[0]; i++) {
+        pin_mode(IO_PORT, contacts[i].pin, GPIO_MODE_IN);
+        pin_pull(IO_PORT, contacts[i].pin, GPIO_PULL_DOWN);   /* a broken wire reads unsafe */
+    }
     pin_mode(IO_PORT, LED_PIN, GPIO_MODE_OUT);
+}
+
+void board_power_outputs(bool pump_run, bool dump_closed)
+{
+    /* one BSRR write: both pins change at once (set bits 0-15, reset bits 16-31) */
+    GPIO_BSRR(IO_PORT) = (pump_run ? 1u << PUMP_RUN_PIN : 1u << (PUMP_RUN_PIN + 16)) |
+                         (dump_closed ? 1u << DUMP_CLOSE_PIN : 1u << (DUMP_CLOSE_PIN + 16));
 }
 
 void board_amp_enable(bool on)
@@ -122,6 +145,10 @@ uint32_t board_inputs(void)
         in |= BOARD_IN_ESTOP;
     if (!pin_get(IO_PORT, SUPPLY_OK_PIN))
         in |= BOARD_IN_SUPPLY_LOW;
+    uint32_t idr = GPIO_IDR(IO_PORT);                    /* the contacts at one instant */
+    for (unsigned i = 0; i < sizeof contacts / sizeof contacts[0]; i++)
+        if ((idr >> contacts[i].pin) & 1u)
+            in |= contacts[i].bit;
     return in;
 }
 
@@ -242,6 +269,8 @@ void board_adc_sample(struct board_sample *s)
         s->length[k] = (uint16_t)((uint16_t)raw[0][k] ^ 0x8000u);
         s->pressure[k] = (uint16_t)((uint16_t)raw[1][k] ^ 0x8000u);
     }
+    s->supply = (uint16_t)((uint16_t)raw[ADC_SUPPLY_CHIP][ADC_SUPPLY_CH] ^ 0x8000u);
+    s->oil_temperature = (uint16_t)((uint16_t)raw[ADC_OIL_CHIP][ADC_OIL_CH] ^ 0x8000u);
 }
 
 /* ---- FDCAN1 ---- */
@@ -391,10 +420,11 @@ void board_event(enum bridge_event ev, uint32_t a, uint32_t b)
     (void)b;
 }
 
-/* Faults of the MCU itself: the enable off at once, then wait for the IWDG to reset it. */
+/* Faults of the MCU itself: the enable, the pump and the dump valve's solenoid off at once (one
+ * write), then wait for the IWDG to reset it. */
 void board_hard_fault(void)
 {
-    GPIO_BSRR(IO_PORT) = 1u << (AMP_ENABLE_PIN + 16);
+    GPIO_BSRR(IO_PORT) = (1u << (AMP_ENABLE_PIN + 16)) | POWER_OFF_BSRR;
     for (;;) {
     }
 }
@@ -402,7 +432,7 @@ void board_hard_fault(void)
 int main(void)
 {
     RCC_AHB2ENR |= RCC_AHB2ENR_GPIOA | RCC_AHB2ENR_GPIOB | RCC_AHB2ENR_GPIOC;
-    io_init();                 /* the enable is driven off before anything else runs */
+    io_init();                 /* the enable, pump and dump outputs are driven off before anything else runs */
     clock_init();
     timer_init();
     dac_init();
