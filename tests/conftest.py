@@ -34,6 +34,7 @@ REALTIME: dict[str, tuple[str, ...] | None] = {
     "test_calibration_bridges.py": None,
     "test_bridge_faults.py": None,
     "test_bridge_watchdog_hil.py": None,
+    "test_bridge_power_hil.py": None,
     "test_driver_contract.py": None,
     "test_executive_jitter.py": None,
     "test_hil_timing.py": None,

@@ -31,6 +31,8 @@ executive:
 safety:
   stale_frames_max: 40         # rig 10: 40 ms of a stalled emulator
 power_unit:
-  # bridge protocol v1 carries no power-unit I/O, and the emulated rig has no dump valve the daemon
-  # could drive: say so, or ENGAGE is refused (the default wants a dump valve, docs/power-unit.md)
-  dump_valve: none
+  # bridge protocol v2 (driver.protocol_version, the default) carries the power unit's I/O: the
+  # daemon drives the rig's pump and dump valve through the bridge, whose own watchdog opens the dump
+  # valve when the daemon falls silent (docs/bridge-protocol.md). With protocol_version: 1 say
+  # dump_valve: none, or ENGAGE is refused.
+  dump_valve: driver
