@@ -75,7 +75,7 @@ def test_rtctl_run_without_a_bridge_exits_2_with_one_line(transport: str, tmp_pa
         need_multicast()
         hil["driver"]["can"]["udp_port"] = 20000 + (os.getpid() + 7) % 40000    # a bus nobody serves
         want = (f"driver.can: CAN bridge did not confirm the config (watchdog {hil['driver']['hardware_watchdog_ms']:g} "
-                "ms, version 1) within")
+                "ms, version 2, driver.protocol_version) within")
     else:
         hil["driver"]["serial"]["port"] = str(tmp_path / "nobody.pty")
         want = f"driver.serial: cannot open serial port '{tmp_path / 'nobody.pty'}'"

@@ -147,8 +147,10 @@ def test_calibrate_over_emulated_bridge(transport, impl, tmp_path) -> None:
 
     (out, events), attempts = retry_explained(attempt)
     # the executive ran it: engaged, parked, back in IDLE, no fault and no black box
-    assert _states(events) == [("POWER_UP", "IDLE"), ("IDLE", "ENGAGING"), ("ENGAGING", "ENGAGED"),
-                               ("ENGAGED", "PARKING"), ("PARKING", "IDLE")], _states(events)
+    # bridge protocol v2: the power unit is sequenced over the bridge as on the simulated rig
+    assert _states(events) == [("POWER_UP", "PRESSURISING"), ("PRESSURISING", "IDLE"), ("IDLE", "ENGAGING"),
+                               ("ENGAGING", "ENGAGED"), ("ENGAGED", "PARKING"), ("PARKING", "IDLE"),
+                               ("IDLE", "DEPRESSURISING"), ("DEPRESSURISING", "IDLE")], _states(events)
     assert not list((out / "bb").glob("blackbox-*"))
     cal = load_calibration(out / "cal.yaml", config.load(out / "rig.yaml"))
     truth = HydraulicPlant(config.load_dict(SHORT), seed=SEED).truth.valve_null_bias_ma

@@ -222,6 +222,13 @@ def test_dashboard_in_chromium_engage_live_pose_and_plots(tmp_path, backend: str
         if backend == "can":   # the link probe's round trip, shown beside the read budget it was checked against
             assert 0 < st["link"]["rtt_p99_us"] and st["link"]["read_budget_ms"] > 0, st["link"]
             assert "rtt p99 us" in driver.find_element("id", "link").text
+        # the power unit: the same view over the bridge (protocol v2) as on the simulated rig
+        pu = st["power_unit"]
+        assert pu["io"] and pu["pump_run"] and pu["dump_closed"] and all(pu["inputs"].values()), pu
+        assert pu["supply_pa"] >= 180e5, pu
+        power = driver.find_element("id", "power").text
+        assert "dump valve closed (energised)" in power and "pump run" in power and "OPEN" not in power, power
+        assert f"supply {pu['supply_pa'] / 1e5:.0f}"[:-1] in power, power
         # a command without the token is refused and changes nothing
         with pytest.raises(urllib.error.HTTPError) as refused:
             urllib.request.urlopen(urllib.request.Request(d.base + "/api/command/park", method="POST"), timeout=5)

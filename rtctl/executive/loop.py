@@ -93,6 +93,27 @@ class _TimingView(Mapping):
         return len(self._d())
 
 
+class _PowerView(Mapping):
+    """The power unit's status computed when read (by a service thread), never on the loop; a
+    reading the backend does not have (NaN) is None, so that the status stays valid JSON."""
+
+    def __init__(self, ex: "Executive") -> None:
+        self._ex = ex
+
+    def _d(self) -> dict[str, Any]:
+        d = self._ex.power.status()
+        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in d.items()}
+
+    def __getitem__(self, key: str) -> Any:
+        return self._d()[key]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._d())
+
+    def __len__(self) -> int:
+        return len(self._d())
+
+
 class Executive:
     """The control executive over a driver, a controller and a platform model.
 
@@ -238,6 +259,7 @@ class Executive:
         self.settle = FaultSettle(self)
         self.commands = Commands(self)
         self.power = PowerUnit(self, config)
+        self._power_view = _PowerView(self)   # read by the service threads (status snapshot)
         self.pressure_check = PressureCheck(config, self.period_s)
 
     # ------------------------------------------------------------------ the supervisor's, read here
@@ -692,7 +714,7 @@ class Executive:
             recording=str(self.writer.recording) if self.writer.recording else None,
             setpoint_source=type(self.source).__name__ if self.source is not None else "",
             backend=self.config.driver.backend, link=getattr(self.driver, "link", _NO_LINK),
-            motion=self.motion_status()))
+            motion=self.motion_status(), power_unit=self._power_view))
 
     def motion_status(self) -> dict[str, Any]:
         """The motion generator's counters: targets brought back into the envelope (and whether the

@@ -104,6 +104,9 @@ class StatusSnapshot:
     backend: str = ""                # driver.backend: which rig the loop drives (sim, can, serial)
     link: Mapping[str, Any] = field(default_factory=dict)   # the bridge's start-up link probe figures
     motion: Mapping[str, Any] = field(default_factory=dict)  # the motion generator's counters (envelope_limited, ...)
+    # the hydraulic power unit as the executive sees it (rtctl/executive/power.py PowerUnit.status()):
+    # the same keys on every backend with power-unit I/O (the simulated rig, a bridge of protocol v2)
+    power_unit: Mapping[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-ready values; mappings (which may compute on read) are copied here, off the loop."""

@@ -264,6 +264,27 @@ function showTiming(timing) {
   }
 }
 
+// The hydraulic power unit as the executive sees it (the same on the simulated rig and over a bridge of
+// protocol v2): supply, oil, the two outputs, the safety chain's contacts, and how the platform came down.
+const POWER_INPUTS = {ESTOP_LOOP_CLOSED: "e-stop loop", GATE_CLOSED: "gate", RUN_KEY: "run key",
+  PUMP_RUNNING: "pump contactor", FILTER_OK: "filter", OIL_TEMP_OK: "oil thermostat"};
+function showPowerUnit(pu) {
+  const el = $("power");
+  if (!pu || !pu.io) {
+    kvTable(el, {"power-unit I/O": "none", "dump valve": pu ? pu.dump_valve : "-"});
+    $("power-down").textContent = "";
+    return;
+  }
+  const row = {"supply": pu.supply_pa === null ? "-" : (pu.supply_pa / 1e5).toFixed(1),
+               "oil": pu.oil_temperature_c === null ? "-" : pu.oil_temperature_c.toFixed(1),
+               "pump": pu.pump_run ? "run" : "off",
+               "dump valve": pu.dump_closed ? "closed (energised)" : "open"};
+  for (const [k, name] of Object.entries(POWER_INPUTS)) row[name] = pu.inputs && pu.inputs[k] ? "ok" : "OPEN";
+  kvTable(el, row);
+  for (const tr of el.querySelectorAll("td")) if (tr.textContent === "OPEN") tr.className = "bad-text";
+  $("power-down").textContent = (pu.came_down && pu.came_down.length) ? pu.came_down[pu.came_down.length - 1] : "";
+}
+
 function showStatus(answer) {
   stats.statusFrames++;
   if (!answer.ok) { $("fault-cause").textContent = answer.error || "status unavailable"; return; }
@@ -283,6 +304,7 @@ function showStatus(answer) {
   const link = {};   // the bridge's start-up link probe: round trip and the read budget it was checked against
   for (const k of ["rtt_p50_us", "rtt_p99_us", "read_budget_ms"]) if (st.link && k in st.link) link[k] = st.link[k];
   kvTable($("link"), link);
+  showPowerUnit(st.power_unit);
   $("calibration").textContent = st.calibration || (svc.daemon && svc.daemon.calibration) || "none";
   $("warnings").textContent = (st.warnings && st.warnings.length) ? st.warnings.join("; ") : "none";
 }
