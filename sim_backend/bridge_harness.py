@@ -143,7 +143,7 @@ def plant_state(plant) -> dict[str, Any]:
     lengths, speeds = plant.true_legs()
     return {"true_lengths_m": [float(x) for x in lengths], "true_speeds_mps": [float(x) for x in speeds],
             "supply_pa": float(plant.supply_pressure_pa), "plant_dump_closed": bool(plant.dump_closed),
-            "plant_pump_run": bool(plant.pump_run)}
+            "plant_pump_run": bool(plant.pump_run), "manifold_open": float(plant.truth.manifold_open)}
 
 
 class BridgeHandle:

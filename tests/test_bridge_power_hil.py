@@ -26,11 +26,35 @@ from sim_backend.faults import Fault as PlantFault
 from sim_backend.plant import HydraulicPlant
 
 SEED = 0
-OVERRIDE = merge(RELAXED, merge(FAST, {"sim": {"valve_null_bias_ma": [0.0] * 6}}))
+#: the loop on CPU 0, the bridge (emulator, or firmware and its analog front end) on the others, as
+#: deploy/examples/hil-*.yaml have it: sharing a CPU, the firmware and the front end each waited for
+#: the other behind the loop (measured: 11 reads in a row unanswered, or a length answered twice)
+LOOP_CPU = 0
+#: the rig's engage speed (0.1 m/s per leg), not executive_rig's faster one: the sample of a command
+#: the bridge gets late (this VM delays a pty by up to ~8 ms) is as far on as the legs move meanwhile,
+#: and at 0.35 m/s a late one read as a 1.86 m/s jump (SENSOR_RATE at 1.5 m/s)
+OVERRIDE = merge(RELAXED, {"executive": {"powerup_frames": FAST["executive"]["powerup_frames"],
+                                         "cpu_affinity": [LOOP_CPU]},
+                           "sim": {"valve_null_bias_ma": [0.0] * 6}})
 
 
 def _plant(cfg):
     return HydraulicPlant(cfg, seed=SEED)
+
+
+@pytest.fixture
+def loop_cpu():
+    """This process (the loop) on LOOP_CPU for one test."""
+    import os
+
+    before = os.sched_getaffinity(0)
+    if LOOP_CPU not in before or len(before) < 2:
+        pytest.skip(f"needs CPU {LOOP_CPU} and another one for the bridge")
+    os.sched_setaffinity(0, {LOOP_CPU})
+    try:
+        yield
+    finally:
+        os.sched_setaffinity(0, before)
 
 
 class Loop:
@@ -63,7 +87,7 @@ class Loop:
 
 @pytest.mark.parametrize("impl", IMPLS)
 def test_a_stuck_open_valve_over_the_bridge_opens_the_dump_valve_and_the_platform_comes_down(
-        rt_host, tmp_path, impl: str) -> None:
+        rt_host, loop_cpu, tmp_path, impl: str) -> None:
     with emulated("serial", OVERRIDE, plant=_plant, impl=impl) as br:
         loop = Loop(br, tmp_path)
         ex = loop.ex
@@ -94,7 +118,7 @@ def test_a_stuck_open_valve_over_the_bridge_opens_the_dump_valve_and_the_platfor
 
 
 @pytest.mark.parametrize("impl", IMPLS)
-def test_a_silent_host_makes_the_bridge_watchdog_open_the_dump_valve(rt_host, tmp_path, impl: str) -> None:
+def test_a_silent_host_makes_the_bridge_watchdog_open_the_dump_valve(rt_host, loop_cpu, tmp_path, impl: str) -> None:
     with emulated("serial", OVERRIDE, plant=_plant, impl=impl) as br:
         loop = Loop(br, tmp_path)
         ex = loop.ex
