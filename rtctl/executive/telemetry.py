@@ -222,6 +222,13 @@ class TelemetryWriter:
 
     # ---- control (service threads) ----------------------------------------------------------
     def start(self) -> None:
+        # pyarrow loads here, before the loop runs: loaded at the first recording or black box, its
+        # import held the interpreter lock for the loop's whole wake-up (measured: `record start` on
+        # an IDLE daemon woke the loop 173 ms late; over a bridge of protocol v2, whose watchdog
+        # guards the pressurised IDLE rig, 265 ms opened the dump valve)
+        import pyarrow.ipc  # noqa: F401
+        import pyarrow.parquet  # noqa: F401
+
         self._thread = threading.Thread(target=self._run, name="rtctl-telemetry", daemon=True)
         self._thread.start()
 
