@@ -39,8 +39,8 @@ def _serial_garbage(path: str, rng: random.Random) -> None:
                       cobs_encode(body + b"\x12\x34") + b"\x00",                      # bad CRC
                       cobs_encode(bytes([0x7F, 1, 2]) + crc16(bytes([0x7F, 1, 2])).to_bytes(2, "big")) + b"\x00",
                       bytes([0xFF]) * 70 + b"\x00", b"\x05\x01\x00",                  # a block past its end
-                      sp.encode_message(ConfigMessage(2000, 2)),                      # a version it does not speak
-                      sp.encode_message(ConfigMessage(2000, 1))):
+                      sp.encode_message(ConfigMessage(2000, 3)),                      # a version it does not speak
+                      sp.encode_message(ConfigMessage(2000, 2))):
             os.write(fd, chunk)
             time.sleep(0.002)
     finally:
