@@ -174,9 +174,40 @@ def test_track_on_a_feasible_reference_matches_the_plain_chain() -> None:
         np.testing.assert_allclose(leg_target, legs, atol=1e-12)
         # the reference carries the angular velocity ω = T(q)·q̇, not the Euler rates
         omega = np.zeros(3)
-        mk.omega_into(pl_p.x[3:], pl_p.v[3:], omega)
+        mk.omega_into(pl_p.x, pl_p.v[3:], omega)
         np.testing.assert_allclose(ref[1], np.concatenate([pl_p.v[:3], omega]), atol=1e-12)
         assert err == pytest.approx(np.max(np.abs(ll_p.x - L0)), abs=1e-12)
+
+
+def test_track_reference_angular_velocity_is_that_of_the_rotation_matrices() -> None:
+    """ω of the reference against the rotation matrices alone (no T(q)): the limiter's pose of two
+    successive cycles, R_k·R_{k-1}ᵀ ≈ I + [ω]×·dt. Pitch and yaw far from 0, where T(q) differs
+    most from I: reading the wrong entries for them (the angles' slice instead of the whole pose,
+    as the kernel once did) put 15 % of angular velocity error into the feed-forward, 0.04° rms of
+    roll error on a multi-axis sum of sines."""
+    from rtctl.model.reference import rotation
+
+    pl, ll = _limiters()
+    s = _scratch()
+    ref = np.zeros((3, 6))
+    leg_target = np.zeros(6)
+    amp = np.array([0.0, 0.0, 0.0, 0.06, 0.08, 0.09])
+    worst = 0.0
+    for k in range(400):
+        t = k * DT
+        target = amp * (1.0 - math.cos(2.0 * math.pi * t))
+        prev = pl.x.copy()
+        kc.track(A, B, pl.buf, target, ll.buf, leg_target, DT, ref, L0, FKP, SOFT_LO, SOFT_HI, s["guess"], s["units"],
+                 s["ra"], s["J"], s["tmp6"], s["scr"], s["work"])
+        if k < 100:
+            continue
+        # the limiter's step is the mean rate over [t - dt, t]: the rotation from prev to now, at its midpoint
+        w = (rotation(pl.x) - rotation(prev)) / DT @ (0.5 * (rotation(pl.x) + rotation(prev))).T
+        omega = np.array([w[2, 1] - w[1, 2], w[0, 2] - w[2, 0], w[1, 0] - w[0, 1]]) * 0.5
+        # T(q_k)·q̇ against the midpoint's rotation: O(dt·|q̇|) apart, far below the 15 % of the bug
+        np.testing.assert_allclose(ref[1, 3:], omega, atol=0.01 * np.linalg.norm(omega) + 1e-9)
+        worst = max(worst, float(np.linalg.norm(omega)))
+    assert worst > 0.5   # rad/s: the check ran on a moving reference
 
 
 CI_FAR = [0.0625, -1.0, -1.0, -1.0, -1.0, 0.125]

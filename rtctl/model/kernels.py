@@ -212,8 +212,10 @@ def euler_rates_into(pose, omega, rates):
     """q̇ = T(q)⁻¹·ω: roll, pitch, yaw rates (rad/s) from the base-frame angular velocity.
 
     T = [[cψ cθ, −sψ, 0], [sψ cθ, cψ, 0], [−sθ, 0, 1]] (columns: roll, pitch, yaw rates);
-    singular at pitch = ±90°.
+    singular at pitch = ±90°. ``pose``: the whole pose (6,), not its angles alone.
     """
+    if pose.shape[0] != 6:   # numba does not bounds-check: a (3,) angle slice would read past its end
+        raise ValueError("euler_rates_into: pose must be the whole pose (6,)")
     sp, cp = math.sin(pose[4]), math.cos(pose[4])
     sy, cy = math.sin(pose[5]), math.cos(pose[5])
     roll_rate = (cy * omega[0] + sy * omega[1]) / cp
@@ -224,7 +226,10 @@ def euler_rates_into(pose, omega, rates):
 
 @njit(cache=True)
 def omega_into(pose, rates, omega):
-    """ω = T(q)·q̇: base-frame angular velocity from roll, pitch, yaw rates."""
+    """ω = T(q)·q̇: base-frame angular velocity from roll, pitch, yaw rates. ``pose``: the whole
+    pose (6,), not its angles alone."""
+    if pose.shape[0] != 6:   # numba does not bounds-check: a (3,) angle slice would read past its end
+        raise ValueError("omega_into: pose must be the whole pose (6,)")
     sp, cp = math.sin(pose[4]), math.cos(pose[4])
     sy, cy = math.sin(pose[5]), math.cos(pose[5])
     omega[0] = cy * cp * rates[0] - sy * rates[1]
