@@ -133,3 +133,41 @@ def test_late_wakeups_are_counted_but_do_not_fault_the_in_process_simulated_rig(
         assert ex.max_consecutive_overruns == 0
     finally:
         rig.close()
+
+
+class _ClockAtRead(_StallingDriver):
+    """Keeps (clock at each read, the loop time of the cycle reading)."""
+
+    def __init__(self, *a, ex_ref: list, **kw) -> None:
+        super().__init__(*a, **kw)
+        self.ex_ref, self.seen = ex_ref, []
+
+    def _do_read(self, out, timeout_s):
+        self.seen.append((self.vclock.t, self.ex_ref[0]._t_loop_s))
+        return super()._do_read(out, timeout_s)
+
+
+def test_a_wake_later_than_a_period_runs_the_newest_deadline_passed(tmp_path) -> None:
+    """A freeze of 8.7 ms before a wake (measured on the embedded rig in real time): the cycle
+    that wakes is stamped with the newest deadline it passed, not the one it missed, so its
+    reference and its measurement are of the same time (with the missed one the reference was 8.7 ms
+    behind the rig: 1.6 mm of spurious error and a command from it). Counted as one overrun with
+    its eight periods skipped."""
+    rig = Rig(tmp_path, QUIET_RT)
+    vc = _FreezingClock(first=100, count=1, freeze_s=8.7e-3)
+    drv = _ClockAtRead(rig.cfg, rig.plant, vclock=vc, stalls={}, ex_ref=[rig.ex])
+    rig.ex.driver = rig.driver = drv
+    drv.open(), drv.configure(), drv.activate()
+    rig.ex.clock, rig.ex.sleep = vc, vc.sleep
+    try:
+        rig.ex.run(duration_s=0.2)
+        ex = rig.ex
+        offset = np.array([c - t for c, t in drv.seen])   # clock minus the cycle's own time
+        assert offset.max() - offset.min() < ex.period_s, offset.max() - offset.min()
+        assert ex.overruns == 1 and ex.skipped_periods == 8
+        assert ex.lateness.max >= 8.7e3 - 1.0   # the wake's lateness is still the one measured (µs)
+        t = _cycle_times(rig)
+        gaps = np.round(np.diff(t) / ex.period_s).astype(int)
+        assert sorted(set(gaps.tolist())) == [1, 9] and np.all(np.abs(np.diff(t) - gaps * ex.period_s) < 1e-9)
+    finally:
+        rig.close()

@@ -725,9 +725,10 @@ class Executive:
             while not self.stop_requested.is_set():
                 late = timer.wait()
                 now = self.clock()
+                woke_late = timer.catch_up(now)   # the cycle's time within a period of now
                 t = timer.next_s - t0
                 self.step(t, late)
-                self._count_overrun(timer.advance(self.clock()))
+                self._count_overrun(woke_late + timer.advance(self.clock()))
                 if duration_s is not None and now - t0 >= duration_s:
                     break
                 if until is not None and until(self):

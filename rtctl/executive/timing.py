@@ -94,8 +94,9 @@ class PeriodTimer:
     """Deadlines at ``t0 + k·period``: ``next += period``; an overrun skips the missed periods.
 
     ``wait()`` sleeps until ``spin_margin_s`` before the deadline, then spins on the clock (margin 0:
-    pure sleep) and returns the wake lateness in s. ``advance(now)`` moves to the next deadline after
-    a cycle and returns how many periods were skipped (0 on time); skipped periods are never run.
+    pure sleep) and returns the wake lateness in s. ``catch_up(now)`` skips the deadlines a late wake
+    passed; ``advance(now)`` moves to the next deadline after a cycle and returns how many periods were
+    skipped (0 on time); skipped periods are never run.
     """
 
     def __init__(self, period_s: float, spin_margin_s: float = 0.0,
@@ -125,6 +126,21 @@ class PeriodTimer:
         else:
             now = clock()
         return now - deadline
+
+    def catch_up(self, now: float) -> int:
+        """After ``wait()`` returned at ``now``: when a whole period or more late (the process was not
+        scheduled), move to the newest deadline already passed, so that the cycle about to run is
+        stamped within a period of the time it runs at, not with the deadline it missed (the rig has
+        moved on meanwhile: a reference sampled that far behind its measurement is a spurious error,
+        1.6 mm after an 8.7 ms freeze on the embedded rig). Returns the periods skipped (0: none);
+        they are never run."""
+        if now < self.next_s + self.period_s:
+            return 0
+        missed = int((now - self.next_s) // self.period_s)
+        self.next_s += missed * self.period_s
+        self.overruns += 1
+        self.skipped += missed
+        return missed
 
     def advance(self, now: float) -> int:
         self.next_s += self.period_s
