@@ -230,7 +230,7 @@ def serve(firmware: str | Path, cfg, transport: str, plant, fault, *, duration_s
           fault_on_signal: bool, truth: list | None, emit: Callable[..., None], usage_error: type[Exception]) -> int:
     """``rtctl bridge-sim --firmware PATH``: the firmware on the config's transport with ``plant``
     behind it, in real time, until SIGTERM/SIGINT or ``duration_s``; JSON events through ``emit``
-    as the emulator prints them. ``truth``: a list that gets (t_monotonic_s, pose) every 10 ms.
+    as the emulator prints them. ``truth``: a list that gets (t_monotonic_s, pose) every 1 ms.
     Returns the exit code (70: the firmware crashed, as the injected crash fault makes it)."""
     import time
 
@@ -308,7 +308,7 @@ def serve(firmware: str | Path, cfg, transport: str, plant, fault, *, duration_s
                 if fault.mode != "none" and not fault_on_signal:
                     fault_t = now + fault.start_s
             if truth is not None and fe.samples and now >= next_truth:
-                next_truth = now + 0.01
+                next_truth = now + 0.001
                 truth.append((now, plant.truth.pose))
             if stop.pop("fault_signal", False):
                 fe.set_fault(WireFault(fault.mode, rate=fault.rate, start_s=0.0, duration_s=fault.duration_s,

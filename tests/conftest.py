@@ -37,6 +37,7 @@ REALTIME: dict[str, tuple[str, ...] | None] = {
     "test_driver_contract.py": None,
     "test_executive_jitter.py": None,
     "test_hil_timing.py": None,
+    "test_tracking_realtime.py": None,
     "test_dashboard_browser.py": ("[can]",),
     "test_bridge_cli.py": ("test_injected_crash", "test_wire_fault_under_rtctl_run", "test_a_wire_fault_on_signal"),
 }

@@ -80,7 +80,7 @@ def _still(t: np.ndarray, ref: np.ndarray, engaged: np.ndarray) -> np.ndarray:
 
 def steady_state_errors(summary: dict, truth_file: Path) -> np.ndarray:
     """Max |reference − the emulated rig's true pose| per axis over the step holds. The truth is
-    the emulator's plant state every 10 ms on CLOCK_MONOTONIC, lined up with the daemon's loop time
+    the emulator's plant state every 1 ms on CLOCK_MONOTONIC, lined up with the daemon's loop time
     by the summary's ``t0_monotonic_s`` (a hold stands still: a few ms of offset do not matter)."""
     from rtctl.executive.states import State
     from rtctl.executive.telemetry import load_recording

@@ -18,6 +18,7 @@ BENCH_MODULES = [
     "rtctl.commands.bench_motion",
     "rtctl.commands.bench_hosts",
     "rtctl.commands.bench_mda",
+    "rtctl.commands.bench_tracking",
 ]
 
 

@@ -43,7 +43,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--fault-delay-ms", type=float, default=3.0, help="delay of the 'delay' fault, ms (default 3)")
     p.add_argument("--cpus", help="pin the emulator to these CPUs, e.g. 1 or 2,3 (default: those the config's "
                    "executive.cpu_affinity leaves free, if it pins the loop; else no pinning)")
-    p.add_argument("--truth", help="write the emulated rig's true pose every 10 ms to this .npz at the end "
+    p.add_argument("--truth", help="write the emulated rig's true pose every 1 ms to this .npz at the end "
                    "(t_monotonic_s, pose_m_rad): for tests and reports")
     p.add_argument("--fault-on-signal", action="store_true",
                    help="the fault begins when this process gets SIGUSR1 (instead of --fault-start), for "
@@ -204,7 +204,7 @@ def run(args: argparse.Namespace) -> int:
                 raise BridgeCrash("injected crash")
             emu.poll(emu.next_timeout(emu.clock(), cap_s=0.01))
             if args.truth and emu.commands and emu.clock() >= next_truth:
-                next_truth = emu.clock() + 0.01
+                next_truth = emu.clock() + 0.001   # every command: a tracking error is judged on it
                 truth_t.append(emu.clock())
                 truth_pose.append(plant.truth.pose)
             if "fault_started" in stop:
