@@ -71,7 +71,8 @@ class _Recorder:
 
     def __init__(self, ex: Any, plant: Any, n: int) -> None:
         self.ex, self.n, self.k = ex, n, 0
-        self.rows = np.full((n, 16), np.nan)
+        self.rows = np.full((n, 17), np.nan)
+        self._payload = getattr(ex.controller, "_state", None)
         self._pose = None if plant is None else plant._y[0:6]   # the plant's state vector: pose first
         self._step = ex.step
         ex.step = self
@@ -88,6 +89,8 @@ class _Recorder:
                 r[8:14] = self._pose
             r[14] = ex.meas_time_s
             r[15] = ex.t_s   # the executive's own time: the loop's less what the rig stood still for so far
+            if self._payload is not None:
+                r[16] = self._payload[2]   # the controller's payload estimate (PDGC: state S_PAYLOAD)
             self.k = k + 1
 
 
@@ -123,7 +126,10 @@ def _finish(where: str, ex: Any, rec: _Recorder, motion: Any) -> TrackingRun:
                        {"t0_monotonic_s": ex.t0_monotonic_s, "paused_s": ex.paused_s,
                         "motion": ex.motion_status(), "warnings": list(ex.warnings),
                         "health": ex.driver.health.as_dict(),
-                        "payload_factor": float(getattr(ex.controller, "payload_factor", 1.0))})
+                        "payload_factor": float(getattr(ex.controller, "payload_factor", 1.0)),
+                        # the estimate the motion was played with (the first engaged cycle's after the skip)
+                        "payload_in_motion": float(rows[eng, 16][min(int(SKIP_S / ex.period_s), max(int(eng.sum()) - 1, 0))])
+                        if eng.any() else float("nan")})
 
 
 def _limit_s(motion: Any) -> float:
