@@ -368,9 +368,10 @@ def bench_tracking(args: argparse.Namespace) -> int:
                     err = seen[w] = errors(run)
                     base = seen.get("virtual") if w == "realtime" else seen.get("realtime") if w != "virtual" else None
                     miss = misses(err) + ratio_misses(err, base, f"{w} against {'virtual' if w == 'realtime' else 'realtime'}")
-                    label = f"{shape} {seed} {w}"
+                    label = f"{shape} {seed} {w} (payload {run.notes['payload_in_motion']:.3f})"
                     lines.append(row(label, err))
                     results.append({"shape": shape, "seed": seed, "where": w, "faults": run.faults,
+                                    "payload_in_motion": run.notes["payload_in_motion"],
                                     "misses": miss, "overruns": run.timing.get("overruns"),
                                     "load": round(os.getloadavg()[0], 2),
                                     **{k: {kk: (vv * _SCALE).round(5).tolist() for kk, vv in v.items() if kk != "t_max_s"}
