@@ -608,6 +608,11 @@ class Executive:
                 self.legs.set_mode("track")
                 self._source_t0 = t_s
                 self._source_active = self.source is not None
+                # a payload estimate is fitted on the platform at rest on its legs under the loop,
+                # not on the parked one ENGAGE started from (its load pressures carry part of the weight)
+                restart = getattr(self.controller, "restart_payload_fit", None)
+                if restart is not None:
+                    restart()
                 self.supervisor.goto(_S_ENGAGED, "neutral reached")
             elif down and st is _S_PARKING:
                 self.power.after_park()
@@ -747,9 +752,10 @@ class Executive:
             while not self.stop_requested.is_set():
                 late = timer.wait()
                 now = self.clock()
+                woke_late = timer.catch_up(now)   # the cycle's time within a period of now
                 t = timer.next_s - t0
                 self.step(t, late)
-                self._count_overrun(timer.advance(self.clock()))
+                self._count_overrun(woke_late + timer.advance(self.clock()))
                 if duration_s is not None and now - t0 >= duration_s:
                     break
                 if until is not None and until(self):
