@@ -46,8 +46,9 @@ HIL = {"driver": {"hardware_watchdog_ms": 250.0, "error_limit": 400, "read_budge
        "executive": {"spin_margin_s": 0.0, "overrun_fault_count": 200, "rt_priority": 85},
        "safety": {"stale_frames_max": 200},
        "sim": {"valve_null_bias_ma": [0.0] * 6},
-       # bridge protocol v1 carries no power-unit I/O: the emulated rig has no dump valve the daemon can drive
-       "power_unit": {"dump_valve": "none"}}
+       # bridge protocol v2 (the default driver.protocol_version) carries the power unit's I/O: the daemon
+       # drives the emulated rig's pump and dump valve, as on the simulated backend
+       }
 FAST = {"executive": {"powerup_frames": 20, "powerup_timeout_s": 30.0}}  # start-up is not what is tested
 
 
