@@ -96,6 +96,22 @@ def test_a_step_from_rest_runs_on_the_straight_line_within_every_bound(rig) -> N
     assert lv.max() > 0.9 * v_ext, "the valve bound was not the one that limited this step"
 
 
+@pytest.mark.parametrize("d_m, factor", [(0.02, 3.0), (0.04, 1.5), (0.06, 1.0), (0.12, 1.0)])
+def test_a_short_step_from_rest_gets_the_raised_jerk_and_a_long_one_the_nominal(rig, d_m, factor) -> None:
+    """control.motion.short_move_*: a heave step from rest of d runs at min(3, 0.06 m / d) × the
+    jerk bound (measured by finite differences of the sampled poses: the peak jerk is that, not
+    more and not less), velocity and acceleration still within theirs; it lands exactly."""
+    g, b = _gen(rig, short_move_jerk_factor=3.0, short_move_m_rad=0.06)
+    g.reset(np.zeros(6))
+    step = np.array([0.0, 0.0, d_m, 0.0, 0.0, 0.0])
+    x = _run(g, [step] * 1000)
+    assert np.all(x[-1] == step)
+    v, a, j = _derivatives(np.vstack([np.zeros((3, 6)), x]))
+    peak = np.abs(j[:, 2]).max()
+    assert 0.97 * factor * b.j_nom[2] <= peak <= factor * b.j_nom[2] * JERK_FD, (peak, factor * b.j_nom[2])
+    assert np.all(np.abs(v) <= b.v_nom * (1 + 1e-9)) and np.all(np.abs(a) <= b.a_nom * (1 + 1e-6) + 1e-9)
+
+
 def test_a_heavier_load_pressure_slows_the_extending_legs_by_the_orifice_law(rig) -> None:
     cfg, pl = rig
     heave = np.array([0.0, 0.0, 0.12, 0.0, 0.0, 0.0])

@@ -136,10 +136,14 @@ def test_the_full_step_and_back_within_one_second_and_two_millimetres(tmp_path, 
 def test_host_to_motion_delay_at_60_hz_meets_the_issue_goals() -> None:
     """The default stream render (extrapolating) and generator, virtual time, a 20 mm heave step from
     a 60 Hz host: the reference moves within one host period + 5 ms of the first datagram, the true
-    platform 1 mm within 40 ms (issue 13; interpolating with the adaptive delay: 15 and 59 ms)."""
+    platform 1 mm within two host periods (33 ms), so that the host's third datagram is answered
+    with it (issue 25; issue 13's goal was 40 ms; 34 ms with the jerk of 200 m/s³ for every move).
+    The short-move jerk is what does it: off, the platform needs 34 ms."""
     from rtctl.commands.bench_motion import host_delay
 
     d = host_delay({})
     assert d["faults"] == 0, d
     assert d["reference_moves_ms"] <= 1e3 * HOST_PERIOD_S + 5.0, d
-    assert d["one_mm_true_ms"] <= 40.0, d
+    assert d["one_mm_true_ms"] < 2e3 * HOST_PERIOD_S - 1.0, d
+    off = host_delay({"control": {"motion": {"short_move_jerk_factor": 1.0}}})
+    assert off["one_mm_true_ms"] > d["one_mm_true_ms"] + 3.0, (off, d)

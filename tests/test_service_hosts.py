@@ -58,18 +58,20 @@ def _reply_pose_rtctl(rx: HostStreamReceiver) -> float:
     return hp.decode_reply(rx.reply()).pose[2]
 
 
-def test_a_60_hz_host_sees_reported_motion_one_host_period_after_the_platform_moves() -> None:
+@pytest.mark.parametrize("protocol", ["rtctl", "moog-2000e"])
+def test_a_60_hz_host_sees_1_mm_of_reported_motion_within_40_ms(protocol) -> None:
     """The issue's measurement, in virtual time: a host streams rest, then a 20 mm heave step, and
     reads the reply to each datagram (every 17 ms). The reply's pose is the newest cycle's (at most
-    one cycle old), so the host sees 1 mm at its first datagram after the platform has moved 1 mm:
-    within one host period of the true motion. From the status snapshot (every 50 cycles) the
-    reply's pose could be 50 cycles old. NOT the issue's 40 ms: the platform needs 34 ms for 1 mm,
-    and the next 60 Hz reply is at 51 ms (docs/host-protocol.md, "Latency")."""
-    d = host_reported_delay("rtctl")
-    print(f"host-measured delay to 1 mm reported: {d['reported_1mm_ms']:.1f} ms; true 1 mm "
+    one cycle old), so the host sees 1 mm at its first datagram after the platform has moved 1 mm;
+    the platform is there within two host periods (the short-move jerk, docs/motion.md "Short
+    steps"), so the host reads it in the reply to its third datagram: within the issue's 40 ms
+    (51 ms before: 1 mm at 34 ms, just after the third datagram)."""
+    d = host_reported_delay(protocol)
+    print(f"{protocol}: host-measured delay to 1 mm reported: {d['reported_1mm_ms']:.1f} ms; true 1 mm "
           f"{d['true_1mm_ms']:.1f} ms; reply pose age {d['reply_age_cycles']} cycles")
-    assert d["faults"] == 0 and d["reply_age_cycles"] <= 1 and d["reply_vs_newest_m"] <= 1e-9, d
+    assert d["faults"] == 0 and d["reply_age_cycles"] <= 1 and d["reply_vs_newest_m"] <= 1e-6, d
     assert d["reported_1mm_ms"] <= d["true_1mm_ms"] + N60 + 1.0, d
+    assert d["true_1mm_ms"] < 2 * N60 and d["reported_1mm_ms"] <= 40.0, d
 
 
 def host_reported_delay(protocol: str) -> dict:

@@ -352,6 +352,11 @@ class MotionConfig:
     angular_jerk_radps3: float = num(0.0, 5000.0, lo_open=True, unit="rad/s³", doc="angular jerk bound per axis")
     leg_acceleration_mps2: float = num(0.0, 50.0, lo_open=True, unit="m/s²",
                                        doc="no leg is asked to accelerate faster than this")
+    short_move_jerk_factor: float = num(1.0, 10.0, doc="a move from rest to rest of d ≤ short_move_m_rad "
+                                                       "(its largest axis) gets min(this, short_move_m_rad / d) "
+                                                       "× the jerk bounds (1: off)")
+    short_move_m_rad: float = num(0.0, 1.0, unit="m|rad",
+                                  doc="the largest move from rest that gets a raised jerk (0: none)")
     valve_margin: float = num(0.0, 1.0, lo_open=True,
                               doc="share of the leg speed the valve delivers at its load pressure (orifice law) "
                                   "that motion may use; the rest is the position loop's authority")

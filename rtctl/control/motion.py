@@ -234,7 +234,8 @@ class MotionBounds:
     ``v_nom`` (m/s, rad/s), ``a_nom`` (m/s², rad/s²), ``j_nom`` (m/s³, rad/s³); per leg:
     ``leg_acceleration_mps2`` and ``leg_velocity_cap_mps``; the valves (orifice law): ``supply_pa``, ``return_pa``,
     ``rated_flow_m3ps``, ``rated_drop_pa``, ``piston_area_m2``, ``valve_margin`` (0–1]; the envelope:
-    legs in [``leg_min_m``, ``leg_max_m``], axes within ±``pose_limit``."""
+    legs in [``leg_min_m``, ``leg_max_m``], axes within ±``pose_limit``; a move from rest of at most
+    ``short_move_m_rad`` (largest axis, m or rad) gets up to ``short_move_jerk_factor`` × the jerk."""
 
     v_nom: np.ndarray
     a_nom: np.ndarray
@@ -250,6 +251,8 @@ class MotionBounds:
     leg_max_m: float
     pose_limit: np.ndarray
     leg_velocity_cap_mps: float = math.inf
+    short_move_jerk_factor: float = 1.0
+    short_move_m_rad: float = 0.0
 
     @classmethod
     def from_config(cls, config) -> "MotionBounds":
@@ -267,7 +270,8 @@ class MotionBounds:
             pose_limit=np.array(sf.pose_limit_m_rad, dtype=float),
             # the leg limiter downstream must pass the legs unchanged (the Jacobian changes along a
             # plan, made once at its start: a tenth to spare)
-            leg_velocity_cap_mps=LEG_SHARE * sf.leg_velocity_max_mps)
+            leg_velocity_cap_mps=LEG_SHARE * sf.leg_velocity_max_mps,
+            short_move_jerk_factor=m.short_move_jerk_factor, short_move_m_rad=m.short_move_m_rad)
 
 
 # --- the generator's packed state (numba kernels below; the class is the Python face) ----------
@@ -281,8 +285,9 @@ N_ST = 30
 (T, KNOT_T, PERIOD, FRESH, MODE, N_ENV, N_JUMP, N_PLAN, N_ERR, KVS, KAS, LIMITED, TAU, IN_RUN, SPAN) = range(15)
 N_SC = 15
 #: Entries of the parameters ``prm``.
-(P_DT, P_SUPPLY, P_RETURN, P_QN, P_DPN, P_AREA, P_MARGIN, P_ALEG, P_LMIN, P_LMAX, P_PAUSE, P_VCAP) = range(12)
-N_PRM = 12
+(P_DT, P_SUPPLY, P_RETURN, P_QN, P_DPN, P_AREA, P_MARGIN, P_ALEG, P_LMIN, P_LMAX, P_PAUSE, P_VCAP, P_SHORT_JF,
+ P_SHORT_D) = range(14)
+N_PRM = 14
 #: Modes: at rest on the target; on the extrapolated target (no plan); a ruckig plan; a stop.
 REST, FOLLOW, PLAN, STOP = 0, 1, 2, 3
 #: Codes of the kernels: nothing for ruckig; load a plan (time-, phase-synchronised); stop first.
@@ -299,10 +304,14 @@ def _extrapolate(st: np.ndarray, sc: np.ndarray, t: float) -> None:
 
 
 @njit(cache=True)
-def _load_relative(st: np.ndarray, sc: np.ndarray, jump: bool) -> int:
+def _load_relative(st: np.ndarray, sc: np.ndarray, prm: np.ndarray, jump: bool) -> int:
     """Fill the relative state (RP, RV, RA) to p̂ at the generator's time and its bounds; a plan of
     it to zero follows. From rest to a target at rest, the bounds are in proportion to the
-    displacement, so that every axis runs the same normalised profile (the straight line)."""
+    displacement, so that every axis runs the same normalised profile (the straight line); a short
+    such move (its largest axis within ``prm[P_SHORT_D]``, m or rad) has its jerk raised by
+    ``min(prm[P_SHORT_JF], P_SHORT_D / displacement)``: from rest the valves' flow builds the load
+    pressure, none of it is spent on piston speed, and a short move never comes near the speeds of
+    a long one (docs/motion.md, "Short steps")."""
     _extrapolate(st, sc, sc[T])
     tau = sc[TAU]
     period = sc[PERIOD]
@@ -333,6 +342,11 @@ def _load_relative(st: np.ndarray, sc: np.ndarray, jump: bool) -> int:
                 sv = min(sv, st[S_RVMAX, j] / d)
                 sa = min(sa, st[S_RAMAX, j] / d)
                 sj = min(sj, st[S_RJMAX, j] / d)
+        dmax = 0.0
+        for j in range(6):
+            dmax = max(dmax, abs(st[S_RP, j]))
+        if dmax > 0.0:
+            sj *= min(prm[P_SHORT_JF], max(1.0, prm[P_SHORT_D] / dmax))
         for j in range(6):
             d = abs(st[S_RP, j])
             st[S_RVMAX, j] = max(sv * d, 1e-9 * st[S_RVMAX, j])
@@ -539,11 +553,11 @@ def mg_feed(st: np.ndarray, sc: np.ndarray, prm: np.ndarray, A: np.ndarray, B: n
             for j in range(6):
                 st[S_VMAX, j] = st[S_VNOM, j] * kv
             sc[KVS] = kv
-        return _load_relative(st, sc, True)
+        return _load_relative(st, sc, prm, True)
     if _lands(st, vel, acc, dt):
         sc[MODE] = FOLLOW
         return LOAD_NONE
-    return _load_relative(st, sc, False)
+    return _load_relative(st, sc, prm, False)
 
 
 @njit(cache=True)
@@ -578,7 +592,7 @@ def mg_before_step(st: np.ndarray, sc: np.ndarray, prm: np.ndarray) -> int:
             st[S_KP, j] = st[S_RAW, j]
             st[S_KV, j] = 0.0
             st[S_KA, j] = 0.0
-        return _load_relative(st, sc, True)
+        return _load_relative(st, sc, prm, True)
     return LOAD_NONE
 
 
@@ -703,7 +717,7 @@ class MotionGenerator:
         self.st[S_VMAX], self.st[S_AMAX] = b.v_nom, b.a_nom
         self.prm[:] = (self.dt, b.supply_pa, b.return_pa, b.rated_flow_m3ps, b.rated_drop_pa, b.piston_area_m2,
                        b.valve_margin, b.leg_acceleration_mps2, b.leg_min_m, b.leg_max_m, PAUSE_S,
-                       b.leg_velocity_cap_mps)
+                       b.leg_velocity_cap_mps, b.short_move_jerk_factor, b.short_move_m_rad)
         self.x, self.v, self.a = self.st[S_X], self.st[S_V], self.st[S_A]
         self.target = self.st[S_TGT]       # where the source's target is now (p̂, after the envelope)
         self._rel = np.zeros((3, 6))

@@ -110,6 +110,8 @@ control:
     linear_jerk_mps3: 200.0    # 0 -> 4 m/s2 in 20 ms (40 before: 1 mm of a 60 Hz host step 81 -> 59 ms)
     angular_jerk_radps3: 40.0  # 200 overshoots the full step's pitch by 0.101 deg (bound 0.1)
     leg_acceleration_mps2: 6.0
+    short_move_jerk_factor: 3.0  # a move from rest of d <= short_move_m_rad gets min(3, 0.06/d) x the jerk:
+    short_move_m_rad: 0.06       #   1 mm of a 20 mm host step 34 -> 28 ms (every move at 400: ACT_RUNAWAY)
     valve_margin: 0.8
     envelope_action: limit     # a target beyond the workspace: limit (never a fault) or fault (ENVELOPE)
   dac_noise_shaping: true      # round to the D/A grid with error diffusion (both controllers)
