@@ -58,7 +58,7 @@ def _reply_pose_rtctl(rx: HostStreamReceiver) -> float:
     return hp.decode_reply(rx.reply()).pose[2]
 
 
-@pytest.mark.parametrize("protocol", ["rtctl", "moog-2000e"])
+@pytest.mark.parametrize("protocol", ["rtctl", "moog-2000e", "moog-mbe"])
 def test_a_60_hz_host_sees_1_mm_of_reported_motion_within_40_ms(protocol) -> None:
     """The issue's measurement, in virtual time: a host streams rest, then a 20 mm heave step, and
     reads the reply to each datagram (every 17 ms). The reply's pose is the newest cycle's (at most
@@ -323,10 +323,14 @@ def _engage_and_pose(protocol: str, cfg) -> list[bytes]:
                 hp.encode_command(hp.CMD_NEW_POSE, 2, 20, (0.0, 0.0, 0.05, 0.0, 0.0, 0.0))]
     if protocol == "moog-2000e":
         return [struct.pack(">I6fI", 180, *(0.0,) * 6, 0), struct.pack(">I6fI", 130, 0, 0, -0.05, 0, 0, 0, 0)]
+    if protocol == "moog-mbe":
+        from rtctl.service.hosts.moogmbe import encode_command
+
+        return [encode_command(1, (0.0,) * 6, 1), encode_command(0, (0, 0, 0, 0, 0, -0.05), 2)]
     return [b"S!", b"\xff\xff" + b"\x90\x00" * 6]
 
 
-@pytest.mark.parametrize("protocol", ["rtctl", "moog-2000e", "template"])
+@pytest.mark.parametrize("protocol", ["rtctl", "moog-2000e", "template", "moog-mbe"])
 def test_a_foreign_source_cannot_engage_or_move_and_is_never_answered(protocol) -> None:
     """ENGAGE and a pose from 127.0.0.2 (on loopback) to a receiver that allows 127.0.0.1: dropped,
     counted, no command reaches the loop, no pose the source, no datagram back; the same datagrams
@@ -367,7 +371,7 @@ def test_a_foreign_source_cannot_engage_or_move_and_is_never_answered(protocol) 
             for m in msgs:
                 host.sendto(m, ("127.0.0.1", port))
             if rx.adapter.replies:
-                assert len(host.recvfrom(2048)[0]) in (40, hp.REPLY_SIZE)
+                assert len(host.recvfrom(2048)[0]) in (40, 68, hp.REPLY_SIZE)
             deadline = time.monotonic() + 2.0
             while rx.counters["accepted"] < 2 and time.monotonic() < deadline:
                 time.sleep(0.01)
@@ -583,7 +587,7 @@ def test_rtctl_serve_with_the_moog_protocol_answers_from_the_newest_cycle(tmp_pa
 
 
 # ---- random host behaviour on each interface (CI length; rtctl bench hosts --property-s: 10 min each)
-@pytest.mark.parametrize("protocol", ["moog-2000e", "template"])
+@pytest.mark.parametrize("protocol", ["moog-2000e", "template", "moog-mbe"])
 def test_random_host_behaviour_on_each_interface_is_followed_never_faulted(protocol) -> None:
     """The RTCH property run (tests/test_motion_property.py) through the Moog and template
     receivers: steps, teleports beyond the envelope, smooth motion, pauses, 30–1000 Hz, drops and

@@ -17,7 +17,9 @@ from rtctl.cli import UsageError
 
 __all__ = ["reported_delay", "datagram", "reply_heave", "register_bench", "PROTOCOL_NAMES"]
 
-PROTOCOL_NAMES = ("rtctl", "moog-2000e", "template")
+PROTOCOL_NAMES = ("rtctl", "moog-2000e", "moog-mbe", "template")
+#: The interfaces that answer (measured against a real daemon with --realtime).
+REPLYING = ("rtctl", "moog-2000e", "moog-mbe")
 
 
 def register_bench(sub: argparse._SubParsersAction) -> None:
@@ -25,7 +27,7 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--property-s", type=float, default=600.0,
                    help="seconds of simulated random host behaviour per protocol (default 600; 0: skip)")
     p.add_argument("--realtime", action="store_true",
-                   help="also measure against a real `rtctl serve` over loopback (rtctl and moog-2000e)")
+                   help="also measure against a real `rtctl serve` over loopback (rtctl, moog-2000e, moog-mbe)")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=run)
 
@@ -82,6 +84,11 @@ def realtime_delay(protocol: str, steps: int = 3) -> dict[str, Any]:
 
             r = hp.decode_reply(data)
             state = {v: k for k, v in hp.STATE_CODES.items()}.get(r.state, "?")
+        elif protocol == "moog-mbe":
+            from rtctl.service.hosts.moogmbe import decode_response
+
+            w = decode_response(data)["state"]
+            state = {0: "POWER_UP", 1: "IDLE", 2: "ENGAGING", 3: "ENGAGED", 4: "PARKING"}.get(w, "FAULT")
         else:
             w = struct.unpack(">III6fI", data)[2] & 0x0F
             state = {0: "POWER_UP", 1: "IDLE", 2: "ENGAGING", 3: "ENGAGED", 7: "PARKING"}.get(w, "FAULT")
@@ -148,7 +155,7 @@ def run(args: argparse.Namespace) -> int:
     res: dict[str, Any] = {"delay": {p: reported_delay(p) for p in PROTOCOL_NAMES},
                            "delay_snapshot_replies": reported_delay("rtctl", fresh=False)}
     if args.realtime:
-        res["realtime"] = {p: realtime_delay(p) for p in ("rtctl", "moog-2000e")}
+        res["realtime"] = {p: realtime_delay(p) for p in REPLYING}
     if args.property_s > 0:
         res["property"] = {}
         for proto in PROTOCOL_NAMES:
@@ -199,6 +206,14 @@ def datagram(protocol: str, rig: Any, pose: tuple[float, ...], seq: int, command
 
         word = {"pose": MCW["NEW_POSITION"], "engage": MCW["ENGAGE"], "park": MCW["PARK"]}[command]
         return COMMAND.pack(word, *to_moog(pose, rig.cfg.service.host.moog_neutral_heave_m), 0)
+    if protocol == "moog-mbe":
+        from rtctl.service.hosts.moog import frame_to_moog
+        from rtctl.service.hosts.moogmbe import MCW as MBE_MCW
+        from rtctl.service.hosts.moogmbe import encode_command
+
+        word = {"pose": MBE_MCW["NULL"], "engage": MBE_MCW["ENGAGE"], "park": MBE_MCW["DISENGAGE"]}[command]
+        m = frame_to_moog(pose, rig.cfg.service.host.moog_neutral_heave_m)
+        return encode_command(word, (m["roll"], m["pitch"], m["yaw"], m["surge"], m["lateral"], m["heave"]), seq, 60)
     if protocol == "template":
         from rtctl.service.hosts.template import encode_packet
 
@@ -227,6 +242,10 @@ def reply_heave(protocol: str, rig: Any, data: bytes | None) -> float:
     if protocol == "moog-2000e":
         fb = struct.unpack(">III6fI", data)[3:9]
         return rig.cfg.service.host.moog_neutral_heave_m - fb[2]
+    if protocol == "moog-mbe":
+        from rtctl.service.hosts.moogmbe import decode_response
+
+        return rig.cfg.service.host.moog_neutral_heave_m - decode_response(data)["dof"][5]
     raise ValueError(protocol)
 
 

@@ -33,8 +33,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--socket", metavar="PATH", help="control socket path (overrides service.socket_path)")
     p.add_argument("--host-port", type=int, metavar="PORT", help="host UDP port (overrides service.host.port and "
                    "enables the host stream)")
-    p.add_argument("--host-protocol", metavar="NAME", help="what the host speaks: rtctl, moog-2000e or template "
-                   "(overrides service.host.protocol and enables the host interface)")
+    p.add_argument("--host-protocol", metavar="NAME", help="what the host speaks: rtctl, moog-2000e, moog-mbe or "
+                   "template (overrides service.host.protocol and enables the host interface)")
     p.add_argument("--http", metavar="[ADDR:]PORT", help="serve the web dashboard on PORT (address default "
                    "service.http.address, 127.0.0.1); overrides service.http and enables it")
     p.set_defaults(func=run)

@@ -564,9 +564,10 @@ class HostStreamConfig:
     docs/host-moog.md, docs/host-template.md)."""
 
     enabled: bool = opt("listen for a host (docs/host-protocol.md)")
-    protocol: str = choice("rtctl", "moog-2000e", "template",
+    protocol: str = choice("rtctl", "moog-2000e", "template", "moog-mbe",
                            doc="what the host speaks: rtctl's RTCH datagram, the Moog 6DOF2000E interface, "
-                               "an output-string template (FlyPT Mover, SimTools, SimHub)")
+                               "an output-string template (FlyPT Mover, SimTools, SimHub), the Moog MB-E-6DOF "
+                               "interface")
     bind_address: str = opt("address to receive the host on (loopback unless allowed_sources names the senders)")
     port: int = num(1, 65535, doc="UDP port of the host interface")
     source_address: str = opt("the only sender accepted when allowed_sources is empty")
@@ -576,7 +577,7 @@ class HostStreamConfig:
     reply_address: str = opt("send replies here (\"\": to the sender)")
     reply_port: int = num(0, 65535, doc="send replies to this port (0: the sender's)")
     moog_neutral_heave_m: float = num(-2.0, 2.0, unit="m",
-                                      doc="moog-2000e: the heave value (z down) of rtctl's neutral pose")
+                                      doc="moog-2000e, moog-mbe: the heave value (z down) of rtctl's neutral pose")
     template: HostTemplateConfig
     stream_timeout_s: float = num(
         0.01, 60.0, unit="s",

@@ -187,6 +187,17 @@ class HostRig:
             from rtctl.service.hosts.moog2000e import COMMAND, MCW, to_moog
 
             return COMMAND.pack(MCW["NEW_POSITION"], *to_moog(pose, self.cfg.service.host.moog_neutral_heave_m), 0)
+        if protocol == "moog-mbe":   # a DOF command, its update rate declared from the send gap
+            from rtctl.service.hosts.moogmbe import MCW as MBE_MCW
+            from rtctl.service.hosts.moogmbe import encode_command
+            from rtctl.service.hosts.moog import frame_to_moog
+
+            gap = t_send_s - getattr(self, "_mbe_last_send", -1.0)
+            self._mbe_last_send = t_send_s
+            rate = min(1000, max(1, round(1.0 / gap))) if gap > 0 else 1000
+            m = frame_to_moog(pose, self.cfg.service.host.moog_neutral_heave_m)
+            return encode_command(MBE_MCW["NULL"], (m["roll"], m["pitch"], m["yaw"], m["surge"], m["lateral"],
+                                                    m["heave"]), sequence & 0xFFFFFFFF, rate)
         if protocol == "template":   # pose space (PROPERTY_TEMPLATE): each axis across its full scale
             from rtctl.service.hosts.template import encode_packet
 

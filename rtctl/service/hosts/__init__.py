@@ -11,6 +11,7 @@ from __future__ import annotations
 from .base import HostAdapter
 from .command import DOF, LENGTH, MDA, Effects, HostCommand, HostStatus
 from .moog2000e import Moog2000EAdapter
+from .moogmbe import MoogMBEAdapter
 from .rtctl import RtctlAdapter
 from .template import TemplateAdapter
 
@@ -20,5 +21,6 @@ __all__ = ["PROTOCOLS", "HostAdapter", "HostCommand", "HostStatus", "Effects", "
 PROTOCOLS: dict[str, type[HostAdapter]] = {
     "rtctl": RtctlAdapter,
     "moog-2000e": Moog2000EAdapter,
+    "moog-mbe": MoogMBEAdapter,
     "template": TemplateAdapter,
 }

@@ -6,9 +6,10 @@ So surge = x, lateral = −y, heave = ``moog_neutral_heave_m`` − z, roll = rol
 yaw = −yaw (a half turn about x). LENGTH mode: six actuator extensions from the shortest leg
 (``geometry`` length_min), m, legs in rtctl's order.
 
-The ICD's rules that are the protocol's own live here (ENGAGE only in IDLE with every DOF at
-neutral, START with a raised heave, DISABLE until restart, INHIBIT until RESET, the command mode
-chosen in IDLE, COMM latched by a stream that stopped); the executive's rules apply after them.
+The rules both Moog interfaces share are :class:`~.moog.MoogAdapter`'s (ENGAGE only in IDLE with
+every DOF at neutral, START with a raised heave, the command mode chosen in IDLE, COMM latched by a
+stream that stopped); DISABLE until restart and INHIBIT until RESET are this interface's own. The
+executive's rules apply after them.
 """
 
 from __future__ import annotations
@@ -17,8 +18,9 @@ import math
 import struct
 from typing import Any
 
-from .base import DatagramError, HostAdapter
+from .base import DatagramError
 from .command import DOF, LENGTH, MDA, HostCommand, HostStatus
+from .moog import MoogAdapter, frame_from_moog, frame_to_moog
 
 __all__ = ["Moog2000EAdapter", "MCW", "STATE", "FAULT", "FAULT_MAP", "to_moog", "from_moog", "COMMAND", "RESPONSE"]
 
@@ -52,73 +54,37 @@ _STATE_MAP = {"POWER_UP": "POWER_UP", "IDLE": "IDLE", "ENGAGING": "STANDBY", "EN
               "PARKING": "PARKING", "FAULT": "FAULT1",
               # not ready to ENGAGE until IDLE: pressurising reads as starting up, discharging as parking
               "PRESSURISING": "POWER_UP", "DEPRESSURISING": "PARKING"}
-#: Neutral within this (m, rad) counts as "every DOF at 0" for ENGAGE (f32 rounding and host noise).
-NEUTRAL_TOL = 1e-4
-#: A repeated ENGAGE / START / PARK word (hosts send them until the state changes) is passed on at
-#: most this often, s: the loop answers well within it.
-REPEAT_S = 0.2
+_MODE_WORDS = {"DOF_MODE": DOF, "LENGTH_MODE": LENGTH, "MDA_MODE": MDA}
 
 
 def from_moog(v: tuple[float, ...], neutral_heave_m: float) -> tuple[float, ...]:
     """(roll, pitch, heave, surge, yaw, lateral) of the ICD → rtctl's (x, y, z, roll, pitch, yaw)."""
     roll, pitch, heave, surge, yaw, lateral = v
-    return (surge, -lateral, neutral_heave_m - heave, roll, -pitch, -yaw)
+    return frame_from_moog(surge, lateral, heave, roll, pitch, yaw, neutral_heave_m)
 
 
 def to_moog(p: tuple[float, ...], neutral_heave_m: float) -> tuple[float, ...]:
     """rtctl's (x, y, z, roll, pitch, yaw) → the ICD's (roll, pitch, heave, surge, yaw, lateral)."""
-    x, y, z, roll, pitch, yaw = p
-    return (roll, -pitch, neutral_heave_m - z, x, -yaw, -y)
+    m = frame_to_moog(p, neutral_heave_m)
+    return (m["roll"], m["pitch"], m["heave"], m["surge"], m["yaw"], m["lateral"])
 
 
-class Moog2000EAdapter(HostAdapter):
+class Moog2000EAdapter(MoogAdapter):
     """The 6DOF2000E command word state machine and its response."""
 
     name = "moog-2000e"
     DROP_REASONS = ("non_finite",)
+    COMM_BIT = FAULT["COMM"]
 
     def __init__(self, cfg: Any, geometry: Any = None) -> None:
         super().__init__(cfg, geometry)
-        self.neutral_heave_m = float(cfg.moog_neutral_heave_m)
-        self.mode = DOF
-        self.latched = 0           # the protocol's own latched bits (COMM, CMD_RANGE_ERR, INVALID_FRAME)
         self.disabled = False      # DISABLE: until the daemon restarts (the ICD: a power cycle)
-        self.inhibited = False     # INHIBIT: until RESET
-        self._sent: dict[str, float] = {}
-        self.words: dict[str, int] = {}
 
-    @property
-    def _lmin(self) -> float:
-        g = self.geometry
-        return g.neutral_leg_length_m + g.stroke_min_m
-
-    def _neutral(self, values: tuple[float, ...], heave_free: bool) -> bool:
-        if self.mode == LENGTH:
-            g = self.geometry
-            ext = g.neutral_leg_length_m - self._lmin
-            return all(abs(v - ext) <= NEUTRAL_TOL for v in values)
-        for i, v in enumerate(values):
-            ref = self.neutral_heave_m if i == 2 else 0.0
-            if i == 2 and heave_free:
-                continue
-            if abs(v - ref) > NEUTRAL_TOL:
-                return False
-        return True
-
-    def _once(self, word: str, now_s: float) -> bool:
-        last = self._sent.get(word)
-        if last is not None and now_s - last < REPEAT_S:
-            return False
-        self._sent[word] = now_s
-        return True
-
-    def _target(self, values: tuple[float, ...]) -> tuple[float, ...]:
-        if self.mode == LENGTH:
-            lmin = self._lmin
-            return tuple(lmin + v for v in values)
-        if self.mode == MDA:
-            return values
+    def from_icd(self, values: tuple[float, ...]) -> tuple[float, ...]:
         return from_moog(values, self.neutral_heave_m)
+
+    def to_icd(self, pose: tuple[float, ...]) -> tuple[float, ...]:
+        return to_moog(pose, self.neutral_heave_m)
 
     def decode(self, data: bytes, now_s: float, status: HostStatus) -> HostCommand:
         if len(data) != COMMAND.size:
@@ -132,7 +98,7 @@ class Moog2000EAdapter(HostAdapter):
         if not all(math.isfinite(v) for v in values):
             self.latched |= FAULT["CMD_RANGE_ERR"]
             raise DatagramError("non_finite", f"{name} with a value that is not finite")
-        self.words[name] = self.words.get(name, 0) + 1
+        self.count(name)
         v = tuple(values)
         st = status.state
         if self.disabled:
@@ -141,53 +107,23 @@ class Moog2000EAdapter(HostAdapter):
             self.disabled = True
             return HostCommand(self.mode, park=st in ("ENGAGING", "ENGAGED"))
         if name == "RESET":
-            self.latched = 0
-            self.inhibited = False
-            return HostCommand(self.mode, reset=st == "FAULT")
+            return self.reset_word(status)
         if name == "INHIBIT":
             self.inhibited = True
             return HostCommand(self.mode, park=st in ("ENGAGING", "ENGAGED"))
-        if name in ("DOF_MODE", "LENGTH_MODE", "MDA_MODE"):
-            want = {"DOF_MODE": DOF, "LENGTH_MODE": LENGTH, "MDA_MODE": MDA}[name]
-            if want != self.mode:
-                if st not in ("IDLE", "POWER_UP"):
-                    self.refuse(f"{name} is accepted only in IDLE (state {st})")
-                else:
-                    self.mode = want
+        if name in _MODE_WORDS:
+            self.set_mode(name, _MODE_WORDS[name], status)
             return HostCommand(self.mode)
         if name in ("LOW_LIM_ENABLE", "LOW_LIM_DISABLE"):
             return HostCommand(self.mode)       # not supported (docs/host-moog.md): ignored, counted
         if name == "PARK":
-            if st in ("ENGAGING", "ENGAGED") and self._once("PARK", now_s):
-                return HostCommand(self.mode, park=True)
-            return HostCommand(self.mode)
+            return self.park_word(now_s, status)
         if name in ("ENGAGE", "START"):
-            engage = False
-            if st == "IDLE":
-                if self.inhibited or self.latched & FAULT["COMM"]:
-                    self.refuse(f"{name} refused: {'INHIBITED' if self.inhibited else 'COMM fault latched'}; "
-                                "send RESET first")
-                elif not self._neutral(v, heave_free=name == "START" and self.mode == DOF):
-                    self.refuse(f"{name} refused: every DOF must be at neutral"
-                                f"{' (START: heave may be raised)' if name == 'START' else ''}")
-                elif name == "START" and self.mode == DOF and v[2] > self.neutral_heave_m + NEUTRAL_TOL:
-                    self.refuse("START refused: the start heave must be at or above neutral (heave is down)")
-                else:
-                    engage = self._once("ENGAGE", now_s)
-            # START: the start values (held by the host until ENGAGED) are the first target
-            target = self._target(v) if name == "START" else None
-            return HostCommand(self.mode, target, now_s, engage=engage)
-        # NEW_POSITION
-        if self.inhibited:
-            return HostCommand(self.mode)
-        return HostCommand(self.mode, self._target(v), now_s)
+            return self.engage_word(name, v, now_s, status)
+        return self.position(v, now_s)          # NEW_POSITION
 
     def rejected(self, reason: str) -> None:
         self.latched |= FAULT["CMD_RANGE_ERR"]
-
-    def stream_lost(self, engaged: bool) -> None:
-        if engaged:
-            self.latched |= FAULT["COMM"]
 
     def fault_word(self, faults: tuple[str, ...]) -> int:
         bits = self.latched
@@ -207,12 +143,6 @@ class Moog2000EAdapter(HostAdapter):
             code = STATE[_STATE_MAP.get(st, "FAULT3")]
         return code | MODE_BITS[self.mode] | (FEEDBACK_LENGTHS if self.mode == LENGTH else 0)
 
-    def feedback(self, status: HostStatus) -> tuple[float, ...]:
-        if self.mode == LENGTH:
-            lmin = self._lmin
-            return tuple(l - lmin for l in status.legs)
-        return to_moog(status.pose, self.neutral_heave_m)
-
     def encode_status(self, status: HostStatus) -> bytes:
         dio = 0x80 if "ESTOP" in status.faults else 0
         if status.state in ("IDLE", "POWER_UP") and status.settled:
@@ -222,5 +152,4 @@ class Moog2000EAdapter(HostAdapter):
         return RESPONSE.pack(self.fault_word(status.faults), dio, self.state_code(status), *self.feedback(status), 0)
 
     def counters(self) -> dict[str, Any]:
-        return {**super().counters(), "mode": self.mode, "words": dict(self.words), "disabled": self.disabled,
-                "inhibited": self.inhibited, "latched_faults": self.latched}
+        return {**super().counters(), "disabled": self.disabled}
