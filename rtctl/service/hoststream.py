@@ -449,6 +449,7 @@ class HostStreamReceiver:
         """For the daemon's status and the dashboard: the counters, the protocol's own, the last drop."""
         return {**self.counters, "protocol": self.adapter.name, "dropped": self.dropped, "last_drop": self.last_drop,
                 "frozen": self.source.frozen, "effects_gain": round(self.source.fx_gain, 3),
+                "effects_refused": self.router.effects_refused,
                 **{f"{self.adapter.name}.{k}": v for k, v in self.adapter.counters().items()}}
 
     def _drop(self, reason: str, detail: str) -> str:

@@ -83,6 +83,7 @@ class HostRouter:
         if cmd.effects is not None:
             try:
                 self.set_effects(cmd.effects)
+                self.effects_refused = ""
             except ValueError as exc:
                 self.effects_refused = str(exc)
         if pose is not None:

@@ -8,7 +8,7 @@ from typing import Any
 from rtctl.service import hostproto as hp
 
 from .base import DatagramError, HostAdapter
-from .command import DOF, LENGTH, MDA, HostCommand, HostStatus
+from .command import DOF, LENGTH, MDA, Effects, HostCommand, HostStatus
 
 __all__ = ["RtctlAdapter"]
 
@@ -48,6 +48,9 @@ class RtctlAdapter(HostAdapter):
         mode = _MODES[msg.mode]
         if msg.command == hp.CMD_NEW_POSE:
             return HostCommand(mode, msg.pose, t_host + offset, freeze=msg.freeze)
+        if msg.command == hp.CMD_EFFECTS:   # checked against the bounds by the router (effects_refused)
+            sines, rms, cutoff, fade = msg.effects
+            return HostCommand(mode, None, now_s, freeze=msg.freeze, effects=Effects(sines, rms, cutoff, fade))
         return HostCommand(mode, None, now_s, engage=msg.command == hp.CMD_ENGAGE,
                            park=msg.command == hp.CMD_PARK, freeze=msg.freeze)
 
