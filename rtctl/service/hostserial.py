@@ -6,20 +6,22 @@ network). The daemon's ``receiver`` for that transport: same ``open`` / ``start`
 
 from __future__ import annotations
 
-import threading
 from typing import Any
+
+from .hostthread import HostThread
 
 __all__ = ["SerialHostReader"]
 
 
-class SerialHostReader:
+class SerialHostReader(HostThread):
+    THREAD_NAME = "rtctl-host-serial"
+
     def __init__(self, receiver: Any) -> None:
+        super().__init__()
         self.receiver = receiver
         self.cfg = receiver.cfg
         self.counters = receiver.counters
         self._port: Any = None
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
 
     def status_counters(self) -> dict[str, Any]:
         return self.receiver.status_counters()
@@ -55,17 +57,10 @@ class SerialHostReader:
                 if self._stop.wait(0.1):
                     break
 
-    def start(self) -> tuple[str, int]:
-        addr = self.open() if self._port is None else (self.cfg.template.serial_device, self.cfg.template.baud)
-        self._thread = threading.Thread(target=self.serve_forever, name="rtctl-host-serial", daemon=True)
-        self._thread.start()
-        return addr
+    def opened(self) -> tuple[str, int] | None:
+        return None if self._port is None else (self.cfg.template.serial_device, self.cfg.template.baud)
 
-    def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=5.0)
-            self._thread = None
+    def close(self) -> None:
         if self._port is not None:
             self._port.close()
             self._port = None

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import selectors
 import socket
-import threading
 import time
 from collections import deque
 from collections.abc import Callable, MutableSequence
@@ -36,6 +35,7 @@ from rtctl.executive.latest import WIDTH as LATEST_WIDTH
 from rtctl.executive.states import Fault, State
 
 from . import hostproto as hp
+from .hostthread import HostThread
 from .hosts import PROTOCOLS, HostAdapter, HostCommand, HostStatus
 from .hosts.route import HostRouter
 from .loop_link import LoopLink
@@ -325,7 +325,7 @@ class _AllowList:
         return ok
 
 
-class HostStreamReceiver:
+class HostStreamReceiver(HostThread):
     """The host interface's receiver (a daemon thread; or call :meth:`handle` directly): the policy
     every protocol shares. Datagrams from a source the allow-list does not name are dropped, counted
     and never answered; the adapter (``service.host.protocol``, :mod:`rtctl.service.hosts`) turns
@@ -334,6 +334,8 @@ class HostStreamReceiver:
     go to ``reply_address``:``reply_port``, or to the sender; they are built from the newest cycle
     (``latest``: :class:`rtctl.executive.latest.LatestState`), else from the status snapshot.
     """
+
+    THREAD_NAME = "rtctl-host-udp"
 
     def __init__(self, cfg: HostStreamConfig, link: LoopLink, source: HostPoseSource,
                  clock: Callable[[], float] = time.monotonic, *, adapter: HostAdapter | None = None,
@@ -358,8 +360,7 @@ class HostStreamReceiver:
         self._stream_live = False
         self._row = np.zeros(LATEST_WIDTH)
         self._sock: socket.socket | None = None
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        super().__init__()
 
     @property
     def dropped(self) -> int:
@@ -498,17 +499,10 @@ class HostStreamReceiver:
         finally:
             sel.close()
 
-    def start(self) -> tuple[str, int]:
-        addr = self.open() if self._sock is None else self._sock.getsockname()[:2]
-        self._thread = threading.Thread(target=self.serve_forever, name="rtctl-host-udp", daemon=True)
-        self._thread.start()
-        return addr
+    def opened(self) -> tuple[str, int] | None:
+        return None if self._sock is None else self._sock.getsockname()[:2]
 
-    def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=5.0)
-            self._thread = None
+    def close(self) -> None:
         if self._sock is not None:
             self._sock.close()
             self._sock = None
