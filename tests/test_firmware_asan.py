@@ -39,8 +39,8 @@ def _serial_garbage(path: str, rng: random.Random) -> None:
                       cobs_encode(body + b"\x12\x34") + b"\x00",                      # bad CRC
                       cobs_encode(bytes([0x7F, 1, 2]) + crc16(bytes([0x7F, 1, 2])).to_bytes(2, "big")) + b"\x00",
                       bytes([0xFF]) * 70 + b"\x00", b"\x05\x01\x00",                  # a block past its end
-                      sp.encode_message(ConfigMessage(2000, 2)),                      # a version it does not speak
-                      sp.encode_message(ConfigMessage(2000, 1))):
+                      sp.encode_message(ConfigMessage(2000, 3)),                      # a version it does not speak
+                      sp.encode_message(ConfigMessage(2000, 2))):
             os.write(fd, chunk)
             time.sleep(0.002)
     finally:
@@ -59,7 +59,7 @@ def _can_garbage(port: int, rng: random.Random) -> None:
                   msgpack.packb({**real, "arbitration_id": 2 ** 40}, use_bin_type=True),
                   msgpack.packb({**real, "channel": "x" * 300, "extra": [1, {"a": 2}]}, use_bin_type=True),
                   msgpack.packb([1, 2, 3])]
-    for version in (2, 1):        # a version it does not speak, then its own
+    for version in (3, 2):        # a version it does not speak, then its own
         datagrams.append(msgpack.packb({**real, "arbitration_id": 0x070, "dlc": 4, "data": bytes([208, 7, version, 0])},
                                        use_bin_type=True))
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -96,7 +96,7 @@ def test_linux_build_under_asan_and_ubsan_survives_a_bad_wire(rt_host, asan_buil
         time.sleep(0.3)                      # the host fell silent with the valves on: the watchdog trips
         st = br.state()
         assert st["alive"] and st["frame_errors"] > 0 and st["commands"] > 300, st
-        assert any("config refused: protocol version 2" in e for _, e in st["events"]), st["events"]
+        assert any("config refused: protocol version 3" in e for _, e in st["events"]), st["events"]
         assert st["watchdog_trips"] >= 1 and st["tripped"] and not st["enabled"]
         drv.close()
     assert br.proc.exitcode == 0, br.stderr[-3000:]
