@@ -58,18 +58,20 @@ def _reply_pose_rtctl(rx: HostStreamReceiver) -> float:
     return hp.decode_reply(rx.reply()).pose[2]
 
 
-def test_a_60_hz_host_sees_reported_motion_one_host_period_after_the_platform_moves() -> None:
+@pytest.mark.parametrize("protocol", ["rtctl", "moog-2000e", "moog-mbe"])
+def test_a_60_hz_host_sees_1_mm_of_reported_motion_within_40_ms(protocol) -> None:
     """The issue's measurement, in virtual time: a host streams rest, then a 20 mm heave step, and
     reads the reply to each datagram (every 17 ms). The reply's pose is the newest cycle's (at most
-    one cycle old), so the host sees 1 mm at its first datagram after the platform has moved 1 mm:
-    within one host period of the true motion. From the status snapshot (every 50 cycles) the
-    reply's pose could be 50 cycles old. NOT the issue's 40 ms: the platform needs 34 ms for 1 mm,
-    and the next 60 Hz reply is at 51 ms (docs/host-protocol.md, "Latency")."""
-    d = host_reported_delay("rtctl")
-    print(f"host-measured delay to 1 mm reported: {d['reported_1mm_ms']:.1f} ms; true 1 mm "
+    one cycle old), so the host sees 1 mm at its first datagram after the platform has moved 1 mm;
+    the platform is there within two host periods (the short-move jerk, docs/motion.md "Short
+    steps"), so the host reads it in the reply to its third datagram: within the issue's 40 ms
+    (51 ms before: 1 mm at 34 ms, just after the third datagram)."""
+    d = host_reported_delay(protocol)
+    print(f"{protocol}: host-measured delay to 1 mm reported: {d['reported_1mm_ms']:.1f} ms; true 1 mm "
           f"{d['true_1mm_ms']:.1f} ms; reply pose age {d['reply_age_cycles']} cycles")
-    assert d["faults"] == 0 and d["reply_age_cycles"] <= 1 and d["reply_vs_newest_m"] <= 1e-9, d
+    assert d["faults"] == 0 and d["reply_age_cycles"] <= 1 and d["reply_vs_newest_m"] <= 1e-6, d
     assert d["reported_1mm_ms"] <= d["true_1mm_ms"] + N60 + 1.0, d
+    assert d["true_1mm_ms"] < 2 * N60 and d["reported_1mm_ms"] <= 40.0, d
 
 
 def host_reported_delay(protocol: str) -> dict:
@@ -321,10 +323,14 @@ def _engage_and_pose(protocol: str, cfg) -> list[bytes]:
                 hp.encode_command(hp.CMD_NEW_POSE, 2, 20, (0.0, 0.0, 0.05, 0.0, 0.0, 0.0))]
     if protocol == "moog-2000e":
         return [struct.pack(">I6fI", 180, *(0.0,) * 6, 0), struct.pack(">I6fI", 130, 0, 0, -0.05, 0, 0, 0, 0)]
+    if protocol == "moog-mbe":
+        from rtctl.service.hosts.moogmbe import encode_command
+
+        return [encode_command(1, (0.0,) * 6, 1), encode_command(0, (0, 0, 0, 0, 0, -0.05), 2)]
     return [b"S!", b"\xff\xff" + b"\x90\x00" * 6]
 
 
-@pytest.mark.parametrize("protocol", ["rtctl", "moog-2000e", "template"])
+@pytest.mark.parametrize("protocol", ["rtctl", "moog-2000e", "template", "moog-mbe"])
 def test_a_foreign_source_cannot_engage_or_move_and_is_never_answered(protocol) -> None:
     """ENGAGE and a pose from 127.0.0.2 (on loopback) to a receiver that allows 127.0.0.1: dropped,
     counted, no command reaches the loop, no pose the source, no datagram back; the same datagrams
@@ -365,7 +371,7 @@ def test_a_foreign_source_cannot_engage_or_move_and_is_never_answered(protocol) 
             for m in msgs:
                 host.sendto(m, ("127.0.0.1", port))
             if rx.adapter.replies:
-                assert len(host.recvfrom(2048)[0]) in (40, hp.REPLY_SIZE)
+                assert len(host.recvfrom(2048)[0]) in (40, 68, hp.REPLY_SIZE)
             deadline = time.monotonic() + 2.0
             while rx.counters["accepted"] < 2 and time.monotonic() < deadline:
                 time.sleep(0.01)
@@ -581,7 +587,7 @@ def test_rtctl_serve_with_the_moog_protocol_answers_from_the_newest_cycle(tmp_pa
 
 
 # ---- random host behaviour on each interface (CI length; rtctl bench hosts --property-s: 10 min each)
-@pytest.mark.parametrize("protocol", ["moog-2000e", "template"])
+@pytest.mark.parametrize("protocol", ["moog-2000e", "template", "moog-mbe"])
 def test_random_host_behaviour_on_each_interface_is_followed_never_faulted(protocol) -> None:
     """The RTCH property run (tests/test_motion_property.py) through the Moog and template
     receivers: steps, teleports beyond the envelope, smooth motion, pauses, 30–1000 Hz, drops and

@@ -362,6 +362,11 @@ class MotionConfig:
     angular_jerk_radps3: float = num(0.0, 5000.0, lo_open=True, unit="rad/s³", doc="angular jerk bound per axis")
     leg_acceleration_mps2: float = num(0.0, 50.0, lo_open=True, unit="m/s²",
                                        doc="no leg is asked to accelerate faster than this")
+    short_move_jerk_factor: float = num(1.0, 10.0, doc="a move from rest to rest of d ≤ short_move_m_rad "
+                                                       "(its largest axis) gets min(this, short_move_m_rad / d) "
+                                                       "× the jerk bounds (1: off)")
+    short_move_m_rad: float = num(0.0, 1.0, unit="m|rad",
+                                  doc="the largest move from rest that gets a raised jerk (0: none)")
     valve_margin: float = num(0.0, 1.0, lo_open=True,
                               doc="share of the leg speed the valve delivers at its load pressure (orifice law) "
                                   "that motion may use; the rest is the position loop's authority")
@@ -569,9 +574,10 @@ class HostStreamConfig:
     docs/host-moog.md, docs/host-template.md)."""
 
     enabled: bool = opt("listen for a host (docs/host-protocol.md)")
-    protocol: str = choice("rtctl", "moog-2000e", "template",
+    protocol: str = choice("rtctl", "moog-2000e", "template", "moog-mbe",
                            doc="what the host speaks: rtctl's RTCH datagram, the Moog 6DOF2000E interface, "
-                               "an output-string template (FlyPT Mover, SimTools, SimHub)")
+                               "an output-string template (FlyPT Mover, SimTools, SimHub), the Moog MB-E-6DOF "
+                               "interface")
     bind_address: str = opt("address to receive the host on (loopback unless allowed_sources names the senders)")
     port: int = num(1, 65535, doc="UDP port of the host interface")
     source_address: str = opt("the only sender accepted when allowed_sources is empty")
@@ -581,7 +587,7 @@ class HostStreamConfig:
     reply_address: str = opt("send replies here (\"\": to the sender)")
     reply_port: int = num(0, 65535, doc="send replies to this port (0: the sender's)")
     moog_neutral_heave_m: float = num(-2.0, 2.0, unit="m",
-                                      doc="moog-2000e: the heave value (z down) of rtctl's neutral pose")
+                                      doc="moog-2000e, moog-mbe: the heave value (z down) of rtctl's neutral pose")
     template: HostTemplateConfig
     stream_timeout_s: float = num(
         0.01, 60.0, unit="s",
