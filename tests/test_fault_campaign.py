@@ -28,9 +28,9 @@ def test_the_campaign_covers_the_issue() -> None:
             "sigterm", "sigterm-twice", "estop-settle", "estop-null", "estop-disable"} <= names
     # the power unit's (issue 24)
     assert {"pump-trip", "dump-stuck-closed", "gate-open", "oil-over-temperature", "runaway-leg",
-            "hpu-low-accumulator"} <= names
+            "hpu-low-accumulator", "hpu-precharge-lost"} <= names
     assert all("known_failures" not in c.options for c in CASES)
-    assert 6 <= len(SUBSET) <= 8
+    assert 6 <= len(SUBSET) <= 10   # the representative subset stays a subset
 
 
 def _assert_safe(row, case) -> None:

@@ -125,7 +125,8 @@ def _cases() -> list[Case]:
              ("PUMP_TRIP",), note="the accumulator still holds the supply: a controlled settle on it, then "
              "the dump valve opens"),
         Case("dump-stuck-closed", v, sim, "the dump valve does not open when de-energised",
-             _plant(F.dump_stuck_closed()), ("DUMP_VALVE",),
+             _plant(F.dump_stuck_closed()), ("DUMP_VALVE",), ci=True,
+             override={"power_unit": {"depressurise_after_park": True}},
              note="found when it is first used: DEPRESSURISING after the park does not discharge the supply; "
                   "the valves are off, the pump is off, the fault says the accumulator must be bled by hand"),
         Case("gate-open", v, sim, "the gate interlock opens while engaged", lambda h: h.set_input("gate_closed", False),
