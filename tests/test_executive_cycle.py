@@ -172,10 +172,13 @@ def test_track_on_a_feasible_reference_matches_the_plain_chain() -> None:
         np.testing.assert_allclose(pl_k.buf, pl_p.buf, atol=1e-12)
         np.testing.assert_allclose(ll_k.buf[:3], ll_p.buf[:3], atol=1e-12)
         np.testing.assert_allclose(leg_target, legs, atol=1e-12)
-        # the reference carries the angular velocity ω = T(q)·q̇, not the Euler rates
-        omega = np.zeros(3)
-        mk.omega_into(pl_p.x[3:], pl_p.v[3:], omega)
-        np.testing.assert_allclose(ref[1], np.concatenate([pl_p.v[:3], omega]), atol=1e-12)
+        # the reference carries the angular velocity ω = T(q)·q̇, not the Euler rates; T(q) written
+        # out here (roll φ, pitch θ, yaw ψ: columns roll, pitch, yaw rates), not the kernel's
+        th, psi = pl_p.x[4], pl_p.x[5]
+        T = np.array([[math.cos(psi) * math.cos(th), -math.sin(psi), 0.0],
+                      [math.sin(psi) * math.cos(th), math.cos(psi), 0.0], [-math.sin(th), 0.0, 1.0]])
+        np.testing.assert_allclose(ref[1], np.concatenate([pl_p.v[:3], T @ pl_p.v[3:]]), atol=1e-12)
+        np.testing.assert_allclose(ref[2], np.concatenate([pl_p.a[:3], T @ pl_p.a[3:]]), atol=1e-9)
         assert err == pytest.approx(np.max(np.abs(ll_p.x - L0)), abs=1e-12)
 
 

@@ -303,8 +303,10 @@ def track(A, B, pl, pose_target, ll, leg_target, dt, ref, meas, fkp, soft_lo, so
     for i in range(3):
         ref[1, i] = pl[V, i]
         ref[2, i] = pl[ACC, i]
-    mk.omega_into(pl[X, 3:6], pl[V, 3:6], ref[1, 3:6])
-    mk.omega_into(pl[X, 3:6], pl[ACC, 3:6], ref[2, 3:6])
+    # T(q) takes the whole pose (its pitch and yaw are pose[4], pose[5]): given the angles alone it
+    # read pitch and yaw past them, from the sway and heave velocities
+    mk.omega_into(pl[X], pl[V, 3:6], ref[1, 3:6])
+    mk.omega_into(pl[X], pl[ACC, 3:6], ref[2, 3:6])
     if mask != 0:  # the stroke guard changed the command: keep pose and legs consistent
         reference_from_legs(A, B, ll, ref, fkp, guess, units, ra, J, tmp6, work)
         for i in range(6):
@@ -312,7 +314,7 @@ def track(A, B, pl, pose_target, ll, leg_target, dt, ref, meas, fkp, soft_lo, so
             pl[ACC, i] = 0.0
         for i in range(3):
             pl[V, i] = ref[1, i]
-        mk.euler_rates_into(ref[0, 3:6], ref[1, 3:6], pl[V, 3:6])
+        mk.euler_rates_into(ref[0], ref[1, 3:6], pl[V, 3:6])
     return mask, cut, max_abs_diff(ll[X], meas)
 
 

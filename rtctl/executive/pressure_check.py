@@ -80,8 +80,8 @@ def pressure_check(params, A, B, pose, press, t_s, tms, lim, st, filt, resid, co
     for i in range(3):
         vel[i] = st[1, i]
         acc[i] = st[2, i]
-    mk.omega_into(st[0, 3:6], st[1, 3:6], vel[3:6])
-    mk.omega_into(st[0, 3:6], st[2, 3:6], acc[3:6])
+    mk.omega_into(st[0], st[1, 3:6], vel[3:6])   # T(q) of the whole pose (pitch, yaw: st[0, 4:6])
+    mk.omega_into(st[0], st[2, 3:6], acc[3:6])
     forces = work[0:6]
     wk = work[6:]
     mk.inverse_dynamics_into(params, A, B, st[0], vel, acc, forces, wk)
