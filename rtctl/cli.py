@@ -36,6 +36,7 @@ COMMAND_MODULES = [
     "rtctl.commands.qualify",
     "rtctl.commands.cueing",
     "rtctl.commands.export",
+    "rtctl.commands.tracking",
 ]
 
 #: The module of each command where it is not the command's own name (``rtctl status`` is in

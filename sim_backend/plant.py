@@ -346,6 +346,15 @@ class HydraulicPlant:
                      self._legs[0], self._legs[1], self._legs[2])
         return self._legs[0], self._legs[1]
 
+    def set_null_drift(self, ma_per_s: np.ndarray) -> None:
+        """The valve nulls' drift rate from now on (mA/s per valve; sim.valve_null_drift_ma_per_s's)."""
+        self._null_drift_ma_per_s[:] = ma_per_s
+        self._drifting = bool(np.any(self._null_drift_ma_per_s != 0.0))
+
+    def true_pose(self) -> np.ndarray:
+        """The true pose now (m, rad), a view of the state (cheaper than :attr:`truth` per cycle)."""
+        return self._y[kn.S_POSE:kn.S_POSE + 6]
+
     @property
     def truth(self) -> PlantTruth:
         kn.legs_into(self._y, self._hp, self._gp, self._dyn, self._A, self._B, self._w,

@@ -68,8 +68,13 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"driver.{cfg.driver.backend}: {exc}") from exc
     rec = ex.writer.start_recording(out / "run")
     parked_for_duration = threading.Event()
+    limit = (args.duration or 0.0) + cfg.executive.park_timeout_s + 30.0 + ex.source.duration_s * 2
+    # the embedded rig's true pose, every cycle (the tracking error's pose where it is known, rtctl.tracking)
+    truth = TruePoses(plant, limit / cfg.executive.period_s) if plant is not None else None
 
     def until(e: Any) -> bool:
+        if truth is not None:
+            truth.take(e.cycle)
         if e.script.finished:
             return True
         if args.duration is not None and e.t_s >= args.duration and not parked_for_duration.is_set():
@@ -85,13 +90,12 @@ def run(args: argparse.Namespace) -> int:
 
     old = signal.signal(signal.SIGINT, on_signal)
     try:
-        limit = (args.duration or 0.0) + cfg.executive.park_timeout_s + 30.0 + ex.source.duration_s * 2
         ex.run(duration_s=limit, until=until)
     finally:
         signal.signal(signal.SIGINT, old)
         ex.writer.stop_recording()
         ex.shutdown()
-    summary = summarize(ex, rec, note)
+    summary = summarize(ex, rec, note, truth)
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     if not args.no_plots:
         summary["plots"] = write_plots(rec, out)
@@ -99,20 +103,45 @@ def run(args: argparse.Namespace) -> int:
     return 0 if not summary["faults"] else 1
 
 
-def summarize(ex: Any, recording: Path, calibration_note: str) -> dict[str, Any]:
-    """Timing percentiles, tracking errors while ENGAGED (reference vs FK of the measured legs), faults."""
-    from rtctl.executive.states import State
+class TruePoses:
+    """The simulated plant's true pose of each cycle, kept in a preallocated array by cycle number
+    (``take`` after each step, on the loop thread: a copy of six floats, no allocation)."""
+
+    def __init__(self, plant: Any, cycles: float) -> None:
+        self.plant = plant
+        self.poses = np.full((int(cycles) + 2, 6), np.nan)
+
+    def take(self, cycles_done: int) -> None:
+        k = cycles_done - 1   # the cycle just run
+        if 0 <= k < self.poses.shape[0]:
+            self.poses[k] = self.plant.true_pose()
+
+    def for_rows(self, cycle: np.ndarray) -> np.ndarray | None:
+        """The true poses of the recording rows with these cycle numbers; None if any is missing."""
+        k = cycle.astype(int)
+        if k.size == 0 or k.min() < 0 or k.max() >= self.poses.shape[0]:
+            return None
+        out = self.poses[k]
+        return None if np.isnan(out).any() else out
+
+
+def summarize(ex: Any, recording: Path, calibration_note: str, truth: TruePoses | None = None) -> dict[str, Any]:
+    """Timing percentiles, the tracking error (:mod:`rtctl.tracking`: against the source's target and
+    the generator's output; the embedded rig's true pose where ``truth`` has it, else the FK of the
+    measured legs), faults."""
+    from rtctl import tracking
     from rtctl.executive.telemetry import load_recording
 
     d = load_recording(recording)
-    engaged = d["state"] == State.ENGAGED
-    err = (d["ref_pose"] - d["pose"])[engaged] if engaged.any() else np.zeros((0, 6))
-    axes = ("surge_m", "sway_m", "heave_m", "roll_rad", "pitch_rad", "yaw_rad")
-    tracking = {"rms": {a: float(np.sqrt(np.mean(err[:, i] ** 2))) if err.size else 0.0 for i, a in enumerate(axes)},
-                "max": {a: float(np.max(np.abs(err[:, i]))) if err.size else 0.0 for i, a in enumerate(axes)}}
+    true_pose = truth.for_rows(d["cycle"]) if truth is not None else None
+    duration = getattr(ex.source, "duration_s", None)
+    track = tracking.from_recording(d, true_pose, duration)
     return {"outcome": ex.script.outcome if ex.script else "", "final_state": ex.state.name,
             "duration_s": float(d["t_s"][-1]) if d["t_s"].size else 0.0, "timing": ex.timing_summary(),
-            "tracking_engaged": tracking, "faults": [f"{t:.3f} s {f}: {c}" for t, f, c in ex.fault_log],
+            "tracking": track,
+            # the figures above against the generator's output (the key of rtctl run before rtctl.tracking)
+            "tracking_engaged": track["generator"],
+            "faults": [f"{t:.3f} s {f}: {c}" for t, f, c in ex.fault_log],
             # loop time 0 on CLOCK_MONOTONIC (shared by every process of the host): to line the faults
             # up with what other processes measured (an emulator's stalls, a stall watcher)
             "t0_monotonic_s": ex.t0_monotonic_s,
@@ -202,10 +231,14 @@ def _print(s: dict[str, Any], as_json: bool) -> None:
     print(f"  overruns {t['overruns']} ({t['compute_overruns']} by the control compute itself; skipped periods "
           f"{t['skipped_periods']}, longest run "
           f"{t['max_consecutive_overruns']}), cycles {t['cycles']}", file=sys.stderr)
-    tr = s["tracking_engaged"]
-    print("  tracking while engaged (max |ref - FK|): " + ", ".join(
-        f"{k.rsplit('_', 1)[0]} {v * (1e3 if k.endswith('_m') else 57.29578):.3f}{' mm' if k.endswith('_m') else '°'}"
-        for k, v in tr["max"].items()), file=sys.stderr)
+    tr = s["tracking"]
+    for ref in ("target", "generator"):
+        for kind in ("rms", "max"):
+            print(f"  tracking {kind} against the {ref} ({tr['pose']} pose): " + ", ".join(
+                f"{k.rsplit('_', 1)[0]} " + ("—" if v is None else
+                                             f"{v * (1e3 if k.endswith('_m') else 57.29578):.3f}"
+                                             f"{' mm' if k.endswith('_m') else '°'}")
+                for k, v in tr[ref][kind].items()), file=sys.stderr)
     if s.get("states"):
         print("  states: " + " -> ".join(f"{x['state']} ({x['t_s']:.2f} s)" for x in s["states"]), file=sys.stderr)
     print(f"  faults: {s['faults'] or 'none'}", file=sys.stderr)

@@ -401,8 +401,10 @@ def brake(A, B, ll, x0, v0, t_s, brake_s, ref, meas, fkp, guess, units, ra, J, t
 
 @njit(cache=True)
 def record(data, head, t_s, cycle, state, fault, lateness_us, compute_us, plant_us, fresh, ref, cmd_l, meas_l,
-           press, pose, cur, late_bins, late_stats, comp_bins, comp_stats, ctrl_bins, ctrl_stats, sample_t_s=0.0):
-    """Row ``head % capacity`` of ``data`` (telemetry.COLUMNS layout) and the timing histograms."""
+           press, pose, cur, late_bins, late_stats, comp_bins, comp_stats, ctrl_bins, ctrl_stats, sample_t_s=0.0,
+           target=None):
+    """Row ``head % capacity`` of ``data`` (telemetry.COLUMNS layout) and the timing histograms;
+    ``target``: the setpoint source's pose target of this cycle (None: zeros)."""
     row = data[head % data.shape[0]]
     row[0] = t_s
     row[1] = cycle
@@ -421,6 +423,9 @@ def record(data, head, t_s, cycle, state, fault, lateness_us, compute_us, plant_
         row[38 + i] = pose[i]
         row[44 + i] = cur[i]
     row[50] = sample_t_s
+    if row.shape[0] >= 57:
+        for i in range(6):
+            row[51 + i] = 0.0 if target is None else target[i]
     hist_add(late_bins, late_stats, lateness_us)
     hist_add(comp_bins, comp_stats, compute_us)
     hist_add(ctrl_bins, ctrl_stats, compute_us - plant_us)
@@ -438,7 +443,10 @@ V_BRAKE_X0, V_BRAKE_V0 = 14, 15   # the fault brake's start: leg lengths and vel
 #: The pose-space path of a leg move (:func:`path_legs`): its start pose and its change, the
 #: commanded legs on it, and three scratch rows.
 V_PATH_P0, V_PATH_DP, V_PATH_LEGS, V_PATH_S0, V_PATH_S1, V_PATH_S2 = 16, 17, 18, 19, 20, 21
-N_VEC = 22
+#: The setpoint source's pose target of the cycle, before the motion generator (recorded: the
+#: reference of the tracking error, rtctl.tracking).
+V_SOURCE_TARGET = 22
+N_VEC = 23
 #: Row blocks of ``geo`` (N_GEO, 6): A (3), B (3), units (3), R·a (3), J (6).
 G_A, G_B, G_UNITS, G_RA, G_J = 0, 3, 6, 9, 12
 N_GEO = 18
@@ -531,4 +539,4 @@ def record_packed(data, head, t_s, cycle, state, fault, lateness_us, compute_us,
     the commanded legs are the leg limiter's, or the pose-space path's while one is set."""
     record(data, head, t_s, cycle, state, fault, lateness_us, compute_us, plant_us, fresh, vec[V_REF:V_REF + 3],
            vec[V_PATH_LEGS] if prm[P_PATH] > 0.5 else ll[X], vec[V_MEAS], vec[V_PRESS], vec[V_POSE], vec[V_CUR], bins[0], stats[0], bins[1], stats[1], bins[2],
-           stats[2], prm[P_SAMPLE_T])
+           stats[2], prm[P_SAMPLE_T], vec[V_SOURCE_TARGET])

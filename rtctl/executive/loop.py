@@ -198,7 +198,7 @@ class Executive:
         # the pose-space motion generator between the setpoint source and the limiters (None: off)
         self.motion = MotionGenerator(platform.A, platform.B, self.period_s, MotionBounds.from_config(config)) \
             if config.control.motion.enabled else None
-        self._raw_target = np.zeros(6)
+        self._raw_target = vec[kc.V_SOURCE_TARGET]   # the source's target of the cycle (recorded)
         self._envelope_faults = config.control.motion.envelope_action == "fault"
         self._envelope_hit = ""   # a target beyond the workspace this cycle, with envelope_action: fault
 
@@ -549,6 +549,7 @@ class Executive:
         if mg is None:
             if self._source_active and not self.source.sample(t_s - self._source_t0, self.pose_target):
                 self.pose_target[:] = self.pose_limiter.x
+            self._raw_target[:] = self.pose_target
             return
         fed = self._source_active and self.source.sample(t_s - self._source_t0, self._raw_target)
         mg.cycle(self._raw_target if fed else None, self.meas_pressures, t_s, self.pose_target)

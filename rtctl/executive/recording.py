@@ -59,6 +59,7 @@ _FLAT: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "pressures_pa": (tuple(f"load_pressure_pa_{i}" for i in range(1, 7)), ("Pa",) * 6),
     "pose": (tuple(f"pose_{a}_{u}" for a, u in _AXES_M_RAD), tuple(u for _, u in _AXES_M_RAD)),
     "currents_ma": (tuple(f"current_ma_{i}" for i in range(1, 7)), ("mA",) * 6),
+    "target_pose": (tuple(f"target_{a}_{u}" for a, u in _AXES_M_RAD), tuple(u for _, u in _AXES_M_RAD)),
 }
 _TYPES = {"cycle": "int64", "state": "int8", "fault": "int8", "fresh": "bool_"}
 

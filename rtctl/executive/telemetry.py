@@ -37,6 +37,9 @@ COLUMNS: tuple[tuple[str, int], ...] = (
     # the newest fresh frame's sample time on the driver's clock (the rig's own time): measured
     # speeds are differentiated on it, not on t_s (the loop's deadlines)
     ("sample_t_s", 1),
+    # the setpoint source's pose target of the cycle, before the motion generator (the reference
+    # of the tracking error against the source, rtctl.tracking; held while the source has none)
+    ("target_pose", 6),
 )
 
 
