@@ -40,7 +40,10 @@ def test_payload_112_percent_barely_moves_pdgc(robust) -> None:
 
 
 def test_payload_estimation_removes_the_loaded_steady_state_error(tmp_path) -> None:
-    ex = experiment(tmp_path, ["pdgc", "pdgc_payload"], dofs=[2], sine_window_s=1.0)
+    # on the product's path the estimate starts from the nominal mass at each ENGAGE and is averaged
+    # in over τ = 1 s while slow: the steady state is judged once it has had those seconds
+    ex = experiment(tmp_path, ["pdgc", "pdgc_payload"], dofs=[2], sine_window_s=1.0, hold_s=5.0,
+                    ss_window_s=(4.0, 5.0))
     res = ex.robustness().summary["controllers"]
     plain = res["pdgc"]["steady_state_error"]["heave_m"]
     est = res["pdgc_payload"]["steady_state_error"]["heave_m"]

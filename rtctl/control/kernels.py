@@ -60,7 +60,7 @@ PID_PARAMS = ("kp", "ki", "kd", "area", "flow_per_ma_fixed", "rated_ma", "lpf_hz
               "pf_gain", "pf_hz")
 
 # State vector: [0] cycles run, [1] last time, [2] payload factor, [3] last F/A valid,
-# [4] payload fitted once, [6:12] last measured lengths, [12:18] last F/A (Pa), [18:24] integral (PID, mA),
+# [4] payload fits so far, [6:12] last measured lengths, [12:18] last F/A (Pa), [18:24] integral (PID, mA),
 # [24:30] FK pose (warm start), [30:36] D/A noise-shaping carry (mA), [36:42] low-passed
 # measured load pressure (Pa, for the dynamic pressure feedback), [42:48] online null correction
 # applied (mA), [48:54] low-passed position-term current while slow (mA): the null estimate's rest,
@@ -227,10 +227,15 @@ def pdgc_step(P, A, B, params, params_legs, params_unit, state, null_ma, leak, t
                 if den > 0.0:
                     # least-squares platform mass from A·p_L = F_legs + m·F_unit; as a factor
                     target = (num / den) / P[22]
-                    # the first slow cycle takes the fit as it is; later ones average it in
-                    a = dt / (P[15] + dt) if state[S_PAYLOAD_SEEN] > 0.5 else 1.0
+                    # averaged in over τ from the nominal mass. Not the first fit as it is: the first
+                    # slow cycles after a reset are the start of ENGAGE, from a platform parked on its
+                    # blocked valves, static friction holding an unknown share of its weight (6 %
+                    # light on the default rig, 10 % heavy at +12 % payload); kept, they stayed in
+                    # the feed-forward for seconds (+0.26 dB on the 2 Hz sway sine)
+                    n = state[S_PAYLOAD_SEEN] + 1.0
+                    a = dt / (P[15] + dt)
                     state[S_PAYLOAD] += a * (min(max(target, 0.5), 2.0) - state[S_PAYLOAD])
-                    state[S_PAYLOAD_SEEN] = 1.0
+                    state[S_PAYLOAD_SEEN] = n
                     params[mk.P_MASS] = state[S_PAYLOAD] * P[22]
                     for k in range(3):
                         params[mk.P_INERTIA + k] = state[S_PAYLOAD] * P[23 + k]

@@ -6,6 +6,7 @@ null estimate (``control.pdgc.null_estimation``) off, warning or correcting. Wha
 mode: the steady error of the true pose at the end, the estimate and the applied correction
 against the true drift. The calibration the controller starts from holds the plant's true nulls at
 the start, so the drift is all it does not know (plus the per-leg leakage scatter of the model).
+Through the executive, in virtual time, like every ``rtctl sim`` experiment.
 """
 
 from __future__ import annotations
@@ -19,7 +20,6 @@ import numpy as np
 from rtctl.config import RigConfig
 from rtctl.control import make_controller
 from rtctl.model import Platform
-from rtctl.trajectory import Reference
 from sim_backend.plant import HydraulicPlant
 
 __all__ = ["DRIFT_PATTERN", "HOLD_POSE_M_RAD", "DriftRun", "hold_with_drift", "drift_table"]
@@ -57,13 +57,36 @@ def _with_pdgc(config: RigConfig, **options: Any) -> RigConfig:
     return dataclasses.replace(config, control=dataclasses.replace(config.control, pdgc=pdgc))
 
 
+class _Hold:
+    """A setpoint source that holds one pose."""
+
+    def __init__(self, pose: np.ndarray) -> None:
+        self.pose = pose
+        self.duration_s = 0.0
+
+    def sample(self, t_s: float, out: np.ndarray) -> bool:
+        out[:] = self.pose
+        return True
+
+    def done(self, t_s: float) -> bool:
+        return False
+
+
+#: The move from the neutral pose to the held one, before the hold's time starts (s).
+SETTLE_S = 1.0
+
+
 def hold_with_drift(config: RigConfig, mode: str, drift_ma: np.ndarray, duration_s: float, *, seed: int = 3,
                     record_every: int = 100,
                     progress: Callable[[int], None] | None = None, **pdgc: Any) -> DriftRun:
     """Hold :data:`HOLD_POSE_M_RAD` for ``duration_s`` on a plant of ``seed`` whose nulls drift by
     ``drift_ma`` (6, mA) over the run, with ``control.pdgc.null_estimation = mode`` and the
-    ``pdgc`` options given. The controller starts from the plant's true nulls at the start, as a
-    fresh calibration gives them."""
+    ``pdgc`` options given. The controller starts from the plant's true nulls at power-up, as a
+    fresh calibration gives them. Through the executive in virtual time
+    (:class:`rtctl.experiments.runner.VirtualSession`): power-up, ENGAGE, the held pose as the
+    setpoint source (through the motion generator), :data:`SETTLE_S` to get there, then the run."""
+    from .runner import VirtualSession
+
     cfg = _with_pdgc(config, null_estimation=mode, **pdgc)
     drift_ma = np.asarray(drift_ma, dtype=float)
     # the scripted drift alone (the oil temperature's own null shift, sim.power_unit.valve_null_ma_per_k,
@@ -71,32 +94,37 @@ def hold_with_drift(config: RigConfig, mode: str, drift_ma: np.ndarray, duration
     sim = dataclasses.replace(config.sim, valve_null_drift_ma_per_s=tuple((drift_ma / duration_s).tolist()),
                               power_unit=dataclasses.replace(config.sim.power_unit, valve_null_ma_per_k=0.0))
     plant = HydraulicPlant(dataclasses.replace(config, sim=sim), seed=seed)
+    plant.reset()
+    plant.set_null_drift(np.zeros(6))   # the drift starts with the hold (over the run, as scripted)
     null_at_start = np.array(plant.truth.valve_null_bias_ma, dtype=float)
     ctrl = make_controller(cfg, platform=Platform(cfg), valve_null_ma=null_at_start.copy())
     pose = np.array(HOLD_POSE_M_RAD)
-    plant.reset(pose)
-    ctrl.reset(pose_guess=pose)
-    ref = Reference(pose.copy(), np.zeros(6), np.zeros(6))
+    rig = VirtualSession(cfg, plant, ctrl, _Hold(pose))
     dt = cfg.executive.period_s
     n = int(round(duration_s / dt))
     rows = (n + record_every - 1) // record_every
-    times, error, corr = np.zeros(rows), np.zeros((rows, 6)), np.zeros((rows, 6))
+    times, error, corr = np.full(rows, np.nan), np.full((rows, 6), np.nan), np.full((rows, 6), np.nan)
     faults: list[str] = []
-    for k in range(n):
-        t_s = k * dt
-        m = plant.measure()
-        out = ctrl.update(t_s, m.lengths_m, ref, m.load_pressures_pa)
-        if not np.all(np.isfinite(out)):
-            faults.append(f"{t_s:.3f} s: non-finite valve current")
-            break
-        plant.step(out, dt)
-        if k % record_every == 0:
-            r = k // record_every
-            times[r], error[r], corr[r] = t_s, plant.truth.pose - pose, ctrl.null_correction_ma
-        if progress is not None and k % 1000 == 999:
-            progress(1000)
+    try:
+        why = rig.engage(SETTLE_S)
+        if why:
+            faults.append(why)
+            n = 0
+        plant.set_null_drift(np.array(sim.valve_null_drift_ma_per_s))
+        for k in range(n):
+            rig.step()
+            if not rig.engaged:
+                faults.append(f"{k * dt:.3f} s: left ENGAGED for {rig.ex.state.name}")
+                break
+            if k % record_every == 0:
+                r = k // record_every
+                times[r], error[r], corr[r] = k * dt, plant.true_pose() - pose, ctrl.null_correction_ma
+            if progress is not None and k % 1000 == 999:
+                progress(1000)
+    finally:
+        rig.close()
     return DriftRun(mode, times, error, corr, np.array(ctrl.null_estimate_ma), np.array(ctrl.null_correction_ma),
-                    np.array(plant.truth.valve_null_bias_ma) - null_at_start, faults)
+                    np.array(plant.truth.valve_null_bias_ma) - null_at_start, faults + rig.faults())
 
 
 def drift_table(config: RigConfig, duration_s: float = 600.0, drift_max_ma: float = 0.3, *, seed: int = 3,

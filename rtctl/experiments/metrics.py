@@ -1,4 +1,5 @@
-"""Figures of merit of the experiments, from true-pose traces (m, rad).
+"""Figures of merit of the experiments, from true-pose traces (m, rad); the error and its rms and max
+are :mod:`rtctl.tracking`'s (docs/tracking.md), here over the experiments' own windows.
 
 - steady-state error: mean |pose − reference| over a window after a step (the paper's Fig. 5–6);
 - tracking: rms and max |pose − reference| over a window;
@@ -12,6 +13,7 @@ import math
 
 import numpy as np
 
+from rtctl import tracking as _tracking
 from rtctl.trajectory import AXES, AXIS_UNITS
 
 __all__ = ["axis_keys", "keyed", "window", "steady_state_error", "tracking", "sine_response"]
@@ -24,7 +26,7 @@ def axis_keys() -> list[str]:
 
 def keyed(values) -> dict[str, float]:
     """Six values as a dict with :func:`axis_keys` (NaN becomes None for JSON)."""
-    return {k: (None if not math.isfinite(float(v)) else float(v)) for k, v in zip(axis_keys(), values)}
+    return _tracking.keyed(values)
 
 
 def window(times_s: np.ndarray, t0: float, t1: float) -> np.ndarray:
@@ -38,9 +40,8 @@ def steady_state_error(times_s: np.ndarray, error: np.ndarray, t0: float, t1: fl
 
 
 def tracking(times_s: np.ndarray, error: np.ndarray, t0: float, t1: float) -> tuple[np.ndarray, np.ndarray]:
-    """(rms, max) of |error| per axis over [t0, t1)."""
-    e = error[window(times_s, t0, t1)]
-    return np.sqrt(np.mean(e * e, axis=0)), np.max(np.abs(e), axis=0)
+    """(rms, max) of |error| per axis over [t0, t1) (:func:`rtctl.tracking.rms_max`)."""
+    return _tracking.rms_max(error, window(times_s, t0, t1))
 
 
 def _phasor(times_s: np.ndarray, y: np.ndarray, frequency_hz: float) -> complex:

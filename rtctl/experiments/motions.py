@@ -11,7 +11,8 @@ Shapes (``SHAPES``):
   random), each DOF scaled to a peak of ``LINEAR_M`` / ``ANGULAR_RAD`` or of the speed cap,
   whichever is lower, faded in and out over 1 s;
 - ``moves``: a sequence of time-synchronised multi-axis S-curve moves between random poses (up to
-  ``LINEAR_M`` and ``ANGULAR_RAD`` on every axis at once), at the speed cap, with short holds;
+  ``LINEAR_M`` and ``ANGULAR_RAD`` on every axis at once), at the speed cap, with short holds, each
+  within ``JERK_MPS3`` / ``JERK_RADPS3``;
 - ``chirp``: one DOF at a time, a sine whose frequency rises linearly from 0.2 Hz to f_max over the
   run, at an amplitude that keeps its speed under the cap.
 
@@ -38,6 +39,12 @@ SPEED_MPS = 0.25                  # per linear DOF, at speed 1.0
 SPEED_RADPS = 0.3                 # per angular DOF
 ACCEL_MPS2 = 2.0                  # the moves' accelerations at speed 1.0
 ACCEL_RADPS2 = 2.5
+#: The moves' jerk (at the start and end of each cycloidal move, 4π²·D/T³) at most 90 % of the motion
+#: generator's default bounds (control.motion.linear_jerk_mps3, angular_jerk_radps3): beyond them the
+#: generator cannot land on the knots and plans a catch-up, which overshoots a move that then stops
+#: (0.32° in roll on moves seed 11 at 51 rad/s³).
+JERK_MPS3 = 180.0
+JERK_RADPS3 = 36.0
 
 
 def _fade(t: np.ndarray, duration_s: float, ramp_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -96,12 +103,18 @@ class MoveSequence(Trajectory):
     max_velocity: tuple[float, float]
     max_acceleration: tuple[float, float]
     hold_s: float
+    max_jerk: tuple[float, float] = (math.inf, math.inf)
 
     def _segments(self) -> list[tuple[float, SCurveMove]]:
         segs, t0, start = [], 0.0, np.zeros(6)
+        v, a, j = (np.repeat(np.asarray(x, dtype=float), 3) for x in (self.max_velocity, self.max_acceleration,
+                                                                       self.max_jerk))
         for p in self.poses:
-            m = SCurveMove(start, np.array(p), t0, max_velocity=self.max_velocity,
-                           max_acceleration=self.max_acceleration, hold_after_s=self.hold_s)
+            d = np.abs(np.array(p) - start)
+            # the shortest cycloidal move within v (2D/T), a (2πD/T²) and j (4π²D/T³) on every axis
+            move_s = float(np.max(np.maximum.reduce([2.0 * d / v, np.sqrt(2.0 * math.pi * d / a),
+                                                     np.cbrt(4.0 * math.pi ** 2 * d / j)])))
+            m = SCurveMove(start, np.array(p), t0, move_s=max(move_s, 1e-3), hold_after_s=self.hold_s)
             segs.append((t0, m))
             t0, start = m.duration_s, np.array(p)
         return segs
@@ -149,7 +162,8 @@ def make_motion(shape: str, seed: int, *, duration_s: float = 12.0, f_max_hz: fl
             ang = rng.uniform(-1.0, 1.0, 3) * ANGULAR_RAD
             poses.append(tuple(np.concatenate([lin, ang])))
         poses.append((0.0,) * 6)
-        return MoveSequence(tuple(poses), (v_lin, v_ang), (ACCEL_MPS2 * speed, ACCEL_RADPS2 * speed), 0.6)
+        return MoveSequence(tuple(poses), (v_lin, v_ang), (ACCEL_MPS2 * speed, ACCEL_RADPS2 * speed), 0.6,
+                            (JERK_MPS3, JERK_RADPS3))
     axis = int(rng.integers(0, 6))
     vcap = v_lin if axis < 3 else v_ang
     peak = LINEAR_M if axis < 3 else ANGULAR_RAD

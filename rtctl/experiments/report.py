@@ -71,7 +71,7 @@ def _fmt(v: float | None, axis: int, digits: int = 4) -> str:
 def markdown_table(result: ExperimentResult) -> str:
     """The result as the paper reports it: one row per DOF, one column group per controller."""
     s = result.summary
-    variants = list(s["controllers"])
+    variants = list(s.get("controllers", {}))   # decompose has cases, not controllers
     keys = mt.axis_keys()
     lines = [f"### `rtctl sim {result.name}` (seed {s['seed']})", ""]
     if result.name == "step":

@@ -1,8 +1,11 @@
-"""Closed-loop runs of a controller against the simulated plant, in-process, faster than real time.
+"""Closed-loop runs of the experiments (``rtctl sim``) on the product's own path, in virtual time.
 
-This is an offline harness (``rtctl sim``), not the executive: it steps the plant of
-:mod:`sim_backend.plant` at the controller period, one ``measure → update → step`` per cycle, the
-way the 1 kHz loop does, and records the plant's true pose for the reports.
+Each run is a session of the executive (:class:`rtctl.executive.loop.Executive`) over the in-process
+simulated plant (:class:`sim_backend.driver.SimDriver`, each read advancing the plant one period),
+its ``step()`` driven on a virtual clock as the tests drive it: power-up, ENGAGE from the park
+position, then the experiment's reference as a sampled setpoint source through the shipped motion
+generator, pose and leg limiters and supervisor, the controller's own fast path; the plant's true
+pose is recorded every cycle for the reports. The tracking error is :mod:`rtctl.tracking`'s.
 
 The controllers read the valve nulls from a calibration file, written either by the calibration
 procedure run on a simulated rig of the same seed (:func:`calibrate_by_procedure`, the default of
@@ -25,11 +28,11 @@ from rtctl.config import RigConfig
 from rtctl.control import make_controller
 from rtctl.control.limits import ReferenceSamples
 from rtctl.model import Platform
-from rtctl.trajectory import Reference
+from rtctl import tracking
 from sim_backend.plant import HydraulicPlant
 
 __all__ = ["VARIANTS", "Trace", "variant_config", "write_truth_calibration", "calibrate_by_procedure",
-           "run_closed_loop"]
+           "run_closed_loop", "VirtualSession", "HOLD_S"]
 
 # Controller variants of the experiments: (controller kind, control.pdgc options switched on).
 # Explicit, so that "pdgc" is the paper's PDGC whatever the config switches on.
@@ -58,7 +61,10 @@ CALIBRATION_RUN_NOTE = ("valve nulls (and PDGC's per-leg leakage) read from a ca
 
 @dataclass
 class Trace:
-    """One closed-loop run: times (N,), reference and true pose (N, 6), currents (N, 6) mA."""
+    """One closed-loop run, on the setpoint source's time (0: ENGAGED began, the source's first
+    sample): times (N,); the source's target (``reference``), the executive's reference (the motion
+    generator's output after the pose limiter, ``generator``), the plant's true pose and the FK of
+    the measured legs (N, 6; m, rad); the valve currents (N, 6; mA)."""
 
     name: str
     variant: str
@@ -67,11 +73,20 @@ class Trace:
     pose: np.ndarray
     currents_ma: np.ndarray
     faults: list[str] = field(default_factory=list)
+    generator: np.ndarray | None = None
+    pose_fk: np.ndarray | None = None
 
     @property
     def error(self) -> np.ndarray:
-        """True pose minus reference (N, 6), m and rad."""
+        """True pose minus the source's target (N, 6), m and rad (:mod:`rtctl.tracking`)."""
         return self.pose - self.reference
+
+    def tracking(self, t0_s: float = 0.0, t1_s: float = float("inf")) -> dict:
+        """:func:`rtctl.tracking.summarize` of this run over reference times [t0_s, t1_s) (default:
+        all of it; the reference starts :data:`HOLD_S` into ENGAGED, after the definition's
+        left-out start)."""
+        return tracking.summarize(self.pose, self.reference, self.generator, tracking.source_window(
+            self.times_s, t0_s, t1_s), tracking.BASIS_TRUE)
 
 
 def variant_config(config: RigConfig, variant: str) -> tuple[str, RigConfig]:
@@ -112,55 +127,139 @@ def calibrate_by_procedure(config: RigConfig, seed: int, path: Path) -> tuple[np
     return cal.valve_null_ma, cal.leakage_m3_per_s_pa
 
 
+#: Virtual seconds a run may take to reach IDLE settled after power-up, and then ENGAGED.
+_POWER_UP_S, _ENGAGE_S = 10.0, 20.0
+#: After ENGAGED the source holds the reference's first pose this long before the reference starts,
+#: as a host waits for ENGAGED and then starts: the payload estimate (control.pdgc.payload_estimation,
+#: averaged in over τ = 1 s from the nominal mass) has taken the payload in by then (s). The trace
+#: starts after it.
+HOLD_S = 2.0
+
+
+class VirtualSession:
+    """The executive over an in-process plant, stepped in virtual time (one period per
+    :meth:`step`, no sleeping): what every ``rtctl sim`` experiment runs on. ``config`` is the
+    executive's and the controller's; the plant was built from its own config (its ``sim`` section)."""
+
+    def __init__(self, config: RigConfig, plant: HydraulicPlant, controller, source, name: str = "") -> None:
+        import io
+        import tempfile
+
+        from rtctl.executive.loop import Executive
+        from sim_backend.driver import SimDriver
+
+        self.plant = plant
+        self.period_s = config.executive.period_s
+        self._bb = tempfile.TemporaryDirectory(prefix="rtctl-sim-")
+        self.ex = Executive(config, SimDriver(config, plant), controller, Platform(config), source=source,
+                            log_stream=io.StringIO(), blackbox_dir=self._bb.name)
+        self.k = 0
+
+    def step(self) -> None:
+        self.ex.step(self.k * self.period_s)
+        self.k += 1
+
+    def run_until(self, done: Callable[[], bool], limit_s: float) -> bool:
+        """Step until ``done()`` (True), a fault or ``limit_s`` of virtual time (False)."""
+        from rtctl.executive.states import State
+
+        end = self.k + int(round(limit_s / self.period_s))
+        while not done() and self.k < end and self.ex.state is not State.FAULT:
+            self.step()
+        return done()
+
+    def engage(self, hold_s: float = 0.0) -> str:
+        """Power up, ENGAGE from park and run the source's first ``hold_s`` (s): "" once done, else
+        why not."""
+        from rtctl.executive.states import State
+
+        ex = self.ex
+        ex.start()
+        ok = self.run_until(lambda: ex.state is State.IDLE and ex.settled, _POWER_UP_S)
+        if ok:
+            ex.request("engage")
+            ok = self.run_until(lambda: ex.state is State.ENGAGED, _ENGAGE_S)
+        if ok and hold_s > 0.0:
+            ok = self.run_until(lambda: self.source_time_s >= hold_s - 0.5 * self.period_s, hold_s + 1.0)
+        return "" if ok else f"the simulated rig did not engage: {ex.state.name} {ex.fault_cause}".rstrip()
+
+    @property
+    def source_time_s(self) -> float:
+        """The setpoint source's time (s since ENGAGED began)."""
+        return self.ex.t_s - self.ex._source_t0
+
+    @property
+    def engaged(self) -> bool:
+        from rtctl.executive.states import State
+
+        return self.ex.state is State.ENGAGED
+
+    def faults(self) -> list[str]:
+        return [f"executive fault at {t:.3f} s {f}: {c}" for t, f, c in self.ex.fault_log]
+
+    def close(self) -> None:
+        self.ex.shutdown()
+        self._bb.cleanup()
+
+
 def run_closed_loop(config: RigConfig, plant_config: RigConfig, variant: str, samples: ReferenceSamples,
                     valve_null_ma: np.ndarray, seed: int, name: str = "",
                     progress: Callable[[int], None] | None = None,
                     leakage_m3_per_s_pa: np.ndarray | None = None) -> Trace:
-    """Run ``variant`` against a fresh plant (``plant_config``, ``seed``) through ``samples``.
+    """Run ``variant`` through ``samples`` on the executive over a fresh plant (``plant_config``,
+    ``seed``), in virtual time (:class:`VirtualSession`).
 
-    The plant starts at rest at the first reference pose, its pressures at static equilibrium;
-    the controller uses ``config`` (nominal model) and never sees ``plant_config.sim``.
+    The plant starts parked (at rest at its settled pose); the executive (``config`` with the
+    variant's options: nominal model, the controller never sees ``plant_config.sim``) powers up,
+    engages to the neutral pose and plays ``samples`` (which must start there) as its setpoint
+    source, one period per ``step()``, after holding its first pose for :data:`HOLD_S`. The trace
+    holds the ``samples.times_s.size`` cycles after the hold; a fault ends it (the rest NaN) and is
+    named in ``faults``.
     """
+    from rtctl.executive.setpoints import SampledSource
+
     kind, cfg = variant_config(config, variant)
     plant = HydraulicPlant(plant_config, seed=seed)
-    start = samples.pose[0]
-    plant.reset(start)
+    plant.reset()
     ctrl = make_controller(cfg, kind, platform=Platform(cfg), valve_null_ma=valve_null_ma,
                            leakage_m3_per_s_pa=leakage_m3_per_s_pa)
-    ctrl.reset(pose_guess=start)
+    period = cfg.executive.period_s
+    hold = int(round(HOLD_S / period))
+    played = ReferenceSamples(np.concatenate([np.arange(hold) * period, samples.times_s + hold * period]),
+                              *(np.concatenate([np.repeat(a[:1] * (0.0 if i else 1.0), hold, axis=0), a])
+                                for i, a in enumerate((samples.pose, samples.velocity, samples.acceleration))))
     n = samples.times_s.size
-    period = float(samples.times_s[1] - samples.times_s[0])
-    pose = np.zeros((n, 6))
-    cur = np.zeros((n, 6))
-    faults: list[str] = []
-    fk_failures = 0
-    ref = Reference()
+    times = samples.times_s.copy()   # the reference's time of each cycle (the source's, less the hold)
+    pose, pose_fk, target, gen, cur = (np.full((n, 6), np.nan) for _ in range(5))
     lo, hi = plant_config.geometry.length_min_m, plant_config.geometry.length_max_m
-    end_stop = False
-    for k in range(n):
-        m = plant.measure()
-        ref.pose, ref.velocity, ref.acceleration = samples.pose[k], samples.velocity[k], samples.acceleration[k]
-        out = ctrl.update(float(samples.times_s[k]), m.lengths_m, ref, m.load_pressures_pa)
-        if ctrl.terms.fk_status != 0:
-            if fk_failures == 0:
-                faults.append(f"t = {samples.times_s[k]:.3f} s: forward kinematics failed (status {ctrl.terms.fk_status})")
-            fk_failures += 1
-        cur[k] = out
-        truth = plant.truth
-        pose[k] = truth.pose
-        if not end_stop and (np.any(truth.lengths_m < lo) or np.any(truth.lengths_m > hi)):
-            end_stop = True
-            faults.append(f"t = {samples.times_s[k]:.3f} s: a leg reached its end stop")
-        try:
-            plant.step(out, period)
-        except FloatingPointError as exc:
-            faults.append(f"t = {samples.times_s[k]:.3f} s: {exc}")
-            pose[k + 1:] = np.nan
-            break
-        if progress is not None and k % 500 == 499:
-            progress(500)
-    if progress is not None:
-        progress(n % 500)
-    if fk_failures > 1:
-        faults.append(f"forward kinematics failed in {fk_failures} cycles")
-    return Trace(name, variant, samples.times_s, samples.pose, pose, cur, faults)
+    rig = VirtualSession(cfg, plant, ctrl, SampledSource(played, period, name), name)
+    ex = rig.ex
+    try:
+        why = rig.engage(HOLD_S)
+        faults = [why] if why else []
+        if why:
+            n = 0
+        end_stop = False
+        for j in range(n):
+            rig.step()
+            if not rig.engaged:
+                faults.append(f"t = {times[j]:.3f} s: left ENGAGED for {ex.state.name}")
+                break
+            times[j] = rig.source_time_s - hold * period
+            pose[j] = plant.true_pose()
+            pose_fk[j] = ex.pose
+            target[j] = ex._raw_target
+            gen[j] = ex.reference.pose
+            cur[j] = ex.currents_ma
+            if not end_stop:
+                legs, _ = plant.true_legs()
+                if np.any(legs < lo) or np.any(legs > hi):
+                    end_stop = True
+                    faults.append(f"t = {times[j]:.3f} s: a leg reached its end stop")
+            if progress is not None and j % 500 == 499:
+                progress(500)
+        if progress is not None:
+            progress(n % 500)
+    finally:
+        rig.close()
+    return Trace(name, variant, times, target, pose, cur, faults + rig.faults(), gen, pose_fk)

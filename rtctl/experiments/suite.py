@@ -38,6 +38,12 @@ SINES = ((0.01, 1.0), (0.01, 2.0), (0.01, 1.0), (math.radians(1.0), 1.0), (math.
          (math.radians(1.0), 1.0))
 ROBUST_PAYLOAD_FACTOR = 1.12
 
+#: How every run goes (the summaries' notes).
+PATH_NOTE = ("every run through the executive in virtual time (power-up, ENGAGE from park, a "
+             "2 s hold, then the reference as its setpoint source through the motion generator, limiters "
+             "and supervisor); tracking error (rtctl.tracking, docs/tracking.md): the plant's true pose "
+             "minus the source's target")
+
 STEP_AT_S = 0.5        # hold before the step
 SINE_RAMP_S = 0.5      # raised-cosine fade-in of the sines
 SINE_SETTLE_S = 0.5    # after the ramp, before the analysis window
@@ -116,7 +122,7 @@ class Experiment:
                                self.seed, name, self.progress, self.leakage_m3_per_s_pa)
 
     def _notes(self) -> list[str]:
-        return [self.calibration_note]
+        return [self.calibration_note, PATH_NOTE]
 
     def _summary(self, name: str, per_variant: dict[str, dict]) -> dict:
         return {"experiment": name, "seed": self.seed, "period_s": self.period_s, "notes": self._notes(),
@@ -198,8 +204,8 @@ class Experiment:
         for v in self.variants:
             tr = self._run(traj, v, f"trajectory {Path(source).name}")
             traces.append(tr)
-            r, m = mt.tracking(tr.times_s, tr.error, 0.0, tr.times_s[-1] + 1.0)
-            out[v] = {"steady_state_error": None, "tracking": {"rms": mt.keyed(r), "max": mt.keyed(m)},
+            d = tr.tracking()
+            out[v] = {"steady_state_error": None, "tracking": dict(d["target"]), "tracking_definition": d,
                       "faults": list(tr.faults)}
         summary = self._summary("trajectory", out)
         summary["source"] = str(source)
@@ -223,9 +229,11 @@ class Experiment:
                                    v, f"motion {name}")
                     traces.append(tr)
                     faults += [f"{name}: {f}" for f in tr.faults]
-                    r, m = mt.tracking(tr.times_s, tr.error, 0.0, tr.times_s[-1] + 1.0)
+                    d = tr.tracking()
+                    r, m = (np.array([np.nan if x is None else x for x in d["target"][k].values()])
+                            for k in ("rms", "max"))
                     worst_rms, worst_max = np.maximum(worst_rms, r), np.maximum(worst_max, m)
-                    runs[name] = {"rms": mt.keyed(r), "max": mt.keyed(m)}
+                    runs[name] = {"rms": d["target"]["rms"], "max": d["target"]["max"], "generator": d["generator"]}
             out[v] = {"steady_state_error": None, "tracking": {"rms": mt.keyed(worst_rms), "max": mt.keyed(worst_max)},
                       "runs": runs, "faults": faults}
         summary = self._summary("motion", out)
