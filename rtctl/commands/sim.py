@@ -141,7 +141,7 @@ def run(args: argparse.Namespace) -> int:
         from rtctl.experiments.suite import DECOMPOSITION_PLANTS, DECOMPOSITION_VARIANTS
 
         runs = {"motion": len(shapes) * len(seeds) * 12.0,
-                "decompose": (len(DECOMPOSITION_PLANTS) + len(DECOMPOSITION_VARIANTS)) * (12.0 + ex.sine_duration_s()),
+                "decompose": (len(DECOMPOSITION_PLANTS) + len(DECOMPOSITION_VARIANTS) + 1) * (12.0 + ex.sine_duration_s()),
                 "sweep": len(sweep_frequencies_hz(args.max_frequency)) * 6 * ex.sine_duration_s()}
         if traj is not None:
             total = int(traj.duration_s / ex.period_s + 1) * len(ex.variants)

@@ -105,12 +105,17 @@ class Executive:
     ``step`` receives its time. ``fast_path``: with a :class:`~rtctl.control.pdgc.PDGC` controller,
     run each ordinary ENGAGED cycle (fresh plausible frame, no e-stop or bridge fault) as one compiled
     call (:func:`rtctl.executive.cycle.engaged_pdgc`); False: always the separate calls (same numbers).
+    ``source_derivatives``: NOT the product's path, for ``rtctl sim decompose`` only: in ENGAGED the
+    controller is fed the source's own velocity and acceleration (``source.derivatives(t_s, vel,
+    acc)``, a :class:`~rtctl.executive.setpoints.SampledSource`'s samples) in place of the pose
+    limiter's, which difference the generated pose (the separate calls, not the fused one).
     """
 
     def __init__(self, config: Any, driver: Driver, controller: Any, platform: Any, *, source: Any = None,
                  link: Any = None, clock: Callable[[], float] = time.perf_counter,
                  blackbox_dir: str | None = None, log_stream: Any = None,
-                 sleep: Callable[[float], None] = time.sleep, fast_path: bool = True) -> None:
+                 sleep: Callable[[float], None] = time.sleep, fast_path: bool = True,
+                 source_derivatives: bool = False) -> None:
         ex, sf, g = config.executive, config.safety, config.geometry
         self.config = config
         self.driver = driver
@@ -192,7 +197,8 @@ class Executive:
         self.valve_null_ma[:] = 0.0 if null is None else np.asarray(null, dtype=float)
         self._source_t0 = 0.0
         self._source_active = False
-        self._fused = self._fused_controller_arrays(controller) if fast_path else None
+        self._source_derivatives = bool(source_derivatives)
+        self._fused = self._fused_controller_arrays(controller) if fast_path and not source_derivatives else None
         # the hot kernels, bound to this executive's own arrays by start() (_bind_hot_path, rtctl.jit.bound)
         self._k_engaged, self._k_record = kc.engaged_pdgc, kc.record_packed
         # the pose-space motion generator between the setpoint source and the limiters (None: off)
@@ -573,6 +579,8 @@ class Executive:
             self._sample_source(t_s)
             _, _, err = kc.track_packed(self._geo, self._vec, self._prm, self.pose_limiter.buf, self.leg_limiter.buf,
                                         self._scr, self._work)
+            if self._source_derivatives and self._source_active and st is _S_ENGAGED:
+                self.source.derivatives(t_s - self._source_t0, self._ref[1], self._ref[2])
             if st is _S_PARKING and self.pose_limiter.at_rest_on(self.pose_target, 1e-9) and \
                     kc.max_abs_diff(self.leg_limiter.v, self._zero6) <= 1e-6 and \
                     (self.motion is None or self.motion.at_rest):

@@ -30,6 +30,7 @@ class SampledSource:
 
     def __init__(self, samples: ReferenceSamples, period_s: float, name: str = "sampled") -> None:
         self.pose = np.ascontiguousarray(samples.pose)
+        self.velocity, self.acceleration = samples.velocity, samples.acceleration
         self.period_s = float(period_s)
         self.n = self.pose.shape[0]
         self.duration_s = (self.n - 1) * self.period_s
@@ -46,6 +47,13 @@ class SampledSource:
 
     def done(self, t_s: float) -> bool:
         return t_s >= self.duration_s
+
+    def derivatives(self, t_s: float, velocity: np.ndarray, acceleration: np.ndarray) -> None:
+        """The samples' own velocity (ċ, ω) and its derivative at ``t_s`` (the executive's
+        ``source_derivatives`` option, not the product's path)."""
+        k = min(max(int(t_s / self.period_s + 0.5), 0), self.n - 1)
+        velocity[:] = self.velocity[k]
+        acceleration[:] = self.acceleration[k]
 
 
 class _Concat(Trajectory):

@@ -19,7 +19,7 @@ import dataclasses
 import datetime as _dt
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -32,7 +32,7 @@ from rtctl import tracking
 from sim_backend.plant import HydraulicPlant
 
 __all__ = ["VARIANTS", "Trace", "variant_config", "write_truth_calibration", "calibrate_by_procedure",
-           "run_closed_loop", "VirtualSession", "HOLD_S"]
+           "run_closed_loop", "run_session", "VirtualSession", "HOLD_S"]
 
 # Controller variants of the experiments: (controller kind, control.pdgc options switched on).
 # Explicit, so that "pdgc" is the paper's PDGC whatever the config switches on.
@@ -141,7 +141,8 @@ class VirtualSession:
     :meth:`step`, no sleeping): what every ``rtctl sim`` experiment runs on. ``config`` is the
     executive's and the controller's; the plant was built from its own config (its ``sim`` section)."""
 
-    def __init__(self, config: RigConfig, plant: HydraulicPlant, controller, source, name: str = "") -> None:
+    def __init__(self, config: RigConfig, plant: HydraulicPlant, controller, source, name: str = "",
+                 **executive_options) -> None:
         import io
         import tempfile
 
@@ -152,7 +153,7 @@ class VirtualSession:
         self.period_s = config.executive.period_s
         self._bb = tempfile.TemporaryDirectory(prefix="rtctl-sim-")
         self.ex = Executive(config, SimDriver(config, plant), controller, Platform(config), source=source,
-                            log_stream=io.StringIO(), blackbox_dir=self._bb.name)
+                            log_stream=io.StringIO(), blackbox_dir=self._bb.name, **executive_options)
         self.k = 0
 
     def step(self) -> None:
@@ -206,15 +207,30 @@ def run_closed_loop(config: RigConfig, plant_config: RigConfig, variant: str, sa
                     valve_null_ma: np.ndarray, seed: int, name: str = "",
                     progress: Callable[[int], None] | None = None,
                     leakage_m3_per_s_pa: np.ndarray | None = None) -> Trace:
-    """Run ``variant`` through ``samples`` on the executive over a fresh plant (``plant_config``,
-    ``seed``), in virtual time (:class:`VirtualSession`).
+    """:func:`run_session` of one reference."""
+    return run_session(config, plant_config, variant, [(name, samples)], valve_null_ma, seed, progress,
+                       leakage_m3_per_s_pa)[0]
+
+
+def run_session(config: RigConfig, plant_config: RigConfig, variant: str,
+                runs: Sequence[tuple[str, ReferenceSamples]], valve_null_ma: np.ndarray, seed: int,
+                progress: Callable[[int], None] | None = None,
+                leakage_m3_per_s_pa: np.ndarray | None = None, source_derivatives: bool = False) -> list[Trace]:
+    """Run ``variant`` through each reference of ``runs`` (name, samples), one after another in one
+    session of the executive over a fresh plant (``plant_config``, ``seed``), in virtual time
+    (:class:`VirtualSession`), as a host runs motions one after another in one session.
 
     The plant starts parked (at rest at its settled pose); the executive (``config`` with the
-    variant's options: nominal model, the controller never sees ``plant_config.sim``) powers up,
-    engages to the neutral pose and plays ``samples`` (which must start there) as its setpoint
-    source, one period per ``step()``, after holding its first pose for :data:`HOLD_S`. The trace
-    holds the ``samples.times_s.size`` cycles after the hold; a fault ends it (the rest NaN) and is
-    named in ``faults``.
+    variant's options: nominal model, the controller never sees ``plant_config.sim``) powers up and
+    engages to the neutral pose. Its setpoint source then holds each reference's first pose for
+    :data:`HOLD_S` (the generator takes the platform there from where the last one ended) and plays
+    the reference, one sample per ``step()``. Each trace holds its reference's cycles, on the
+    reference's own time; a fault ends the session, its traces NaN from there, and is named in the
+    ``faults`` of the trace it happened in and of every later one.
+
+    ``source_derivatives``: NOT the product's path (``rtctl sim decompose`` only): the controller is
+    fed the references' own velocity and acceleration instead of the pose limiter's
+    (:class:`rtctl.executive.loop.Executive`'s option of that name).
     """
     from rtctl.executive.setpoints import SampledSource
 
@@ -225,41 +241,60 @@ def run_closed_loop(config: RigConfig, plant_config: RigConfig, variant: str, sa
                            leakage_m3_per_s_pa=leakage_m3_per_s_pa)
     period = cfg.executive.period_s
     hold = int(round(HOLD_S / period))
-    played = ReferenceSamples(np.concatenate([np.arange(hold) * period, samples.times_s + hold * period]),
-                              *(np.concatenate([np.repeat(a[:1] * (0.0 if i else 1.0), hold, axis=0), a])
-                                for i, a in enumerate((samples.pose, samples.velocity, samples.acceleration))))
-    n = samples.times_s.size
-    times = samples.times_s.copy()   # the reference's time of each cycle (the source's, less the hold)
-    pose, pose_fk, target, gen, cur = (np.full((n, 6), np.nan) for _ in range(5))
+    parts, segs, off = [], [], 0
+    for _, smp in runs:
+        parts.append([np.repeat(a[:1] * (0.0 if i else 1.0), hold, axis=0)   # held at rest at the start
+                      for i, a in enumerate((smp.pose, smp.velocity, smp.acceleration))])
+        parts.append([smp.pose, smp.velocity, smp.acceleration])
+        segs.append((off + hold, smp.times_s.size))
+        off += hold + smp.times_s.size
+    played = ReferenceSamples(np.arange(off) * period, *(np.concatenate([q[i] for q in parts]) for i in range(3)))
+    arrays = [[np.full((n, 6), np.nan) for _ in range(5)] for _, n in segs]   # pose, fk, target, gen, currents
+    faults: list[list[str]] = [[] for _ in runs]
     lo, hi = plant_config.geometry.length_min_m, plant_config.geometry.length_max_m
-    rig = VirtualSession(cfg, plant, ctrl, SampledSource(played, period, name), name)
+    rig = VirtualSession(cfg, plant, ctrl, SampledSource(played, period, runs[0][0]),
+                         source_derivatives=source_derivatives)
     ex = rig.ex
+    i, end_stop, seen, done = 0, False, 0, 0
     try:
-        why = rig.engage(HOLD_S)
-        faults = [why] if why else []
+        why = rig.engage()
         if why:
-            n = 0
-        end_stop = False
-        for j in range(n):
+            faults[0].append(why)
+        while not why:
             rig.step()
+            k = int(round(rig.source_time_s / period))
+            while i < len(segs) - 1 and k >= segs[i][0] + segs[i][1]:
+                i, end_stop = i + 1, False
+            if len(ex.fault_log) > seen:
+                faults[i] += [f"executive fault at {t:.3f} s {f}: {c}" for t, f, c in ex.fault_log[seen:]]
+                seen = len(ex.fault_log)
+            j = k - segs[i][0]
             if not rig.engaged:
-                faults.append(f"t = {times[j]:.3f} s: left ENGAGED for {ex.state.name}")
+                faults[i].append(f"t = {j * period:.3f} s: left ENGAGED for {ex.state.name}")
                 break
-            times[j] = rig.source_time_s - hold * period
-            pose[j] = plant.true_pose()
-            pose_fk[j] = ex.pose
-            target[j] = ex._raw_target
-            gen[j] = ex.reference.pose
-            cur[j] = ex.currents_ma
-            if not end_stop:
-                legs, _ = plant.true_legs()
-                if np.any(legs < lo) or np.any(legs > hi):
-                    end_stop = True
-                    faults.append(f"t = {times[j]:.3f} s: a leg reached its end stop")
-            if progress is not None and j % 500 == 499:
-                progress(500)
+            if 0 <= j < segs[i][1]:
+                pose, pose_fk, target, gen, cur = arrays[i]
+                pose[j] = plant.true_pose()
+                pose_fk[j] = ex.pose
+                target[j] = ex._raw_target
+                gen[j] = ex.reference.pose
+                cur[j] = ex.currents_ma
+                if not end_stop:
+                    legs, _ = plant.true_legs()
+                    if np.any(legs < lo) or np.any(legs > hi):
+                        end_stop = True
+                        faults[i].append(f"t = {j * period:.3f} s: a leg reached its end stop")
+                done += 1
+                if progress is not None and done % 500 == 0:
+                    progress(500)
+            if k >= off - 1:
+                break
         if progress is not None:
-            progress(n % 500)
+            progress(done % 500)
     finally:
         rig.close()
-    return Trace(name, variant, times, target, pose, cur, faults + rig.faults(), gen, pose_fk)
+    for m in range(i + 1, len(runs)):
+        if faults[i]:
+            faults[m].append(f"not run: the session ended in {runs[i][0]}: {faults[i][-1]}")
+    return [Trace(name, variant, smp.times_s.copy(), a[2], a[0], a[4], f, a[3], a[1])
+            for (name, smp), a, f in zip(runs, arrays, faults)]

@@ -1,8 +1,9 @@
 """The experiments of the paper's section 4, in simulation: step, sine, robustness, trajectory.
 
 Each returns an :class:`ExperimentResult` with the summary (the content of ``summary.json``) and
-the traces. One DOF at a time, from the neutral pose 0, each run on a fresh plant of the same
-seed (so the same hidden null bias, friction and leakage scatter).
+the traces. One DOF at a time, from the neutral pose 0; each controller's runs one after another in
+one session of the executive (:func:`rtctl.experiments.runner.run_session`, virtual time) on a plant
+of the seed (so the same hidden null bias, friction and leakage scatter for every controller).
 
 Steps are S-curve moves at the reference limits of ``control.limits`` (a 20 mm step takes about
 90 ms at 10 m/s², a 2° step about 210 ms at 5 rad/s²): an ideal step would break the acceleration
@@ -27,7 +28,7 @@ from rtctl.trajectory import AXES, SCurveMove, SineComponent, SumOfSines, Trajec
 from sim_backend.plant import HydraulicPlant
 
 from . import metrics as mt
-from .runner import (CALIBRATION_NOTE, CALIBRATION_RUN_NOTE, Trace, calibrate_by_procedure, run_closed_loop,
+from .runner import (CALIBRATION_NOTE, CALIBRATION_RUN_NOTE, Trace, calibrate_by_procedure, run_session,
                      write_truth_calibration)
 
 __all__ = ["ExperimentResult", "STEP_AMPLITUDES", "SINES", "ROBUST_PAYLOAD_FACTOR", "Experiment"]
@@ -39,10 +40,10 @@ SINES = ((0.01, 1.0), (0.01, 2.0), (0.01, 1.0), (math.radians(1.0), 1.0), (math.
 ROBUST_PAYLOAD_FACTOR = 1.12
 
 #: How every run goes (the summaries' notes).
-PATH_NOTE = ("every run through the executive in virtual time (power-up, ENGAGE from park, a "
-             "2 s hold, then the reference as its setpoint source through the motion generator, limiters "
-             "and supervisor); tracking error (rtctl.tracking, docs/tracking.md): the plant's true pose "
-             "minus the source's target")
+PATH_NOTE = ("every run through the executive in virtual time, one session per controller and plant "
+             "(power-up, ENGAGE from park, then each reference after a 2 s hold at its start, as the setpoint "
+             "source, through the motion generator, limiters and supervisor); tracking error (rtctl.tracking, "
+             "docs/tracking.md): the plant's true pose minus the source's target")
 
 STEP_AT_S = 0.5        # hold before the step
 SINE_RAMP_S = 0.5      # raised-cosine fade-in of the sines
@@ -116,10 +117,15 @@ class Experiment:
         return int(round(per / self.period_s + 1)) * len(self.dofs) * len(self.variants)
 
     def _run(self, traj: Trajectory, variant: str, name: str, plant_config: RigConfig | None = None) -> Trace:
-        samples = sample_and_check(traj, self.platform, self.config.geometry, self.config.control.limits,
-                                   self.period_s)
-        return run_closed_loop(self.config, plant_config or self.config, variant, samples, self.valve_null_ma,
-                               self.seed, name, self.progress, self.leakage_m3_per_s_pa)
+        return self._run_many([(traj, name)], variant, plant_config)[0]
+
+    def _run_many(self, items: Sequence[tuple[Trajectory, str]], variant: str,
+                  plant_config: RigConfig | None = None, source_derivatives: bool = False) -> list[Trace]:
+        """The trajectories one after another in one session of the executive (:func:`run_session`)."""
+        runs = [(name, sample_and_check(traj, self.platform, self.config.geometry, self.config.control.limits,
+                                        self.period_s)) for traj, name in items]
+        return run_session(self.config, plant_config or self.config, variant, runs, self.valve_null_ma, self.seed,
+                           self.progress, self.leakage_m3_per_s_pa, source_derivatives)
 
     def _notes(self) -> list[str]:
         return [self.calibration_note, PATH_NOTE]
@@ -135,8 +141,8 @@ class Experiment:
         mx = np.full(6, np.nan)
         traces, faults = [], []
         t0, t1 = (STEP_AT_S + w for w in self.ss_window_s)
-        for d in self.dofs:
-            tr = self._run(self.step_trajectory(d), variant, f"{tag}{AXES[d]}", plant_config)
+        runs = self._run_many([(self.step_trajectory(d), f"{tag}{AXES[d]}") for d in self.dofs], variant, plant_config)
+        for d, tr in zip(self.dofs, runs):
             traces.append(tr)
             faults += [f"{tr.name}: {f}" for f in tr.faults]
             sse[d] = mt.steady_state_error(tr.times_s, tr.error, t0, t1)[d]
@@ -150,8 +156,8 @@ class Experiment:
         traces, faults = [], []
         t1 = self.sine_duration_s()
         t0 = t1 - self.sine_window_s
-        for d in self.dofs:
-            tr = self._run(self.sine_trajectory(d), variant, f"{tag}{AXES[d]}", plant_config)
+        runs = self._run_many([(self.sine_trajectory(d), f"{tag}{AXES[d]}") for d in self.dofs], variant, plant_config)
+        for d, tr in zip(self.dofs, runs):
             traces.append(tr)
             faults += [f"{tr.name}: {f}" for f in tr.faults]
             r, m = mt.tracking(tr.times_s, tr.error, t0, t1)
@@ -222,18 +228,17 @@ class Experiment:
         for v in self.variants:
             runs, faults = {}, []
             worst_rms, worst_max = np.zeros(6), np.zeros(6)
-            for shape in shapes:
-                for seed in seeds:
-                    name = f"{shape} seed {seed}"
-                    tr = self._run(make_motion(shape, seed, duration_s=duration_s, f_max_hz=f_max_hz, speed=speed),
-                                   v, f"motion {name}")
-                    traces.append(tr)
-                    faults += [f"{name}: {f}" for f in tr.faults]
-                    d = tr.tracking()
-                    r, m = (np.array([np.nan if x is None else x for x in d["target"][k].values()])
-                            for k in ("rms", "max"))
-                    worst_rms, worst_max = np.maximum(worst_rms, r), np.maximum(worst_max, m)
-                    runs[name] = {"rms": d["target"]["rms"], "max": d["target"]["max"], "generator": d["generator"]}
+            names = [f"{shape} seed {seed}" for shape in shapes for seed in seeds]
+            done = self._run_many([(make_motion(shape, seed, duration_s=duration_s, f_max_hz=f_max_hz, speed=speed),
+                                    f"motion {shape} seed {seed}") for shape in shapes for seed in seeds], v)
+            for name, tr in zip(names, done):
+                traces.append(tr)
+                faults += [f"{name}: {f}" for f in tr.faults]
+                d = tr.tracking()
+                r, m = (np.array([np.nan if x is None else x for x in d["target"][k].values()])
+                        for k in ("rms", "max"))
+                worst_rms, worst_max = np.maximum(worst_rms, r), np.maximum(worst_max, m)
+                runs[name] = {"rms": d["target"]["rms"], "max": d["target"]["max"], "generator": d["generator"]}
             out[v] = {"steady_state_error": None, "tracking": {"rms": mt.keyed(worst_rms), "max": mt.keyed(worst_max)},
                       "runs": runs, "faults": faults}
         summary = self._summary("motion", out)
@@ -257,10 +262,9 @@ class Experiment:
             resp, faults = {}, []
             for d in self.dofs:
                 db, ph = [], []
-                for f in freqs:
-                    amp = SINES[d][0] * amplitude_fraction
-                    traj = SumOfSines([SineComponent(d, amp, f)], t1, ramp_s=SINE_RAMP_S)
-                    tr = self._run(traj, v, f"sweep {AXES[d]} {f:g} Hz")
+                done = self._run_many([(SumOfSines([SineComponent(d, SINES[d][0] * amplitude_fraction, f)], t1,
+                                                   ramp_s=SINE_RAMP_S), f"sweep {AXES[d]} {f:g} Hz") for f in freqs], v)
+                for f, tr in zip(freqs, done):
                     traces.append(tr)
                     faults += [f"{tr.name}: {x}" for x in tr.faults]
                     a, p = mt.sine_response(tr.times_s, tr.reference[:, d], tr.pose[:, d], f, t0, t1)
@@ -285,14 +289,15 @@ class Experiment:
         sway = SumOfSines([SineComponent(1, SINES[1][0], SINES[1][1])], self.sine_duration_s(), ramp_s=SINE_RAMP_S)
         motion = make_motion("sines", seed)
         t1 = self.sine_duration_s()
-        cases = [(name, "pdgc", over) for name, over in ideal.items()] + \
-                [(f"controller: {v}", v, {}) for v in DECOMPOSITION_VARIANTS]
-        for name, variant, over in cases:
+        cases = [(name, "pdgc", over, False) for name, over in ideal.items()] + \
+                [(f"controller: {v}", v, {}, False) for v in DECOMPOSITION_VARIANTS] + \
+                [(IDEAL_DERIVATIVES_CASE, DECOMPOSITION_VARIANTS[-1], {}, True)]
+        for name, variant, over, derivs in cases:
             plant = _merged(self.config, over) if over else None
-            tr_s = self._run(sway, variant, f"decompose sway {name}", plant)
+            tr_s, tr_m = self._run_many([(sway, f"decompose sway {name}"), (motion, f"decompose motion {name}")],
+                                        variant, plant, derivs)
             db, ph = mt.sine_response(tr_s.times_s, tr_s.reference[:, 1], tr_s.pose[:, 1], SINES[1][1],
                                       t1 - self.sine_window_s, t1)
-            tr_m = self._run(motion, variant, f"decompose motion {name}", plant)
             r, m = mt.tracking(tr_m.times_s, tr_m.error, 0.0, tr_m.times_s[-1] + 1.0)
             traces += [tr_s, tr_m]
             out[name] = {"variant": variant, "plant": over, "sway_2hz_db": db, "sway_2hz_phase_rad": ph,
@@ -318,6 +323,10 @@ DECOMPOSITION_PLANTS: dict[str, dict] = {
     "no leakage scatter": {"sim": {"leakage_scatter": 0.0, "friction_scatter": 0.0}},
 }
 DECOMPOSITION_VARIANTS = ("pdgc_id", "pdgc_friction", "pdgc_ff")
+#: The decomposition's one case off the product's path: pdgc_ff fed the reference's own velocity and
+#: acceleration instead of the pose limiter's (the executive's ``source_derivatives`` option): what
+#: the limiter's differencing of the generated pose costs.
+IDEAL_DERIVATIVES_CASE = "controller: pdgc_ff, the reference's own derivatives (not the product's path)"
 
 
 def _merged(config: RigConfig, over: dict) -> RigConfig:
