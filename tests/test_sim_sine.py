@@ -49,3 +49,34 @@ def test_payload_estimation_removes_the_loaded_steady_state_error(tmp_path) -> N
     est = res["pdgc_payload"]["steady_state_error"]["heave_m"]
     assert est < 0.25 * plain  # the leakage under the unmodelled 12 % is fed once the mass is fitted
     assert all(not v["faults"] for v in res.values())
+
+
+def test_payload_estimate_is_not_the_parked_platforms(tmp_path) -> None:
+    """A session starts from park: its first slow cycles are a platform on its blocked valves and
+    static friction (a fit 6 % light on the default rig). The estimate does not keep them: at
+    ENGAGED it is within 1 % of the nominal payload, and at +12 % it has taken most of the extra
+    mass in after 3 s at the neutral pose."""
+    import dataclasses
+
+    from rtctl import config
+    from rtctl.control import make_controller
+    from rtctl.experiments.runner import VirtualSession, variant_config
+    from rtctl.model import Platform
+    from sim_backend.plant import HydraulicPlant
+
+    base = config.load()
+    _, cfg = variant_config(base, "pdgc_ff")
+    for factor, at_engaged, after_3s in ((1.0, 0.01, 0.01), (1.12, None, 0.02)):
+        plant_cfg = dataclasses.replace(base, sim=dataclasses.replace(base.sim, payload_mass_factor=factor))
+        plant = HydraulicPlant(plant_cfg, seed=0)
+        plant.reset()
+        ctrl = make_controller(cfg, platform=Platform(cfg), valve_null_ma=plant.truth.valve_null_bias_ma)
+        rig = VirtualSession(cfg, plant, ctrl, None)
+        try:
+            assert rig.engage() == ""
+            if at_engaged is not None:
+                assert abs(ctrl.payload_factor - factor) <= at_engaged * factor, ctrl.payload_factor
+            rig.run_until(lambda: False, 3.0)
+            assert rig.engaged and abs(ctrl.payload_factor - factor) <= after_3s * factor, (factor, ctrl.payload_factor)
+        finally:
+            rig.close()
