@@ -1,8 +1,10 @@
 """``rtctl sim step|sine|robustness|trajectory FILE.csv``: the paper's experiments in simulation;
 ``rtctl sim faults``: the fault campaign (:mod:`rtctl.commands.sim_faults`).
 
-Offline and faster than real time, with the plant in-process. Writes to ``--out`` the traces as
-CSV, ``summary.json``, ``table.md`` and PNG figures, and prints the table.
+The product's own loop, faster than real time: the executive over the in-process plant, its
+``step()`` on a virtual clock (:mod:`rtctl.experiments.runner`), the tracking error
+:mod:`rtctl.tracking`'s. Writes to ``--out`` the traces as CSV, ``summary.json``, ``table.md`` and
+PNG figures, and prints the table.
 """
 
 from __future__ import annotations
