@@ -205,6 +205,7 @@ class Executive:
         self.motion = MotionGenerator(platform.A, platform.B, self.period_s, MotionBounds.from_config(config)) \
             if config.control.motion.enabled else None
         self._raw_target = vec[kc.V_SOURCE_TARGET]   # the source's target of the cycle (recorded)
+        self._raw_target[:] = math.nan               # none before the source first runs
         self._envelope_faults = config.control.motion.envelope_action == "fault"
         self._envelope_hit = ""   # a target beyond the workspace this cycle, with envelope_action: fault
 
@@ -258,8 +259,10 @@ class Executive:
         self.supervisor.trip(fault, cause)
 
     def stop_source(self) -> None:
-        """The setpoint source is no longer sampled (a park or a fault)."""
+        """The setpoint source is no longer sampled (a park or a fault); its recorded target is NaN
+        from this cycle (the fused path may have sampled it already when the cycle trips)."""
         self._source_active = False
+        self._raw_target[:] = math.nan
 
     # ------------------------------------------------------------------ setup and shutdown
     def _fk_status(self, lengths: np.ndarray, out: np.ndarray) -> int:

@@ -38,7 +38,8 @@ COLUMNS: tuple[tuple[str, int], ...] = (
     # speeds are differentiated on it, not on t_s (the loop's deadlines)
     ("sample_t_s", 1),
     # the setpoint source's pose target of the cycle, before the motion generator (the reference
-    # of the tracking error against the source, rtctl.tracking; held while the source has none)
+    # of the tracking error against the source, rtctl.tracking); NaN before the source first runs
+    # and from a park or a fault on, held while a running source has none
     ("target_pose", 6),
 )
 
