@@ -1,8 +1,10 @@
 """``rtctl sim step|sine|robustness|trajectory FILE.csv``: the paper's experiments in simulation;
 ``rtctl sim faults``: the fault campaign (:mod:`rtctl.commands.sim_faults`).
 
-Offline and faster than real time, with the plant in-process. Writes to ``--out`` the traces as
-CSV, ``summary.json``, ``table.md`` and PNG figures, and prints the table.
+The product's own loop, faster than real time: the executive over the in-process plant, its
+``step()`` on a virtual clock (:mod:`rtctl.experiments.runner`), the tracking error
+:mod:`rtctl.tracking`'s. Writes to ``--out`` the traces as CSV, ``summary.json``, ``table.md`` and
+PNG figures, and prints the table.
 """
 
 from __future__ import annotations
@@ -141,7 +143,7 @@ def run(args: argparse.Namespace) -> int:
         from rtctl.experiments.suite import DECOMPOSITION_PLANTS, DECOMPOSITION_VARIANTS
 
         runs = {"motion": len(shapes) * len(seeds) * 12.0,
-                "decompose": (len(DECOMPOSITION_PLANTS) + len(DECOMPOSITION_VARIANTS)) * (12.0 + ex.sine_duration_s()),
+                "decompose": (len(DECOMPOSITION_PLANTS) + len(DECOMPOSITION_VARIANTS) + 1) * (12.0 + ex.sine_duration_s()),
                 "sweep": len(sweep_frequencies_hz(args.max_frequency)) * 6 * ex.sine_duration_s()}
         if traj is not None:
             total = int(traj.duration_s / ex.period_s + 1) * len(ex.variants)
