@@ -8,7 +8,6 @@ import math
 
 import numpy as np
 
-from rtctl import config
 from rtctl.executive.states import State
 from rtctl.trajectory import euler_rates_to_omega
 from tests.executive_rig import Rig
@@ -57,36 +56,5 @@ def test_the_reference_velocity_is_the_sources_at_the_references_instant(tmp_pat
         # angles' slice into T(q) put up to 0.05 rad/s into ω
         assert worst_lin < 2e-5, worst_lin
         assert worst_ang < 1e-4, worst_ang
-    finally:
-        rig.close()
-
-
-#: The shipped engage (tests.executive_rig.FAST engages 4x faster: the platform still rings at neutral,
-#: and a fit there is 8 % light until the hold has averaged it out over seconds)
-DEFAULT_ENGAGE = {"safety": {"engage_velocity_mps": config.load().safety.engage_velocity_mps,
-                             "engage_acceleration_mps2": config.load().safety.engage_acceleration_mps2}}
-
-
-def test_the_payload_is_fitted_on_the_engaged_platform_not_the_parked_one(tmp_path) -> None:
-    """ENGAGE starts from the parked platform, which rests as the blocking manifold and friction
-    left it: its load pressures carry part of the weight (fitted there: 18 % light on this seed, 5 %
-    on the default rig, 9 % over the emulated CAN bridge, and the inertia feed-forward as short:
-    0.23 mm rms of sway on a sum of sines, 0.06 mm fitted at neutral). The fit restarts once
-    neutral is reached."""
-    rig = Rig(tmp_path, DEFAULT_ENGAGE, source=_Sines())
-    try:
-        rig.run(0.05)
-        rig.run(5.0, until=lambda ex: ex.state is State.IDLE)
-        rig.ex.request("engage")
-        rig.run(0.01)
-        parked = rig.ex.controller.payload_factor     # the first slow cycle's fit: on the parked platform
-        rig.run(10.0, until=lambda ex: ex.state is State.ENGAGED)
-        rig.run(0.01)
-        engaged = rig.ex.controller.payload_factor
-        assert rig.ex.state is State.ENGAGED
-        # the plant's true payload is the nominal one; at rest after the engage's upward move friction
-        # still holds some 2-5 % of the weight (it averages out over a hold of seconds)
-        assert abs(parked - 1.0) > 0.1, parked
-        assert abs(engaged - 1.0) < 0.05, (parked, engaged)
     finally:
         rig.close()

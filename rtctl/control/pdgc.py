@@ -88,15 +88,6 @@ class PDGC(Controller):
         super().reset(pose_guess)
         self._params[:] = self._nominal
 
-    def restart_payload_fit(self) -> None:
-        """The next slow cycle's payload fit is taken as it is (as on the first one), the estimate
-        averaged from there: for a caller that knows the platform now rests on its legs under the
-        position loop (the executive, once ENGAGE has reached neutral). The platform an ENGAGE
-        starts from rests as the blocking manifold and friction left it, parked: its load pressures
-        carry part of the weight only (fitted there: 0.95 of the true mass on the embedded rig,
-        0.91 over the emulated CAN bridge, and the inertia feed-forward short by as much)."""
-        self._state[ck.S_PAYLOAD_SEEN] = 0.0
-
     def update(self, t_s: float, measured_lengths_m: np.ndarray, reference: Reference,
                load_pressures_pa: np.ndarray | None = None, pose_m_rad: np.ndarray | None = None) -> np.ndarray:
         have_p = load_pressures_pa is not None

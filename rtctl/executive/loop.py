@@ -620,11 +620,6 @@ class Executive:
                 self.legs.set_mode("track")
                 self._source_t0 = t_s
                 self._source_active = self.source is not None
-                # a payload estimate is fitted on the platform at rest on its legs under the loop,
-                # not on the parked one ENGAGE started from (its load pressures carry part of the weight)
-                restart = getattr(self.controller, "restart_payload_fit", None)
-                if restart is not None:
-                    restart()
                 self.supervisor.goto(_S_ENGAGED, "neutral reached")
             elif down and st is _S_PARKING:
                 self.power.after_park()
