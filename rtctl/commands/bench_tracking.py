@@ -11,9 +11,9 @@ one motion of :mod:`rtctl.experiments.motions`, parked:
   millisecond on CLOCK_MONOTONIC, ``--truth``), the executive in this one through the real
   python-can / pyserial stacks, on a private multicast port or pty.
 
-The error is taken against the plant's true pose, from the generator's output (the reference the
-controller is fed) and from the source's target, while ENGAGED, the first ``SKIP_S`` after the
-engage left out (the generator lands on a moving source from rest). Bounds: issue 23's (RMS ≤ 0.5 mm
+The error is the one of :mod:`rtctl.tracking` (docs/tracking.md, "The tracking error"): the plant's
+true pose against the generator's output (the reference the controller is fed) and against the
+source's target, while ENGAGED, its first ``rtctl.tracking.LEAVE_OUT_S`` left out. Bounds: issue 23's (RMS ≤ 0.5 mm
 and 0.02° on every axis, max ≤ 1.5 mm and 0.06°).
 """
 
@@ -40,7 +40,7 @@ __all__ = ["BOUNDS", "SKIP_S", "WHERE", "TrackingRun", "run_embedded", "run_brid
 #: RMS and max bounds, per linear (m) and angular (rad) axis.
 BOUNDS = {"rms_m": 0.5e-3, "rms_rad": math.radians(0.02), "max_m": 1.5e-3, "max_rad": math.radians(0.06)}
 #: Seconds after ENGAGED began that the errors leave out.
-SKIP_S = 0.5
+SKIP_S = 0.5   # the payload figure's instant after ENGAGED (the errors' window: rtctl.tracking)
 WHERE = ("virtual", "realtime", "can", "serial")
 AXES = ("surge", "sway", "heave", "roll", "pitch", "yaw")
 #: Where a run's fault writes its black box (not the working directory).
@@ -244,22 +244,22 @@ def run_bridge(cfg_path: Path, transport: str, motion: Any, calibration: str, *,
     return run
 
 
-def errors(run: TrackingRun, skip_s: float = SKIP_S) -> dict[str, Any]:
-    """RMS and max |reference − true pose| per axis (m, rad) while ENGAGED after ``skip_s``, against
-    the generator's output and against the source's target; ``cycles`` measured, and when each max was."""
-    from rtctl.executive.states import State
+def errors(run: TrackingRun, skip_s: float | None = None) -> dict[str, Any]:
+    """RMS and max |reference − true pose| per axis (m, rad) over the tracking error's window
+    (:mod:`rtctl.tracking`: ENGAGED less its first ``skip_s``, by default the definition's
+    LEAVE_OUT_S), against the generator's output and against the source's target; ``cycles``
+    measured, and when each max was."""
+    from rtctl import tracking
 
-    eng = run.state == int(State.ENGAGED)
-    if not eng.any():
+    leave = tracking.LEAVE_OUT_S if skip_s is None else skip_s
+    m = tracking.engaged_window(run.t_s, run.state, leave_out_s=leave) & np.all(np.isfinite(run.true), axis=1)
+    if not m.any():
         return {"cycles": 0}
-    m = eng & (run.t_s >= run.t_s[eng][0] + skip_s) & np.all(np.isfinite(run.true), axis=1)
     out: dict[str, Any] = {"cycles": int(m.sum())}
     for name, ref in (("generator", run.reference), ("source", run.target)):
-        e = ref[m] - run.true[m]
-        if not e.size:
-            continue
-        out[name] = {"rms": np.sqrt(np.mean(e ** 2, axis=0)), "max": np.max(np.abs(e), axis=0),
-                     "t_max_s": run.t_s[m][np.argmax(np.abs(e), axis=0)]}
+        rms, mx = tracking.rms_max(run.true - ref, m)
+        out[name] = {"rms": rms, "max": mx,
+                     "t_max_s": run.t_s[m][np.argmax(np.abs(run.true[m] - ref[m]), axis=0)]}
     return out
 
 
