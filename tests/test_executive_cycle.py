@@ -364,12 +364,7 @@ def test_packed_entry_points_match_the_kernels() -> None:
         out_k = kc.track(A, B, pl_k.buf, vec[kc.V_POSE_TARGET], ll_k.buf, leg_target, DT, ref, vec[kc.V_MEAS], FKP,
                          SOFT_LO, SOFT_HI, s["guess"], s["units"], s["ra"], s["J"], s["tmp6"], scr, s["work"])
         assert out_p == out_k
-    # the packed call's velocity is at the step's end: the kernel's (the step's mean) + half a step of acceleration
-    moving = ref[1] != 0.0
-    np.testing.assert_array_equal(vec[kc.V_REF], ref[0])
-    np.testing.assert_array_equal(vec[kc.V_REF + 2], ref[2])
-    np.testing.assert_allclose(vec[kc.V_REF + 1], np.where(moving, ref[1] + 0.5 * DT * ref[2], 0.0), rtol=0, atol=1e-15)
-    assert moving.any() and np.any(ref[2] != 0.0)
+    np.testing.assert_array_equal(vec[kc.V_REF:kc.V_REF + 3], ref)
     np.testing.assert_array_equal(ll_p.buf, ll_k.buf)
     vec[kc.V_LEG_TARGET] = L0 - 0.1
     out_p = kc.legs_packed(geo, vec, prm, ll_p.buf, mk.new_work())

@@ -471,22 +471,12 @@ def sense_packed(geo, vec, prm, t_s, lim, chk_state, counts, work):
 
 @njit(cache=True)
 def track_packed(geo, vec, prm, pl, ll, scr, work):
-    """:func:`track` on the loop's packed arrays; the reference acceleration on the cycle's real steps,
-    and the reference velocity at the cycle's own instant.
-
-    The limiter's velocity is its mean over the step just taken: the velocity half a step ago.
-    Fed as it is, the feed-forwards (velocity compensation, inverse dynamics) lag the reference
-    they are fed with by half a period; half a step of the acceleration brings it to the instant the
-    pose is for (exact for a constant acceleration): 0.099 → 0.089 mm rms of surge on a sum of
-    sines to 1.3 Hz, what the controller reaches with the analytic derivatives."""
+    """:func:`track` on the loop's packed arrays; the reference acceleration on the cycle's real steps."""
     out = track(geo[G_A:G_A + 3], geo[G_B:G_B + 3], pl, vec[V_POSE_TARGET], ll, vec[V_LEG_TARGET], prm[P_DT],
                 vec[V_REF:V_REF + 3], vec[V_MEAS], prm[0:5], prm[P_SOFT_LO], prm[P_SOFT_HI], vec[V_GUESS],
                 geo[G_UNITS:G_UNITS + 3], geo[G_RA:G_RA + 3], geo[G_J:G_J + 6], vec[V_TMP], scr, work)
-    half = 0.5 * prm[P_DT]
     for i in range(6):
         vec[V_REF + 2, i] *= prm[P_ACC_SCALE]
-        if vec[V_REF + 1, i] != 0.0:   # a step without motion: the pose stands still now (a stop, a hold)
-            vec[V_REF + 1, i] += half * vec[V_REF + 2, i]
     return out
 
 
