@@ -12,6 +12,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 import shutil
 import socket
 import subprocess
@@ -228,7 +229,8 @@ def test_dashboard_in_chromium_engage_live_pose_and_plots(tmp_path, backend: str
         assert pu["supply_pa"] >= 180e5, pu
         power = driver.find_element("id", "power").text
         assert "dump valve closed (energised)" in power and "pump run" in power and "OPEN" not in power, power
-        assert f"supply {pu['supply_pa'] / 1e5:.0f}"[:-1] in power, power
+        shown = re.search(r"supply ([0-9.]+)", power)   # bar, from a status read a moment apart
+        assert shown and abs(float(shown.group(1)) - pu["supply_pa"] / 1e5) < 10.0, power
         # a command without the token is refused and changes nothing
         with pytest.raises(urllib.error.HTTPError) as refused:
             urllib.request.urlopen(urllib.request.Request(d.base + "/api/command/park", method="POST"), timeout=5)
