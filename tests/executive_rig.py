@@ -23,9 +23,7 @@ RAW_REFERENCES = {"control": {"motion": {"enabled": False}}}
 
 #: Faster engage/park than the default so that tests stay short.
 FAST = {"safety": {"engage_velocity_mps": 0.35, "engage_acceleration_mps2": 1.5},
-        "executive": {"powerup_frames": 20},
-        # the tests engage at once; the pilot's wait is tested on its own (test_power_unit_executive.py)
-        "power_unit": {"manifold_open_time_s": 0.0}}
+        "executive": {"powerup_frames": 20}}
 
 
 def merge(a: dict, b: dict) -> dict:

@@ -8,7 +8,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rtctl import config as rconfig
 from rtctl.executive.power import runaway_check
 from rtctl.executive.states import Fault, State
 from rtctl.experiments.campaign.cases import motion
@@ -215,29 +214,6 @@ def test_pump_trip_settles_on_the_accumulator(tmp_path) -> None:
         rig.run(0.3)
         assert rig.driver.valves_enabled and rig.driver.dump_closed   # the accumulator holds the supply
         assert rig.plant.supply_pressure_pa > rig.cfg.power_unit.supply_low_pa
-    finally:
-        rig.close()
-
-
-def test_pressurising_waits_for_the_blocking_manifold_to_open(tmp_path) -> None:
-    """A rig that starts with the supply up is ready the moment the dump valve closes; IDLE (and so
-    ENGAGE) still waits manifold_open_time_s for the pilot to open the blocking manifold's checks
-    (over the CAN bridge an ENGAGE at once found them 5-55 % open: a following error of 19 mm)."""
-    shipped = rconfig.load_dict({}).power_unit.manifold_open_time_s
-    rig = Rig(tmp_path, {"power_unit": {"manifold_open_time_s": shipped}})
-    try:
-        closed: list[float] = []
-
-        def idle(ex) -> bool:
-            if not closed and ex.driver.dump_closed:
-                closed.append(ex.t_s)
-            return ex.state is State.IDLE
-
-        rig.run(2.0, until=idle)
-        assert rig.ex.state is State.IDLE and closed, rig.ex.status()
-        waited = rig.ex.t_s - closed[0]
-        assert shipped - 1e-9 <= waited <= shipped + 0.002, waited
-        assert rig.plant.truth.manifold_open > 0.95, rig.plant.truth.manifold_open
     finally:
         rig.close()
 

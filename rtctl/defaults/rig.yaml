@@ -343,8 +343,6 @@ power_unit:                    # pump, dump valve and safety chain (rtctl/execut
   pump_feedback_time_s: 0.1    # contactor feedback after the pump command, else PUMP_TRIP
   dump_close_delay_s: 0.02     # the pump starts unloaded, then the dump valve closes
   pressurise_timeout_s: 30.0
-  manifold_open_time_s: 0.3    # PRESSURISING ends no sooner after the dump valve closed (the simulated pilot:
-                               # 80 ms lag, 97 % open at 0.3 s)
   depressurise_timeout_s: 30.0
   depressurise_after_park: false   # true: every PARK goes on to DEPRESSURISING; false: the supply stays up
                                # between host sessions (a host's next ENGAGE needs it), rtctl depressurise ends it;
