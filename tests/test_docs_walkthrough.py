@@ -31,7 +31,8 @@ set -u
 rtctl serve --http 8080 >serve.out 2>serve.err &
 daemon=$!
 n=0
-until rtctl status >status.out 2>status.err; do
+# as an operator does: status until the daemon answers and has pressurised (IDLE)
+until rtctl status >status.out 2>status.err && grep -q "^state  *IDLE" status.out; do
   n=$((n + 1)); [ $n -lt 240 ] || { echo "no status" >&2; kill $daemon; exit 9; }; sleep 0.5
 done
 rtctl dashboard >url.out 2>url.err
