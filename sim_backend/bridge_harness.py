@@ -39,6 +39,10 @@ GROUP = "239.74.163.2"
 HIL_PRIORITY = 85
 
 
+#: power_unit.manifold_open_time_s over a bridge (the emulated rig starts with its dump valve open)
+MANIFOLD_OPEN_S = 0.3
+
+
 def hil_override(transport: str, *, port: int | None = None, pty_path: str | None = None, fd: bool = False,
                  extra: dict[str, Any] | None = None) -> dict[str, Any]:
     """Config override pointing the driver at an emulated bridge, the loop at :data:`HIL_PRIORITY`."""
@@ -59,6 +63,8 @@ def hil_override(transport: str, *, port: int | None = None, pty_path: str | Non
         else:
             out[k] = v
     out["executive"] = {"rt_priority": HIL_PRIORITY, **out.get("executive", {})}
+    # as deploy/examples/hil-*.yaml: the emulated rig's manifold opens after its dump valve closes
+    out["power_unit"] = {"manifold_open_time_s": MANIFOLD_OPEN_S, **out.get("power_unit", {})}
     return out
 
 

@@ -218,6 +218,30 @@ def test_pump_trip_settles_on_the_accumulator(tmp_path) -> None:
         rig.close()
 
 
+def test_pressurising_waits_for_the_blocking_manifold_to_open(tmp_path) -> None:
+    """A rig that starts with the supply up is ready the moment the dump valve closes; IDLE (and so
+    ENGAGE) still waits manifold_open_time_s for the pilot to open the blocking manifold's checks
+    (the bridges' 0.3 s: over CAN an ENGAGE at once met them 5-55 % open)."""
+    from sim_backend.bridge_harness import MANIFOLD_OPEN_S
+
+    rig = Rig(tmp_path, {"power_unit": {"manifold_open_time_s": MANIFOLD_OPEN_S}})
+    try:
+        closed: list[float] = []
+
+        def idle(ex) -> bool:
+            if not closed and ex.driver.dump_closed:
+                closed.append(ex.t_s)
+            return ex.state is State.IDLE
+
+        rig.run(2.0, until=idle)
+        assert rig.ex.state is State.IDLE and closed, rig.ex.status()
+        waited = rig.ex.t_s - closed[0]
+        assert MANIFOLD_OPEN_S - 1e-9 <= waited <= MANIFOLD_OPEN_S + 0.002, waited
+        assert rig.plant.truth.manifold_open > 0.95, rig.plant.truth.manifold_open
+    finally:
+        rig.close()
+
+
 @pytest.mark.parametrize("remaining, trips", [(0.02, True), (0.4, True), (0.8, False)])
 def test_a_lost_precharge_is_found_by_the_charge_time(tmp_path, remaining, trips) -> None:
     """The accumulator's gas at a fraction of its precharge takes less oil between the check's

@@ -33,3 +33,4 @@ power_unit:
   # valve when the daemon falls silent (docs/bridge-protocol.md). With protocol_version: 1 say
   # dump_valve: none, or ENGAGE is refused.
   dump_valve: driver
+  manifold_open_time_s: 0.3    # the pilot opens the blocking manifold after the dump valve closes

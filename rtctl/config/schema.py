@@ -1046,6 +1046,11 @@ class PowerUnitConfig:
         0.0, 10.0, unit="s",
         doc="PRESSURISING: the dump valve closes this long after the pump runs (unloaded start)")
     pressurise_timeout_s: float = num(0.1, 3600.0, unit="s", doc="PRESSURISING must reach supply_ready_pa within this")
+    manifold_open_time_s: float = num(
+        0.0, 10.0, unit="s",
+        doc="PRESSURISING ends no sooner than this after the dump valve closed: the blocking manifold's "
+            "pilot-operated checks open on the pilot pressure the closed dump valve lets through, and an "
+            "ENGAGE on a half-open manifold starts against its throttling")
     depressurise_timeout_s: float = num(
         0.1, 3600.0, unit="s",
         doc="DEPRESSURISING must fall below depressurised_pa within this")

@@ -343,6 +343,10 @@ power_unit:                    # pump, dump valve and safety chain (rtctl/execut
   pump_feedback_time_s: 0.1    # contactor feedback after the pump command, else PUMP_TRIP
   dump_close_delay_s: 0.02     # the pump starts unloaded, then the dump valve closes
   pressurise_timeout_s: 30.0
+  manifold_open_time_s: 0.0    # PRESSURISING ends no sooner after the dump valve closed (the blocking manifold's
+                               # pilot: 80 ms lag on the simulated rig). 0 here: the embedded rig starts with its
+                               # manifold open; over a bridge 0.3 (deploy/examples/hil-*.yaml), where an ENGAGE
+                               # at once met it 5-55 % open (a 19-36 mm following error)
   depressurise_timeout_s: 30.0
   depressurise_after_park: false   # true: every PARK goes on to DEPRESSURISING; false: the supply stays up
                                # between host sessions (a host's next ENGAGE needs it), rtctl depressurise ends it;

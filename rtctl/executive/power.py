@@ -108,6 +108,7 @@ class PowerUnit:
         self.pump_since_s: float | None = None   # the pump commanded on since (loop time); None: off
         self.dumped = False             # the dump valve is open because of a fault (or after one)
         self.dump_since_s: float | None = None
+        self.closed_since_s = 0.0       # the dump valve commanded closed since (loop time)
         self.came_down: list[str] = []  # how the platform came down, per fault (the record)
         self.filter_warned = False
         self.charge_from_s: float | None = None   # the precharge check: the supply passed check_from_pa (loop time)
@@ -141,6 +142,8 @@ class PowerUnit:
             self.pump_since_s = None
         if not dump_closed and ex.driver.dump_closed:
             self.dump_since_s = ex.t_s
+        if dump_closed and not ex.driver.dump_closed:
+            self.closed_since_s = ex.t_s
         ex.driver.set_power_outputs(pump, dump_closed)
 
     def remove_energy(self, why: str) -> None:
@@ -208,7 +211,8 @@ class PowerUnit:
                 self.charge_armed = self.supply_pa < pc.accumulator_check_from_pa
             if self.charge_from_s is None and self.supply_pa >= pc.accumulator_check_from_pa:
                 self.charge_from_s = t_s
-            if ex.driver.dump_closed and pump_in and self.supply_pa >= pc.supply_ready_pa:
+            if ex.driver.dump_closed and pump_in and self.supply_pa >= pc.supply_ready_pa and \
+                    t_s - self.closed_since_s >= pc.manifold_open_time_s - 1e-9:
                 if self._charged_too_fast(t_s):
                     ex.supervisor.trip(Fault.ACCUMULATOR, self._charge_cause(t_s))
                 else:
