@@ -40,7 +40,10 @@ test: $(STAMP)
 	@command -v qemu-system-arm >/dev/null 2>&1 || $(call APT_INSTALL,qemu-system-arm) || \
 		echo "note: qemu-system-arm not installed (needs root and apt); the core's Cortex-M4 run will be skipped"
 	$(PY) tests/warm_kernels.py
-	$(PY) -m pytest -q -n 2 --dist loadgroup --durations=15 --junitxml=build/junit.xml
+	rc=0; \
+	$(PY) -m pytest -q -m realtime --durations=10 --junitxml=build/junit-realtime.xml || rc=$$?; \
+	$(PY) -m pytest -q -n 2 --dist loadgroup -m "not realtime" --durations=15 --junitxml=build/junit.xml || rc=$$?; \
+	exit $$rc
 
 # The hour-scale figures, outside make test (which keeps a CI-length run of each): the model and
 # controller costs, the motion generator with 10 minutes of random hosts, the 10-minute soak, and

@@ -53,6 +53,14 @@ def pytest_configure(config) -> None:
     config.addinivalue_line("markers", "realtime: needs the cores to itself; one at a time (conftest.py)")
 
 
+def _tryfirst(hook):
+    """Before the mark plugin's hook, so that ``-m realtime`` / ``-m "not realtime"`` see the marker."""
+    import pytest
+
+    return pytest.hookimpl(tryfirst=True)(hook)
+
+
+@_tryfirst
 def pytest_collection_modifyitems(config, items) -> None:
     import pytest
 

@@ -56,7 +56,8 @@ def test_watchdog_nulls_after_its_time_and_rearms_on_a_disabled_command(rt_host,
         assert st["tripped"] and not st["enabled"] and np.all(np.array(st["currents_ma"]) == 0.0)
         assert st["watchdog_trips"] == trips + 1
         gap = _trips(st)[-1]
-        assert WATCHDOG_MS < gap <= WATCHDOG_MS + LATE_MS, st["events"][-3:]
+        # the bridge trips on a gap above its time; its event rounds it to 0.1 ms (30.04 ms reads 30.0)
+        assert WATCHDOG_MS <= gap <= WATCHDOG_MS + LATE_MS, st["events"][-3:]
         # an enabling command is refused while latched, and the host sees why
         run_cycles(drv, 30, 6.0, stop_on_error=False)
         st = br.state()

@@ -236,7 +236,8 @@ def test_dashboard_in_chromium_engage_live_pose_and_plots(tmp_path, backend: str
             urllib.request.urlopen(urllib.request.Request(d.base + "/api/command/park", method="POST"), timeout=5)
         assert refused.value.code == 403
         time.sleep(0.5)
-        assert state() == "ENGAGED" and _get(d.base + "/api/status")["status"]["state"] == "ENGAGED"
+        st = _get(d.base + "/api/status")["status"]
+        assert state() == "ENGAGED" and st["state"] == "ENGAGED", (st["state"], st["faults"], st["fault_cause"])
         # park from the page: the platform settles and the page shows it
         driver.find_element("id", "btn-park").click()
         _wait(driver, "IDLE after the park", lambda: state() == "IDLE", 60.0)
