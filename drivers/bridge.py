@@ -314,6 +314,13 @@ class BridgeDriver(Driver):
         self._awaiting = self._seq
         self._link_send(cmd)
 
+    @property
+    def dump_opened_by_rig(self) -> bool:
+        """v2: the feedback's power byte has the dump valve open (its solenoid de-energised) while
+        the host commands it closed: the bridge's watchdog or shutdown path dropped it."""
+        return (self.power_io and self._fb.power_seq >= 0 and self.dump_closed
+                and not self._fb.power & POWER_OUT_DUMP_CLOSED)
+
     # ---- reporting ------------------------------------------------------------------------
     def _power_stats(self) -> dict[str, bool]:
         """v2: the power unit's outputs as the bridge reports it drives them (after its watchdog or

@@ -302,6 +302,12 @@ class Driver:
         self._do_enable_valves(bool(on))
         self.valves_enabled = bool(on)
 
+    @property
+    def dump_opened_by_rig(self) -> bool:
+        """The rig's own safety (a bridge's watchdog or shutdown path) has opened the dump valve
+        that the host holds closed, by the newest frame; False where the backend cannot tell."""
+        return False
+
     def set_power_outputs(self, pump_run: bool, dump_closed: bool) -> None:
         """The power unit's outputs: pump run, and the dump valve's solenoid (energised: closed).
         Energising needs the driver ACTIVE; de-energising is always allowed. No-op on a backend

@@ -148,7 +148,9 @@ def rhs_into(y, u, hp, gp, dyn, A, B, w, dy):
         area = hp[i, H_AREA]
         qv = blk * valve_flow(x, p, ps, pr, hp[i, H_QN], hp[i, H_DPN])
         q = qv - blk * hp[i, H_KC] * p
-        if blk < 1.0:   # the manifold blocks the valve: the leg's descent regulator from the loaded chamber
+        if blk < 1.0 and p > 0.0:
+            # the manifold blocks the valve: the leg's descent regulator lets the loaded (cap-side)
+            # chamber down to tank; one way, so that a leg pulled in tension stays blocked
             q -= (1.0 - blk) * hp[i, H_DESC] * p / math.sqrt(p * p + hp[i, H_DKNEE] * hp[i, H_DKNEE])
         q_sup += qv if x >= 0.0 else -qv
         ff = friction_force(v, hp[i, H_VISC], hp[i, H_COUL], hp[i, H_BREAK])

@@ -20,7 +20,8 @@ through the dump valve: with the dump valve closed and the supply above ``pilot_
 opens them (state → 1 on ``pilot_time_s``); once the dump valve opens the pilot vents, they close
 (→ 0) and each leg comes down through its descent flow regulator (in the plant's kernel,
 ``H_DESC``: a pressure-compensated flow, the same at any load, so that the platform stays level;
-plain orifices let the most loaded leg sink fastest, which tilts the platform further onto it). This is
+plain orifices let the most loaded leg sink fastest, which tilts the platform further onto it; one
+way, from the loaded chamber, so that a leg pulled in tension stays blocked). This is
 why a dump valve stops a stuck-open servovalve: it is cut off from its cylinder.
 
 Oil temperature: ``C_th·Ṫ = p·Q_pump − h·(T − T_amb)`` (every watt the pump delivers ends as

@@ -134,5 +134,10 @@ def test_a_silent_host_makes_the_bridge_watchdog_open_the_dump_valve(rt_host, lo
             assert p1 < ex.config.power_unit.supply_low_pa < p0, (p0, p1)
             loop.run(0.2, until=lambda ex: ex.state is State.FAULT)      # the daemon comes back: it sees why
             assert ex.state is State.FAULT and ex.fault is Fault.BRIDGE, ex.fault_log
+            # the bridge made it a category-0 stop: the daemon does not steer valves it cannot
+            # reach, and its record says how the platform came down
+            assert ex.settle.done and not ex.driver.valves_enabled, ex.settle.phase
+            assert any(c.startswith("BRIDGE: dump valve opened, valves off") for c in ex.power.came_down), \
+                ex.power.came_down
         finally:
             ex.shutdown()

@@ -368,6 +368,7 @@ def test_v2_power_outputs_inputs_and_the_watchdog_opening_the_dump_valve(rig) ->
     st = br.state()
     assert st["pump_run"] and st["dump_closed"], st
     assert drv.stats()["bridge_pump_run"] and drv.stats()["bridge_dump_closed"]
+    assert not drv.dump_opened_by_rig
     br.set_chain(gate_closed=False)
     _fresh_where(drv, lambda m: not m.power_inputs & PowerInput.GATE_CLOSED)
     br.set_chain(gate_closed=True, run_key=False)
@@ -382,8 +383,10 @@ def test_v2_power_outputs_inputs_and_the_watchdog_opening_the_dump_valve(rig) ->
     assert any("pump off, dump valve open" in e for _, e in st["events"]), st["events"][-3:]
     m = _fresh_where(drv, lambda m: not drv.stats().get("bridge_pump_run", True))
     assert m.status & Status.BRIDGE_WATCHDOG and not drv.stats()["bridge_dump_closed"]
+    assert drv.dump_opened_by_rig                     # the host holds it closed; the bridge opened it
     assert br.state()["dump_closed"] is False          # latched: the host's pump and dump bits are refused
     drv.set_power_outputs(False, False)               # every output off: re-armed
+    assert not drv.dump_opened_by_rig                 # the host opened it too
     _fresh_where(drv, lambda m: not m.status & Status.BRIDGE_WATCHDOG)
     drv.set_power_outputs(True, False)
     _fresh_where(drv, lambda m: m.power_inputs & PowerInput.PUMP_RUNNING)

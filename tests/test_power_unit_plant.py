@@ -184,3 +184,29 @@ def test_oil_heats_with_the_pump_work_and_moves_the_nulls(cfg) -> None:
     assert k > 0.0 and tr.oil_temperature_c - t0 > 0.5
     assert np.all(np.abs(shift) >= 0.5 * k * (tr.oil_temperature_c - t0) * 0.999)
     assert np.all(np.abs(shift) <= 1.5 * k * (tr.oil_temperature_c - t0) * 1.001)
+
+
+def test_a_blocked_leg_in_tension_stays_blocked(cfg) -> None:
+    """The descent regulator is one way, from the loaded chamber to tank: with the manifold closed
+    a leg whose load pressure is negative (pulled, as a tilting platform pulls its high legs) gets
+    no flow through it, only its leakage, while a compressed one goes down at the regulator's flow.
+    (A two-way regulator let the bridge-watchdog case's high legs rise at 20 mm/s, 34° of tilt.)"""
+    from sim_backend import kernel as kn
+
+    plant = HydraulicPlant(config.load_dict({"sim": {"leakage_scatter": 0.0}}), seed=2)
+    plant.reset(np.array([0.0, 0.0, 0.05, 0.0, 0.0, 0.0]))
+    gp = plant._gp.copy()
+    gp[kn.G_BLOCK] = 0.0                           # the manifold blocks every valve
+    y = plant._y.copy()
+    y[kn.S_VEL:kn.S_VEL + 6] = 0.0                 # the platform at rest: only the oil flows count
+    p_l = 50e5
+    y[kn.S_P:kn.S_P + 6] = [p_l, -p_l, p_l, -p_l, p_l, -p_l]
+    dy, w = np.zeros(kn.N_STATE), kn.new_scratch()
+    kn.rhs_into(y, np.zeros(6), plant._hp, gp, plant._dyn, plant._A, plant._B, w, dy)
+    hp, spu = plant._hp, cfg.sim.power_unit
+    # dp/dt = stiffness·(q − leak) at rest; leak = C_te·p + half the external leak (blocked: of p⁺)
+    q_leak = hp[:, kn.H_CTE] * y[kn.S_P:kn.S_P + 6] + 0.5 * hp[:, kn.H_LEAK_EXT] * np.maximum(y[kn.S_P:kn.S_P + 6], 0.0)
+    q = dy[kn.S_P:kn.S_P + 6] / hp[:, kn.H_STIFF] + q_leak
+    reg = spu.descent_flow_m3ps * p_l / math.hypot(p_l, spu.descent_knee_pa)
+    np.testing.assert_allclose(q[0::2], -reg, rtol=1e-9)      # compressed: down through the regulator
+    np.testing.assert_allclose(q[1::2], 0.0, atol=1e-15)      # pulled: blocked

@@ -473,6 +473,7 @@ class Executive:
         self._prm[kc.P_DT] = step_s
         self._prm[kc.P_ACC_SCALE] = 2.0 * step_s / (step_s + last_s)
         self.t_s = t_s
+        self.supervisor.frame_gap_s = since
         # 1. commands
         apply = self.commands.apply
         q = self._requests

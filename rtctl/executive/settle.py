@@ -85,6 +85,12 @@ class FaultSettle:
         if action == "disable" and ex.power.enabled:
             self.phase = SettlePhase.DONE   # category 0: valves off and the dump valve open at once
             ex.power.dump(fault, "estop_action: disable", valves_off=True)
+        elif fault is Fault.BRIDGE and ex.power.enabled and ex.driver.dump_opened_by_rig:
+            # the bridge's own shutdown made it a category-0 stop (valves off, dump valve open): it
+            # refuses the valves until re-armed, and the legs come down on their descent regulators
+            self.phase = SettlePhase.DONE
+            ex.power.dump(fault, "the bridge's watchdog or shutdown opened it and disabled the valves",
+                          valves_off=True)
         elif fault is Fault.DRIVER or not ex.driver.valves_enabled or action == "disable":
             self.finish()
         elif action == "null":

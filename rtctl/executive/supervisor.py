@@ -56,6 +56,11 @@ class Supervisor:
         self.stale_count = 0
         self.good_frames = 0
         self.follow_max_m = sf.following_error_max_m
+        # A cycle after a gap this long judges no following error: its frame answers the command
+        # sent before the gap, so it measured the legs then, against a reference of now; at the
+        # fastest leg speed the gap alone makes an error at the limit. The next frame is judged.
+        self.gap_explains_s = sf.following_error_max_m / sf.leg_velocity_max_mps
+        self.frame_gap_s = 0.0   # this cycle's time since the previous one (the loop sets it), s
         self.stale_max = sf.stale_frames_max
         self.overrun_limit = exc.overrun_fault_count
         self._powerup_frames, self._powerup_timeout_s = exc.powerup_frames, exc.powerup_timeout_s
@@ -187,7 +192,8 @@ class Supervisor:
         nothing to judge: the settle's own command, a move that ended this cycle), ``out_ok`` the
         controller's output finite. On a fresh, plausible frame only: against a stale one the
         commanded legs run away from lengths that are no longer measured, and the fault is the
-        link's (STALE_FRAMES, after ``safety.stale_frames_max`` reads), not a following error."""
+        link's (STALE_FRAMES, after ``safety.stale_frames_max`` reads), not a following error.
+        Nor on the first cycle after a stall of the loop longer than ``gap_explains_s``."""
         ex = self.ex
         if not out_ok:
             ex.currents_ma[:] = ex.valve_null_ma
@@ -195,7 +201,7 @@ class Supervisor:
             return
         if st is _S_FAULT or err_m < 0.0:
             return
-        if err_m > self.follow_max_m and self.sensors_trusted:
+        if err_m > self.follow_max_m and self.sensors_trusted and self.frame_gap_s <= self.gap_explains_s:
             self.trip(Fault.FOLLOWING_ERROR, f"following error {err_m * 1e3:.2f} mm above "
                       f"safety.following_error_max_m = {self.follow_max_m * 1e3:g} mm")
             return
