@@ -73,45 +73,39 @@ _SCRIPT_POLL_CYCLES = 10
 _MAX_STEP_S = 0.1
 
 
-
-class _TimingView(Mapping):
-    """Timing percentiles computed when read (by a service thread), never on the loop."""
+class _LazyView(Mapping):
+    """A mapping computed when read (by a service thread), never on the loop: ``_d()`` builds it."""
 
     def __init__(self, ex: "Executive") -> None:
         self._ex = ex
+
+    def _d(self) -> dict[str, Any]:
+        raise NotImplementedError
+
+    def __getitem__(self, key: str) -> Any:
+        return self._d()[key]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._d())
+
+    def __len__(self) -> int:
+        return len(self._d())
+
+
+class _TimingView(_LazyView):
+    """Timing percentiles computed when read, never on the loop."""
 
     def _d(self) -> dict[str, Any]:
         return self._ex.timing_summary()
 
-    def __getitem__(self, key: str) -> Any:
-        return self._d()[key]
 
-    def __iter__(self) -> Iterator[str]:
-        return iter(self._d())
-
-    def __len__(self) -> int:
-        return len(self._d())
-
-
-class _PowerView(Mapping):
-    """The power unit's status computed when read (by a service thread), never on the loop; a
-    reading the backend does not have (NaN) is None, so that the status stays valid JSON."""
-
-    def __init__(self, ex: "Executive") -> None:
-        self._ex = ex
+class _PowerView(_LazyView):
+    """The power unit's status computed when read, never on the loop; a reading the backend does
+    not have (NaN) is None, so that the status stays valid JSON."""
 
     def _d(self) -> dict[str, Any]:
         d = self._ex.power.status()
         return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in d.items()}
-
-    def __getitem__(self, key: str) -> Any:
-        return self._d()[key]
-
-    def __iter__(self) -> Iterator[str]:
-        return iter(self._d())
-
-    def __len__(self) -> int:
-        return len(self._d())
 
 
 class Executive:
