@@ -8,17 +8,16 @@ Before the fixes of issue 23 these runs measured roll/pitch/yaw RMS ≈ 0.04° a
 reference's angular velocity), and over CAN sway RMS 0.41 mm against 0.17 mm embedded (the payload
 fitted on the parked platform). The longer multi-seed runs are ``rtctl bench tracking``.
 
-A run may be repeated only when a stall measured outside the loop's process explains its failure:
-a stall of the loop's CPU (a watcher pinned there above the loop's priority) or of the emulator
-(its own log) of at least ``STALL_S``, overlapping the 0.3 s before the failure (a named fault's
-time, or the time of the worst error); the attempts are printed.
+A run may be repeated only for a named fault (the executive's) that a stall measured outside the
+loop's process explains: a stall of the loop's CPU (a watcher pinned there above the loop's
+priority) or of the emulator (its own log) of at least ``STALL_S``, overlapping the 0.3 s before
+the fault; the attempts are printed. A bound missed fails at once, whatever the machine did.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from bridge_rig import need_multicast, retry_explained
@@ -32,22 +31,15 @@ STALL_S = 5e-3       # a freeze this long lets the rig drift a millimetre at the
 
 
 def _explain(run: bt.TrackingRun, err: dict, miss: list[str], stalls: list) -> tuple[str, str | None] | None:
-    """None when the run passed; else (what failed, the stall that explains it or None): for a fault,
-    a stall in the 0.3 s before it; for a bound missed, one in the 0.3 s before the worst error, or
-    (an RMS) anywhere in the window measured."""
+    """None when the run passed; else (what failed, the stall that explains it or None). Only a
+    named fault can be explained, by a stall in the 0.3 s before it; a bound missed never is."""
     if not run.faults and not miss:
         return None
-    t0 = run.notes["t0_monotonic_s"]
     what = f"{run.where}: faults {run.faults}, misses {miss}"
-    if run.faults:
-        t = t0 + float(run.faults[0].split(" s ", 1)[0])
-        hits = overlapping(stalls, t - 0.3, t, STALL_S)
-    elif not all(" max " in m for m in miss) and err.get("cycles"):
-        eng = run.state == 3
-        hits = overlapping(stalls, t0 + run.t_s[eng][0], t0 + run.t_s[eng][-1], STALL_S)
-    else:
-        t = t0 + float(np.max(err["generator"]["t_max_s"]))
-        hits = overlapping(stalls, t - 0.3, t, STALL_S)
+    if not run.faults:
+        return what, None
+    t = run.notes["t0_monotonic_s"] + float(run.faults[0].split(" s ", 1)[0])
+    hits = overlapping(stalls, t - 0.3, t, STALL_S)
     return what, (f"a stall of {max(d for _, d in hits) * 1e3:.1f} ms there" if hits else None)
 
 
