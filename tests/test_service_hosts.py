@@ -352,7 +352,9 @@ def test_a_foreign_source_cannot_engage_or_move_and_is_never_answered(protocol) 
     from rtctl.model import Platform
     from rtctl.service.hosts.route import fk_solver
 
-    rx = HostStreamReceiver(cfg.service.host, link, src, fk=fk_solver(Platform(cfg), cfg), geometry=cfg.geometry)
+    fk = fk_solver(Platform(cfg), cfg)
+    fk(tuple(Platform(cfg).inverse_kinematics(np.zeros(6))))   # compiled first: the 2 s below are the receiver's
+    rx = HostStreamReceiver(cfg.service.host, link, src, fk=fk, geometry=cfg.geometry)
     rx.start()
     msgs = _engage_and_pose(protocol, cfg)
     try:

@@ -4,7 +4,7 @@ On a fresh clone every process that builds an executive would otherwise compile 
 25 s of one core each): the two test workers, and each daemon, bridge emulator and ``rtctl`` a test
 starts before the cache exists. Here the simulated rig engages and holds for a second in virtual
 time, which compiles the executive's, the controller's, the motion generator's and the plant's
-kernels; the processes after it load them (about 1 s).
+kernels, and the host adapters' FK solver; the processes after it load them (about 1 s).
 """
 
 from __future__ import annotations
@@ -16,9 +16,11 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+import numpy as np  # noqa: E402
 from executive_rig import Rig  # noqa: E402
 
 from rtctl.executive.states import State  # noqa: E402
+from rtctl.model.platform import fk_solver  # noqa: E402
 
 
 def main() -> int:
@@ -30,6 +32,8 @@ def main() -> int:
         rig.ex.request("park")
         rig.run(5.0, until=lambda ex: ex.state is State.IDLE)
         rig.close()
+        # the host adapters' leg lengths -> pose (template actuator space, Moog LENGTH_MODE)
+        fk_solver(rig.platform, rig.cfg)(tuple(rig.platform.inverse_kinematics(np.zeros(6))))
     print(f"warm_kernels: numba cache ready in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
     return 0
 
