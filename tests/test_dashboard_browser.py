@@ -218,7 +218,7 @@ def test_dashboard_in_chromium_engage_live_pose_and_plots(tmp_path, backend: str
         assert shot.stat().st_size > 20_000
         # and the daemon agrees with the page; the page says which rig it drives
         st = _get(d.base + "/api/status")["status"]
-        assert st["state"] == "ENGAGED" and st["backend"] == backend
+        assert st["state"] == "ENGAGED" and st["backend"] == backend, (st["state"], st["faults"], st["fault_cause"])
         assert driver.find_element("id", "backend").text == backend
         if backend == "can":   # the link probe's round trip, shown beside the read budget it was checked against
             assert 0 < st["link"]["rtt_p99_us"] and st["link"]["read_budget_ms"] > 0, st["link"]

@@ -395,3 +395,30 @@ def test_no_false_pressure_trip_on_the_campaign_motion(tmp_path, payload) -> Non
         assert worst < 0.75, worst
     finally:
         rig.close()
+
+
+def test_late_frames_do_not_swing_the_pressure_model_of_a_platform_at_rest() -> None:
+    """The check's pose filter steps by the frames' own spacing. Three frames 20 ms apart (a loop
+    woken late on a loaded machine) on a platform at rest must not swing the model's pressures
+    beyond what the pose noise swings them by anyway: a semi-implicit Euler step of 20 ms rang
+    that noise into 20 bar, past the flat check's 5 bar, and a live transducer read as stuck
+    (the dashboard test's SENSOR_PRESSURE on the simulated rig, 1.3 s after ENGAGED)."""
+    from rtctl import config
+    from rtctl.executive.pressure_check import PressureCheck
+    from rtctl.model import Platform
+
+    cfg = config.load_dict({})
+    platform = Platform(cfg)
+    pc = PressureCheck(cfg, cfg.executive.period_s)
+    rng = np.random.default_rng(1)
+    pose0 = np.array(cfg.executive.neutral_pose_m_rad, dtype=float)
+    noise = np.array([3e-6, 3e-6, 3e-6, 1e-5, 1e-5, 1e-5])    # of the FK pose, about the A/D's step
+    press = np.full(6, 36e5)
+    t, models = 0.0, []
+    for k in range(1500):
+        t += 0.020 if k in (1000, 1001, 1002) else 1e-3
+        assert pc.check(platform.A, platform.B, pose0 + noise * rng.standard_normal(6), press, t, True) == 0
+        models.append(pc.model_pa.copy())
+    m = np.array(models)
+    quiet, gap = np.ptp(m[500:1000], axis=0).max(), np.ptp(m[1000:1100], axis=0).max()
+    assert gap < 1.5 * quiet and gap < 0.5 * cfg.safety.pressure_model.flat_model_swing_pa, (quiet, gap)

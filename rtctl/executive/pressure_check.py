@@ -58,10 +58,12 @@ def pressure_check(params, A, B, pose, press, t_s, tms, lim, st, filt, resid, co
     for longer, which is no spike). Returns code·256 + leg (0: plausible)."""
     dt = lim[L_DT]
     w = lim[L_WF]
-    # the filter steps by the frames' own spacing (a late frame has moved for longer), at most 1.5/w
-    # (the semi-implicit Euler step of the filter is stable below 2/w)
+    # the filter steps by the frames' own spacing (a late frame has moved for longer), exactly: an
+    # Euler step of 20 ms (w·dt = 1.26) rang the pose noise of a platform at rest up to 0.3 m/s² and
+    # the model's pressures by 20 bar, which made a live reading look flat beside them
     fdt = t_s - tms[0] if k > 0 else dt
-    fdt = dt if fdt <= 0.0 else min(fdt, 1.5 / w)
+    if fdt <= 0.0:
+        fdt = dt
     # critically damped 2nd-order state-variable filter of the pose: x'' = w²(u − x) − 2w·x'
     if k == 0:
         for i in range(6):
@@ -70,11 +72,18 @@ def pressure_check(params, A, B, pose, press, t_s, tms, lim, st, filt, resid, co
             st[2, i] = 0.0
             st[3, i] = press[i]
             st[4, i] = press[i]
+    # the exact step for an input held over fdt: with e = x − u, e(t) = (e₀ + c·t)·e^(−wt) and
+    # ẋ(t) = (ẋ₀ − w·c·t)·e^(−wt), c = ẋ₀ + w·e₀; ẍ = −w²·e − 2w·ẋ at the new state
+    decay = math.exp(-w * fdt)
     for i in range(6):
-        a = w * w * (pose[i] - st[0, i]) - 2.0 * w * st[1, i]
-        st[2, i] = a
-        st[1, i] += a * fdt
-        st[0, i] += st[1, i] * fdt
+        e0 = st[0, i] - pose[i]
+        v0 = st[1, i]
+        c = v0 + w * e0
+        e1 = (e0 + c * fdt) * decay
+        v1 = (v0 - w * c * fdt) * decay
+        st[0, i] = pose[i] + e1
+        st[1, i] = v1
+        st[2, i] = -w * w * e1 - 2.0 * w * v1
     vel = filt[0]
     acc = filt[1]
     for i in range(3):
