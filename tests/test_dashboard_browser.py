@@ -170,9 +170,56 @@ def _digest(driver, canvas: str) -> str:
     return hashlib.sha256(driver.execute_script(_PIXELS, canvas).encode()).hexdigest()
 
 
+#: deploy/examples/hil-can.yaml pins the daemon's loop here; a stall watcher above it measures freezes
+LOOP_CPU = 0
+
+
+def _bridge_trip_explained(d: "Daemon", watch: StallWatch) -> str | None:
+    """Why a failed session over the emulated CAN bridge may run again, or None: only a BRIDGE
+    fault (the bridge's watchdog: no command for driver.hardware_watchdog_ms) that a stall of the
+    loop's CPU at least that long, measured by the watcher pinned there above the loop, explains,
+    overlapping the 0.2 s before the fault (the daemon's own fault event, on CLOCK_MONOTONIC)."""
+    import yaml
+
+    err = d.p.stderr.read() if d.p.stderr and d.p.poll() is not None else ""
+    fault = next((json.loads(x) for x in err.splitlines() if x.startswith("{") and '"event": "fault"' in x), None)
+    if fault is None or fault.get("fault") != "BRIDGE" or fault.get("t_monotonic_s") is None:
+        return None
+    watchdog_s = yaml.safe_load((ROOT / "deploy" / "examples" / "hil-can.yaml").read_text())["driver"][
+        "hardware_watchdog_ms"] * 1e-3
+    t = fault["t_monotonic_s"]
+    hits = watch.overlapping(t - 0.2, t, watchdog_s)
+    return (f"BRIDGE at {fault['t_s']:.3f} s: the loop's CPU stalled {max(h for _, h in hits) * 1e3:.1f} ms "
+            f"(>= the bridge's {watchdog_s * 1e3:g} ms watchdog)") if hits else None
+
+
 @pytest.mark.parametrize("backend", ["sim", "can"])
 def test_dashboard_in_chromium_engage_live_pose_and_plots(tmp_path, backend: str) -> None:
+    """Over the emulated CAN bridge (the rig's 50 ms bridge watchdog) a session runs again, at most
+    twice more, only when a BRIDGE trip is explained by a measured stall of the loop's CPU."""
+    if backend == "sim":
+        _dashboard_session(tmp_path, backend)
+        return
+    from bridge_rig import retry_explained
+
+    def attempt(k: int):
+        out = tmp_path / f"attempt-{k}"
+        out.mkdir()
+        holder: dict = {}
+        with StallWatch(cpu=LOOP_CPU) as watch:
+            try:
+                _dashboard_session(out, backend, holder)
+                return True, None
+            except AssertionError as exc:
+                return None, (str(exc)[:600], _bridge_trip_explained(holder["daemon"], watch))
+
+    retry_explained(attempt)
+
+
+def _dashboard_session(tmp_path: Path, backend: str, holder: dict | None = None) -> None:
     d = Daemon(tmp_path, backend)
+    if holder is not None:
+        holder["daemon"] = d
     driver = None
     try:
         d.wait_idle()
