@@ -211,7 +211,8 @@ def test_dashboard_in_chromium_engage_live_pose_and_plots(tmp_path, backend: str
                 _dashboard_session(out, backend, holder)
                 return True, None
             except AssertionError as exc:
-                return None, (str(exc)[:600], _bridge_trip_explained(holder["daemon"], watch))
+                d = holder.get("daemon")   # None: the daemon never started; nothing explains that
+                return None, (str(exc)[:600], _bridge_trip_explained(d, watch) if d is not None else None)
 
     retry_explained(attempt)
 
