@@ -26,7 +26,7 @@ import pytest
 
 from rtctl.service.web import read_token
 from sim_backend.stall_watch import StallWatch
-from test_bridge_e2e import ROOT, RTCTL, _wait_line
+from test_bridge_e2e import ROOT, RTCTL, _wait_line, explaining_stall
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 CHROMEDRIVER = shutil.which("chromedriver")
@@ -175,22 +175,18 @@ LOOP_CPU = 0
 
 
 def _bridge_trip_explained(d: "Daemon", watch: StallWatch) -> str | None:
-    """Why a failed session over the emulated CAN bridge may run again, or None: only a BRIDGE
-    fault (the bridge's watchdog: no command for driver.hardware_watchdog_ms) that a stall of the
-    loop's CPU at least that long, measured by the watcher pinned there above the loop, explains,
-    overlapping the 0.2 s before the fault (the daemon's own fault event, on CLOCK_MONOTONIC)."""
+    """Why a failed session over the emulated CAN bridge may run again, or None: the daemon's own
+    first fault event judged by the HIL runs' one rule (test_bridge_e2e.explaining_stall), with the
+    stalls of the loop's CPU that the watcher pinned there above the loop measured; over this bridge
+    no emulator stall log is kept, so only a BRIDGE trip (the bridge's watchdog) can be explained."""
     import yaml
 
     err = d.p.stderr.read() if d.p.stderr and d.p.poll() is not None else ""
     fault = next((json.loads(x) for x in err.splitlines() if x.startswith("{") and '"event": "fault"' in x), None)
-    if fault is None or fault.get("fault") != "BRIDGE" or fault.get("t_monotonic_s") is None:
+    if fault is None or fault.get("t_monotonic_s") is None:
         return None
-    watchdog_s = yaml.safe_load((ROOT / "deploy" / "examples" / "hil-can.yaml").read_text())["driver"][
-        "hardware_watchdog_ms"] * 1e-3
-    t = fault["t_monotonic_s"]
-    hits = watch.overlapping(t - 0.2, t, watchdog_s)
-    return (f"BRIDGE at {fault['t_s']:.3f} s: the loop's CPU stalled {max(h for _, h in hits) * 1e3:.1f} ms "
-            f"(>= the bridge's {watchdog_s * 1e3:g} ms watchdog)") if hits else None
+    hil = yaml.safe_load((ROOT / "deploy" / "examples" / "hil-can.yaml").read_text())
+    return explaining_stall(fault, hil, [], watch.stalls)
 
 
 @pytest.mark.parametrize("backend", ["sim", "can"])
