@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from rtctl import config
 from rtctl.executive import cycle as kc
-from rtctl.executive.limits import Limiter
+from rtctl.executive.limits import H, Limiter
 from rtctl.executive.safety import SensorChecks
 from rtctl.executive.telemetry import Ring
 from rtctl.executive.timing import Histogram, hist_add
@@ -347,7 +347,7 @@ def test_packed_entry_points_match_the_kernels() -> None:
     geo, vec, prm = np.zeros((kc.N_GEO, 6)), np.zeros((kc.N_VEC, 6)), np.zeros(kc.N_PRM)
     geo[kc.G_A:kc.G_A + 3], geo[kc.G_B:kc.G_B + 3] = A, B
     prm[0:5], prm[kc.P_DT], prm[kc.P_SOFT_LO], prm[kc.P_SOFT_HI], prm[kc.P_SETTLED_TOL] = FKP, DT, SOFT_LO, SOFT_HI, 0.005
-    prm[kc.P_ACC_SCALE] = 1.0   # a regular step (the loop sets it per cycle)
+    prm[kc.P_SPACING] = DT   # a regular step (the loop sets it per cycle)
     vec[kc.V_MEAS] = PLATFORM.inverse_kinematics(np.array([0.01, 0, 0.02, 0, 0.01, 0]))
     vec[kc.V_PARK] = L0 - 0.35
     vec[kc.V_POSE_TARGET] = [0.3, -0.2, 0.1, 0.2, 0.0, -0.3]
@@ -358,6 +358,8 @@ def test_packed_entry_points_match_the_kernels() -> None:
                    chk2.quiet_count, chk2.rail_count, vec[kc.V_CUR], vec[kc.V_NULL], FKP, pose, s["guess"], s["work"], vec[kc.V_PARK], 0.005, vec[kc.V_HOME])
     assert r_p == r_k and np.array_equal(vec[kc.V_POSE], pose)
     (pl_p, ll_p), (pl_k, ll_k) = _limiters(), _limiters()
+    for b in (pl_k.buf, ll_k.buf):
+        b[H] = DT   # the velocity spacing the packed calls set from prm[P_SPACING]
     ref, leg_target, scr = np.zeros((3, 6)), np.zeros(6), np.zeros(kc.TRACK_SCRATCH)
     for _ in range(50):
         out_p = kc.track_packed(geo, vec, prm, pl_p.buf, ll_p.buf, np.zeros(kc.TRACK_SCRATCH), mk.new_work())

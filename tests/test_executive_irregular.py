@@ -71,6 +71,34 @@ def _session(tmp_path, irregular: bool, late_fraction: float = 0.0, seconds: flo
     return np.array(currents), np.array(errors), rig
 
 
+def _engaged(tmp_path, source):
+    """A rig in real time on a virtual clock, engaged on ``source``: (rig, its driver, ``cycle``),
+    ``cycle(skip)`` running the loop ``skip`` periods after the last cycle (the rig runs on
+    meanwhile); ``cycle.t_s`` is the last cycle's time."""
+    rig = Rig(tmp_path, QUIET_RT, source=source)
+    clock = _Clock()
+    drv = SimDriver(rig.cfg, rig.plant, realtime=True, clock=clock)
+    rig.ex.driver = rig.driver = drv
+    drv.open(), drv.configure(), drv.activate()
+    dt = rig.cfg.executive.period_s
+    k = 0
+
+    def cycle(skip: int = 1) -> None:
+        nonlocal k
+        k += skip
+        clock.t = cycle.t_s = k * dt
+        rig.ex.step(k * dt)
+
+    cycle.t_s = 0.0
+    for _ in range(int(0.05 / dt)):
+        cycle()
+    rig.ex.request("engage")
+    while rig.ex.state.name in ("IDLE", "ENGAGING") and k * dt < 6.0:
+        cycle()
+    assert rig.ex.state.name == "ENGAGED", rig.ex.status()
+    return rig, drv, cycle
+
+
 @pytest.mark.parametrize("late_fraction", [0.0, 0.2])
 def test_an_overrunning_loop_on_late_frames_commands_the_valves_as_smoothly(tmp_path, late_fraction) -> None:
     ref_i, ref_e, ref_rig = _session(tmp_path / "regular", irregular=False)
@@ -103,26 +131,8 @@ def test_a_vm_freeze_of_the_process_with_its_simulated_rig_is_no_following_error
     the 90 ms on, 10 mm ahead of the rig at 0.13 m/s, and FOLLOWING_ERROR latched. The executive's
     time now follows the rig's (``paused_s``): no fault, and the following error stays that of a
     regular loop."""
-    rig = Rig(tmp_path, QUIET_RT, source=Sine(1.0))
-    clock = _Clock()
-    drv = SimDriver(rig.cfg, rig.plant, realtime=True, clock=clock)
-    rig.ex.driver = rig.driver = drv
-    drv.open(), drv.configure(), drv.activate()
+    rig, drv, cycle = _engaged(tmp_path, Sine(1.0))
     dt = rig.cfg.executive.period_s
-    k = 0
-
-    def cycle(skip: int = 1) -> None:
-        nonlocal k
-        k += skip
-        clock.t = k * dt
-        rig.ex.step(k * dt)
-
-    for _ in range(int(0.05 / dt)):
-        cycle()
-    rig.ex.request("engage")
-    while rig.ex.state.name in ("IDLE", "ENGAGING") and k * dt < 6.0:
-        cycle()
-    assert rig.ex.state.name == "ENGAGED", rig.ex.status()
     sl = rig.ex.ring.slices
     worst = 0.0
     for n in range(3000):
@@ -134,3 +144,69 @@ def test_a_vm_freeze_of_the_process_with_its_simulated_rig_is_no_following_error
     # one event per freeze, none for the rounding of the regular cycles' loop times
     assert [e["event"] for e in rig.events()].count("rig_paused") == 2
     assert worst < 3e-3, worst   # a regular loop: about 1 mm on this sine; the old executive tripped at 10
+
+
+
+class _Motion:
+    """The real-time tracking test's motion (sums of sines to 1.5 Hz, seed 5) as a source."""
+
+    def __init__(self) -> None:
+        from rtctl.experiments.motions import make_motion
+        self.traj = make_motion("sines", 5, duration_s=30.0, f_max_hz=1.5)
+
+    def sample(self, t_s: float, out: np.ndarray) -> bool:
+        pose, _, _ = self.traj.euler(np.array([t_s]))
+        out[:] = pose[0]
+        return True
+
+    def done(self, t_s: float) -> bool:
+        return False
+
+
+def _stalled_session(tmp_path, stall_periods: int) -> dict:
+    """Engage, play the motion 5 s with a stall of the loop of ``stall_periods`` every 0.5 s from
+    its second second (the rig runs on meanwhile, on the last currents); per stall the worst
+    figures of the 0.2 s after it, against the same cycles of the run without stalls."""
+    rig, _, cycle = _engaged(tmp_path, _Motion())
+    t0 = rig.ex._source_t0
+    stalls = [t0 + 1.0 + 0.5 * n + 0.0137 * n for n in range(8)]   # each at another phase of the motion
+    n_start = rig.ex.ring.head
+    sl = rig.ex.ring.slices
+    true_pose = []
+    while cycle.t_s < t0 + 5.0:
+        late = stall_periods if stalls and cycle.t_s >= stalls[0] else 1
+        if late > 1:
+            stalls.pop(0)
+        cycle(late)
+        true_pose.append(rig.plant.truth.pose.copy())
+    assert rig.ex.fault_log == [], rig.ex.fault_log
+    rows, _ = rig.ex.ring.rows(n_start)
+    rig.close()
+    return {"t": rows[:, sl["t_s"]][:, 0], "err": np.array(true_pose) - rows[:, sl["ref_pose"]],
+            "cur": rows[:, sl["currents_ma"]]}
+
+
+def test_a_late_cycle_at_speed_leaves_the_reference_smooth(tmp_path) -> None:
+    """The loop's CPU stalls 14 ms now and then while the platform moves (the real-time tracking
+    test's motion); the rig runs on meanwhile, on the last currents. Found over the emulated CAN
+    bridge: the first cycles after such a stall swung the valves by ±10 mA and the yaw error reached
+    0.11° (bound 0.06°). The pose limiter allowed the velocity to change by a·dt where its mean
+    velocities were (dt_last + dt)/2 apart: it chased a feasible reference and its acceleration
+    rang, which the inverse dynamics and the compressibility flow put on the valves. Now the
+    error after a stall is what the stall itself leaves: the rig's drift on held currents
+    (0.030° against 0.021° without stalls; 0.094° before the fix)."""
+    base = _stalled_session(tmp_path / "regular", 1)
+    run = _stalled_session(tmp_path / "stalled", 14)
+    late = np.nonzero(np.diff(run["t"]) > 5e-3)[0] + 1
+    assert len(late) == 8
+    ang = np.degrees(np.abs(run["err"][:, 3:]).max(axis=1))
+    worst_deg = max(float(ang[j:j + 200].max()) for j in late)
+    worst_di = max(float(np.abs(np.diff(run["cur"][j + 1:j + 20], axis=0)).max()) for j in late)
+    base_deg = float(np.degrees(np.abs(base["err"][:, 3:])).max())
+    print(f"\nafter a 14 ms stall: angular error {worst_deg:.4f}° at most (no stalls: {base_deg:.4f}°), "
+          f"|Δi| per cycle {worst_di:.2f} mA at most")
+    assert worst_deg < 0.06, worst_deg     # the tracking bound: 0.094° before the fix
+    # before the fix the valves swung rail to rail (80 mA); what is left is the P term's answer to
+    # the stall's drift (2.5 mA, measured with the motion generator off) and the generator's own
+    # re-plan after the stall (5-8 mA): its knot velocity over the 14 ms span is a quadratic's
+    assert worst_di < 20.0, worst_di

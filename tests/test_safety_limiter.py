@@ -105,6 +105,37 @@ def test_feasible_reference_passes_unchanged() -> None:
     assert np.max(np.abs(x[1000:, 0] - 0.02 * np.sin(2 * np.pi * t[1000:]))) < 1e-12
 
 
+@pytest.mark.parametrize("gap_s", [0.005, 0.014, 0.02, 0.05])
+def test_feasible_reference_passes_unchanged_over_a_late_step(gap_s) -> None:
+    """A loop that ran late steps once by ``gap_s``, then by periods again. The limiter's velocities
+    are the means over their steps, (dt_last + dt)/2 apart: given that spacing, a feasible
+    reference (0.79 m/s² of 5 at its peak) still passes unchanged on the late step and the steps
+    after it, and the acceleration it reports is the reference's own second difference on the
+    uneven times (within the sine's jerk over the spacing). Spaced by dt instead, the first step
+    after a 14 ms one could change the velocity by a·1 ms where the reference needed a·7.5 ms: the
+    limiter chased a reference it could follow, and its velocity rang for cycles."""
+    times = np.concatenate([np.arange(500) * DT, 0.499 + gap_s + np.arange(400) * DT])
+    ref = 0.02 * (1 - np.cos(2 * np.pi * times))   # the late step ends at the peak deceleration
+    lim = Limiter([-0.1], [0.1], [0.5], [5.0])
+    lim.reset(np.array([0.0]))
+    steps = np.diff(times, prepend=-DT)
+    last = DT
+    xs, accs, masks = [], [], []
+    for x_ref, dt in zip(ref, steps):
+        lim.step(np.array([x_ref]), dt, 0.5 * (dt + last))
+        last = dt
+        xs.append(lim.x[0])
+        accs.append(lim.a[0])
+        masks.append(lim.limited_mask)
+    assert masks == [0] * len(masks)
+    assert np.max(np.abs(np.array(xs) - ref)) < 1e-12
+    v_mean = np.diff(ref) / np.diff(times)                   # the mean velocity of each step
+    spacing = 0.5 * (np.diff(times)[1:] + np.diff(times)[:-1])
+    expected = np.diff(v_mean) / spacing
+    jerk_s = (2 * np.pi) ** 3 * 0.02 * spacing               # the sine's jerk over the spacing
+    assert np.all(np.abs(np.array(accs)[2:] - expected) <= jerk_s + 1e-9)
+
+
 def test_limits_changed_under_a_moving_output_brake_at_a_max() -> None:
     lim = Limiter([-1.0], [1.0], [1.0], [1.0])
     lim.reset(np.array([0.0]), np.array([1.0]))

@@ -37,7 +37,7 @@ from rtctl.control import kernels as ck
 from rtctl.model import kernels as mk
 
 from .limits import A as ACC
-from .limits import AMAX, PREV, V, VMAX, X, XMAX, XMIN, at_rest_on, limiter_step, stop_distance
+from .limits import AMAX, PREV, V, VMAX, X, XMAX, XMIN, H, at_rest_on, limiter_step, spacing_s, stop_distance
 from .safety import check_frame
 from .timing import hist_add
 
@@ -138,13 +138,14 @@ _BRAKE_GRID = 8
 def _set_pose_step(pl, scr, s, dt):
     """Pose limiter state for the step ``s`` ∈ [−1, 1] from the previous state (x0, v0): the new
     velocity runs from full braking (−1) through coasting at v0 (0) to the limiter's own step (1).
-    Every such step keeps the acceleration limit (|v' − v0| ≤ a·dt)."""
+    Every such step keeps the acceleration limit (|v' − v0| ≤ a·h, h the limiter's velocity spacing)."""
+    h = spacing_s(pl, dt)
     for i in range(6):
         x0, v0 = scr[i], scr[6 + i]
         end = scr[18 + i] if s >= 0.0 else scr[12 + i]
         vn = v0 + abs(s) * (end - v0)
         pl[X, i] = x0 + vn * dt
-        pl[ACC, i] = (vn - v0) / dt
+        pl[ACC, i] = (vn - v0) / h
         pl[V, i] = vn
 
 
@@ -268,9 +269,10 @@ def track(A, B, pl, pose_target, ll, leg_target, dt, ref, meas, fkp, soft_lo, so
         scr[36 + i] = ll[ACC, i]
         scr[42 + i] = ll[PREV, i]
     limiter_step(pl, pose_target, dt)
+    h = spacing_s(pl, dt)
     for i in range(6):
         v0 = scr[6 + i]
-        dv = pl[AMAX, i] * dt
+        dv = pl[AMAX, i] * h
         scr[12 + i] = v0 - dv if v0 > dv else (v0 + dv if v0 < -dv else 0.0)   # full braking
         scr[18 + i] = pl[V, i]                                                # the limiter's step
     ok, mask = _pose_step_ok(A, B, pl, ll, leg_target, dt, soft_lo, soft_hi, scr, tmp6, units, ra)
@@ -449,10 +451,10 @@ N_VEC = 23
 G_A, G_B, G_UNITS, G_RA, G_J = 0, 3, 6, 9, 12
 N_GEO = 18
 #: Entries of ``prm``: the FK parameters (``fkp`` layout), then these.
-#: P_DT: this cycle's step (s: a period, more after an overrun); P_ACC_SCALE: P_DT over the mean of
-#: this step and the last, the factor that makes a limiter's velocity difference an acceleration on
-#: uneven steps (its velocities are the means over their steps, (dt_last + dt)/2 apart).
-P_DT, P_SOFT_LO, P_SOFT_HI, P_SETTLED_TOL, P_ACC_SCALE = 5, 6, 7, 8, 9
+#: P_DT: this cycle's step (s: a period, more after an overrun); P_SPACING: the mean of this step
+#: and the last (s), the time between the limiters' velocities, which are the means over their
+#: steps (the limiters' row ``H``: their velocity change and acceleration on uneven steps).
+P_DT, P_SOFT_LO, P_SOFT_HI, P_SETTLED_TOL, P_SPACING = 5, 6, 7, 8, 9
 #: P_PATH: four entries (on, the longest leg, its start length m, its move m) of :func:`path_legs`.
 P_PATH = 10
 #: P_SAMPLE_T: the newest fresh frame's sample time (driver clock, s), recorded with every row.
@@ -471,19 +473,21 @@ def sense_packed(geo, vec, prm, t_s, lim, chk_state, counts, work):
 
 @njit(cache=True)
 def track_packed(geo, vec, prm, pl, ll, scr, work):
-    """:func:`track` on the loop's packed arrays; the reference acceleration on the cycle's real steps."""
-    out = track(geo[G_A:G_A + 3], geo[G_B:G_B + 3], pl, vec[V_POSE_TARGET], ll, vec[V_LEG_TARGET], prm[P_DT],
+    """:func:`track` on the loop's packed arrays, the limiters on the cycle's real steps."""
+    for i in range(6):
+        pl[H, i] = prm[P_SPACING]
+        ll[H, i] = prm[P_SPACING]
+    return track(geo[G_A:G_A + 3], geo[G_B:G_B + 3], pl, vec[V_POSE_TARGET], ll, vec[V_LEG_TARGET], prm[P_DT],
                 vec[V_REF:V_REF + 3], vec[V_MEAS], prm[0:5], prm[P_SOFT_LO], prm[P_SOFT_HI], vec[V_GUESS],
                 geo[G_UNITS:G_UNITS + 3], geo[G_RA:G_RA + 3], geo[G_J:G_J + 6], vec[V_TMP], scr, work)
-    for i in range(6):
-        vec[V_REF + 2, i] *= prm[P_ACC_SCALE]
-    return out
 
 
 @njit(cache=True)
 def legs_packed(geo, vec, prm, ll, work):
     """:func:`path_legs` on the loop's packed arrays while a pose-space path is set (``prm[P_PATH]``),
-    else :func:`legs`."""
+    else :func:`legs`; the leg limiter on the cycle's real steps."""
+    for i in range(6):
+        ll[H, i] = prm[P_SPACING]
     if prm[P_PATH] > 0.5:
         return path_legs(geo[G_A:G_A + 3], geo[G_B:G_B + 3], ll, vec[V_LEG_TARGET], prm[P_DT], vec[V_REF:V_REF + 3],
                          vec[V_MEAS], prm[P_PATH:P_PATH + 4], vec[V_PATH_P0], vec[V_PATH_DP], vec[V_PATH_LEGS],

@@ -2,7 +2,12 @@
 ``limit3``), one independent channel per axis, for commanded poses and commanded leg lengths.
 
 Discrete model, per channel and cycle of length dt: ``v' = v + Δv`` with ``|Δv| ≤ a_max·dt``,
-``|v'| ≤ v_max``, ``x' = x + v'·dt``. From velocity v > 0 the shortest stop at full deceleration
+``|v'| ≤ v_max``, ``x' = x + v'·dt``. On uneven steps (a loop that ran late) ``v`` and ``v'`` are
+the mean velocities over their own steps, which lie ``h = (dt_last + dt)/2`` apart: the velocity
+change allowed is then ``a_max·h`` and the acceleration ``Δv/h`` (row ``H`` holds ``h``; 0: dt).
+Allowing only ``a_max·dt`` made the first regular step after a 14 ms stall of the loop miss a
+feasible reference that accelerated at 0.8 rad/s² (of 5): the limiter chased it, its velocity rang
+for four cycles and the inverse-dynamics feed-forward turned that into ±10 mA on the valves. From velocity v > 0 the shortest stop at full deceleration
 travels exactly ``D(v) = dt · Σ_{k≥1} max(v − k·a·dt, 0)``. The limiter keeps the invariant
 ``x + D(v) ≤ x_max`` (and the mirror image for ``x_min``); choosing ``v' = v − a·dt`` always keeps
 it (``x + v'dt + D(v') = x + D(v)``), so once inside, the output can never pass a position limit,
@@ -25,7 +30,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["Limiter", "stop_distance", "max_speed_within", "limiter_step", "at_rest_on"]
+__all__ = ["Limiter", "stop_distance", "max_speed_within", "limiter_step", "at_rest_on", "spacing_s"]
 
 
 @njit(cache=True)
@@ -56,9 +61,10 @@ def max_speed_within(room: float, a: float, dt: float) -> float:
 @njit(cache=True)
 def _limit_step(x: np.ndarray, v: np.ndarray, target: np.ndarray, target_prev: np.ndarray,
                 x_min: np.ndarray, x_max: np.ndarray, v_max: np.ndarray, a_max: np.ndarray,
-                dt: float, out_a: np.ndarray) -> int:
+                dt: float, out_a: np.ndarray, h: float) -> int:
     """Advance every channel one cycle in place; returns a bit mask of channels that were limited
-    (chased rather than landed on, or whose target lay outside [x_min, x_max] and was clamped)."""
+    (chased rather than landed on, or whose target lay outside [x_min, x_max] and was clamped).
+    ``h`` (s): the time from the last step's velocity to this one's (see the module's docstring)."""
     limited = 0
     for i in range(x.shape[0]):
         lo_x = x_min[i]
@@ -68,7 +74,7 @@ def _limit_step(x: np.ndarray, v: np.ndarray, target: np.ndarray, target_prev: n
             limited |= 1 << i
         t_old = min(max(target_prev[i], lo_x), hi_x)
         vt = (t_new - t_old) / dt
-        dv = a_max[i] * dt
+        dv = a_max[i] * h
         # feasible velocity interval
         lo = max(v[i] - dv, -v_max[i])
         hi = min(v[i] + dv, v_max[i])
@@ -80,7 +86,7 @@ def _limit_step(x: np.ndarray, v: np.ndarray, target: np.ndarray, target_prev: n
             lo = hi = max(v[i] - dv, -v_max[i]) if v[i] > 0 else min(v[i] + dv, v_max[i])
         direct = (t_new - x[i]) / dt
         # land on the target only at a relative speed the next cycle can cancel (D(direct - vt) = 0)
-        if lo <= direct <= hi and abs(direct - vt) <= dv:
+        if lo <= direct <= hi and abs(direct - vt) <= a_max[i] * dt:
             vn = direct
         else:
             # chase: e shrinks by (v' - vt)·dt per cycle; approach no faster than lets it stop at 0
@@ -89,22 +95,31 @@ def _limit_step(x: np.ndarray, v: np.ndarray, target: np.ndarray, target_prev: n
             want = vt + (rel if e > 0 else -rel)
             vn = min(max(want, lo), hi)
             limited |= 1 << i
-        out_a[i] = (vn - v[i]) / dt
+        out_a[i] = (vn - v[i]) / h
         v[i] = vn
         x[i] = x[i] + vn * dt
     return limited
 
 
-#: Rows of a limiter's packed state (``Limiter.buf``, shape (N_ROWS, n)).
-X, V, A, PREV, XMIN, XMAX, VMAX, AMAX = range(8)
-N_ROWS = 8
+#: Rows of a limiter's packed state (``Limiter.buf``, shape (N_ROWS, n)). ``H``: the velocity
+#: spacing of the next step (s, every channel the same; 0: the step's dt).
+X, V, A, PREV, XMIN, XMAX, VMAX, AMAX, H = range(9)
+N_ROWS = 9
+
+
+@njit(cache=True)
+def spacing_s(buf: np.ndarray, dt: float) -> float:
+    """The velocity spacing of a step of ``dt`` (s): row ``H``, or ``dt`` when it is unset."""
+    h = buf[H, 0]
+    return h if h > 0.0 else dt
 
 
 @njit(cache=True)
 def limiter_step(buf: np.ndarray, target: np.ndarray, dt: float) -> int:
     """One cycle of the limiter whose packed state is ``buf`` (rows X … AMAX) toward ``target``;
     returns the mask of limited channels. The compiled cycle kernels call this directly."""
-    m = _limit_step(buf[X], buf[V], target, buf[PREV], buf[XMIN], buf[XMAX], buf[VMAX], buf[AMAX], dt, buf[A])
+    m = _limit_step(buf[X], buf[V], target, buf[PREV], buf[XMIN], buf[XMAX], buf[VMAX], buf[AMAX], dt, buf[A],
+                    spacing_s(buf, dt))
     for i in range(target.shape[0]):
         buf[PREV, i] = target[i]
     return m
@@ -160,8 +175,10 @@ class Limiter:
         (a jump to a new target is otherwise read as the target's own speed and chased as such)."""
         self._target_prev[:] = target
 
-    def step(self, target: np.ndarray, dt: float) -> np.ndarray:
-        """One cycle toward ``target``; returns the limited position (``self.x``)."""
+    def step(self, target: np.ndarray, dt: float, spacing: float = 0.0) -> np.ndarray:
+        """One cycle of ``dt`` (s) toward ``target``; returns the limited position (``self.x``).
+        ``spacing`` (s): the time since the last step's mid-point, ``(dt_last + dt)/2``; 0: ``dt``."""
+        self.buf[H, :] = spacing
         self.limited_mask = limiter_step(self.buf, target, dt)
         return self.x
 

@@ -193,7 +193,7 @@ class Executive:
         self._prm[kc.P_DT], self._prm[kc.P_SOFT_LO], self._prm[kc.P_SOFT_HI] = \
             self.period_s, self._lmin + margin, self._lmax - margin
         self._prm[kc.P_SETTLED_TOL] = ex.settled_tolerance_m
-        self._prm[kc.P_ACC_SCALE] = 1.0
+        self._prm[kc.P_SPACING] = self.period_s
         self.leg_target = vec[kc.V_LEG_TARGET]
         self.leg_target[:] = self.park_lengths
         self.legs = LegMoves(config, self.leg_limiter, self.leg_target, self.period_s, geo, vec, self._prm,
@@ -465,7 +465,7 @@ class Executive:
         t_s -= self.paused_s
         step_s, last_s = min(max(since, self.period_s), _MAX_STEP_S), self._prm[kc.P_DT]
         self._prm[kc.P_DT] = step_s
-        self._prm[kc.P_ACC_SCALE] = 2.0 * step_s / (step_s + last_s)
+        self._prm[kc.P_SPACING] = 0.5 * (step_s + last_s)
         self.t_s = t_s
         self.supervisor.frame_gap_s = since
         # 1. commands
