@@ -138,7 +138,8 @@ _BRAKE_GRID = 8
 def _set_pose_step(pl, scr, s, dt):
     """Pose limiter state for the step ``s`` ∈ [−1, 1] from the previous state (x0, v0): the new
     velocity runs from full braking (−1) through coasting at v0 (0) to the limiter's own step (1).
-    Every such step keeps the acceleration limit (|v' − v0| ≤ a·h, h the limiter's velocity spacing)."""
+    Every such step keeps the acceleration limit (|v' − v0| ≤ a·max(h, dt), h the limiter's velocity
+    spacing)."""
     h = spacing_s(pl, dt)
     for i in range(6):
         x0, v0 = scr[i], scr[6 + i]
@@ -272,7 +273,7 @@ def track(A, B, pl, pose_target, ll, leg_target, dt, ref, meas, fkp, soft_lo, so
     h = spacing_s(pl, dt)
     for i in range(6):
         v0 = scr[6 + i]
-        dv = pl[AMAX, i] * h
+        dv = pl[AMAX, i] * max(h, dt)   # as the limiter allows (limits.py)
         scr[12 + i] = v0 - dv if v0 > dv else (v0 + dv if v0 < -dv else 0.0)   # full braking
         scr[18 + i] = pl[V, i]                                                # the limiter's step
     ok, mask = _pose_step_ok(A, B, pl, ll, leg_target, dt, soft_lo, soft_hi, scr, tmp6, units, ra)

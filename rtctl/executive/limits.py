@@ -3,13 +3,15 @@
 
 Discrete model, per channel and cycle of length dt: ``v' = v + Δv`` with ``|Δv| ≤ a_max·dt``,
 ``|v'| ≤ v_max``, ``x' = x + v'·dt``. On uneven steps (a loop that ran late) ``v`` and ``v'`` are
-the mean velocities over their own steps, which lie ``h = (dt_last + dt)/2`` apart: the velocity
-change allowed is then ``a_max·h`` and the acceleration ``Δv/h`` (row ``H`` holds ``h``; 0: dt).
-Allowing only ``a_max·dt`` made the first regular step after a 14 ms stall of the loop miss a
-feasible reference that accelerated at 0.8 rad/s² (of 5): the limiter chased it, its velocity rang
-for four cycles and the inverse-dynamics feed-forward turned that into ±10 mA on the valves. From velocity v > 0 the shortest stop at full deceleration
-travels exactly ``D(v) = dt · Σ_{k≥1} max(v − k·a·dt, 0)``. The limiter keeps the invariant
-``x + D(v) ≤ x_max`` (and the mirror image for ``x_min``); choosing ``v' = v − a·dt`` always keeps
+the mean velocities over their own steps, which lie ``h = (dt_last + dt)/2`` apart (row ``H``; 0:
+dt): the acceleration is ``Δv/h``, and the velocity change allowed ``a_max·max(h, dt)``. With
+``a_max·dt`` alone the first regular step after a 14 ms stall of the loop missed a feasible
+reference that accelerated at 0.8 rad/s² (of 5): the limiter chased it, its velocity rang for four
+cycles and the inverse-dynamics feed-forward turned that into ±10 mA on the valves. Never less than
+``a_max·dt``, so that full braking stays allowed on a long step (the invariant below).
+
+From velocity v > 0 the shortest stop at full deceleration travels exactly
+``D(v) = dt · Σ_{k≥1} max(v − k·a·dt, 0)``. The limiter keeps the invariant ``x + D(v) ≤ x_max`` (and the mirror image for ``x_min``); choosing ``v' = v − a·dt`` always keeps
 it (``x + v'dt + D(v') = x + D(v)``), so once inside, the output can never pass a position limit,
 whatever the target does. That is the property the tests check hard, because limit3 had overshoot
 bugs for years.
@@ -74,7 +76,7 @@ def _limit_step(x: np.ndarray, v: np.ndarray, target: np.ndarray, target_prev: n
             limited |= 1 << i
         t_old = min(max(target_prev[i], lo_x), hi_x)
         vt = (t_new - t_old) / dt
-        dv = a_max[i] * h
+        dv = a_max[i] * max(h, dt)
         # feasible velocity interval
         lo = max(v[i] - dv, -v_max[i])
         hi = min(v[i] + dv, v_max[i])
