@@ -165,8 +165,8 @@ class _Motion:
 
 def _stalled_session(tmp_path, stall_periods: int) -> dict:
     """Engage, play the motion 5 s with a stall of the loop of ``stall_periods`` every 0.5 s from
-    its second second (the rig runs on meanwhile, on the last currents); per stall the worst
-    figures of the 0.2 s after it, against the same cycles of the run without stalls."""
+    its second second (the rig runs on meanwhile, on the last currents); the rows' loop times,
+    the true pose less the reference, and the currents."""
     rig, _, cycle = _engaged(tmp_path, _Motion())
     t0 = rig.ex._source_t0
     stalls = [t0 + 1.0 + 0.5 * n + 0.0137 * n for n in range(8)]   # each at another phase of the motion

@@ -152,4 +152,3 @@ def test_channels_are_independent() -> None:
         lim.step(np.array([0.5, -0.5, 0.0]), DT)
     assert np.allclose(lim.x, [0.5, -0.5, 0.0], atol=1e-12)
     assert lim.at_rest_on(np.array([0.5, -0.5, 0.0]))
-
