@@ -52,6 +52,7 @@ bench: $(STAMP)
 	$(VENV)/bin/rtctl bench model
 	$(VENV)/bin/rtctl bench control
 	$(VENV)/bin/rtctl bench motion
+	$(VENV)/bin/rtctl bench descent
 	$(VENV)/bin/rtctl bench soak --duration 600
 	$(VENV)/bin/rtctl bench tracking --where virtual,realtime,can,serial --shapes sines,moves,chirp --seeds 7,11,5
 	$(VENV)/bin/rtctl sim faults --out rtctl-bench/faults

@@ -79,6 +79,7 @@ CASES: list[tuple[list[str], int, tuple[str, ...]]] = [
     (["export", "--csv", "{h}/missing.parquet"], 2, ("error", "missing.parquet")),
     (["export", "--csv", "{h}/bad.csv"], 2, ("error", "bad.csv", "Parquet")),
     (["sim", "faults", "--case", "no-such-case"], 2, ("error", "no-such-case")),
+    (["bench", "descent", "--workspace", "0", "--campaign", "0"], 2, ("error", "--workspace", "no pose")),
     (["frobnicate"], 2, ("error", "frobnicate")),
     # an unwritable output directory
     (["run", "--no-plots", "--out", "{h}/afile/x"], 2, ("error", "--out", "afile")),

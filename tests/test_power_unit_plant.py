@@ -12,6 +12,7 @@ import pytest
 from scipy import integrate
 
 from rtctl import config
+from sim_backend import descent_sweep
 from sim_backend import power_unit as pu
 from sim_backend.faults import Fault
 from sim_backend.plant import HydraulicPlant
@@ -210,3 +211,40 @@ def test_a_blocked_leg_in_tension_stays_blocked(cfg) -> None:
     reg = spu.descent_flow_m3ps * p_l / math.hypot(p_l, spu.descent_knee_pa)
     np.testing.assert_allclose(q[0::2], -reg, rtol=1e-9)      # compressed: down through the regulator
     np.testing.assert_allclose(q[1::2], 0.0, atol=1e-15)      # pulled: blocked
+
+
+#: the leg lengths (m) of the emulated CAN rig 0.3 s after the bridge's watchdog dumped it in the
+#: bridge-watchdog campaign run that failed (2026-12-24): pose (0.092, 0.085, −0.032) m,
+#: (5.8, −4.6, 3.1)°; legs 1 and 4 carried 26-28 bar against 35-46 on the others
+_OFFSET_DUMP_LENGTHS_M = (1.871, 1.799, 1.799, 1.849, 1.79, 1.736)
+
+
+@pytest.mark.parametrize("seed", [0, 4, 5])
+def test_a_descent_from_an_offset_pose_comes_down_level(seed) -> None:
+    """The dump valve opens with the platform offset and tilted: every leg must reach its bottom
+    cushion, the platform level, no leg faster than the campaign's 50 mm/s settle limit. A leg that
+    the descent unloads must keep up with the regulators' flow; with regulators that stop
+    regulating at 5 bar (the old knee) legs 1 and 4 lagged, went into tension as the platform
+    tilted onto the others and crept out on their leakage: on every seed here the platform hung on
+    them, the other four on their cushions, 55-70 mm/s at the end (the next test)."""
+    cfg = config.load_dict({})
+    plant = HydraulicPlant(cfg, seed=seed)
+    run = descent_sweep.run_descent(plant, plant.platform.forward_kinematics(np.array(_OFFSET_DUMP_LENGTHS_M)).pose)
+    lengths = np.array(run.end_lengths_m)
+    assert np.all(np.abs(lengths - cfg.geometry.length_min_m) < 3e-3), lengths   # on the bottom cushions
+    assert run.level and run.end_tilt_deg < 0.5
+    assert run.worst_speed_mps < cfg.safety.settle_velocity_mps
+
+
+def test_the_sweep_sees_a_platform_hung_on_legs_in_tension() -> None:
+    """The same descent with the regulators' knee at 5 bar hangs: the sweep must say so (not level,
+    the tension that holds it, the creep over the limit), or its counts of level descents prove nothing."""
+    cfg = config.load_dict({"sim": {"power_unit": {"descent_knee_pa": 5.0e5}}})
+    plant = HydraulicPlant(cfg, seed=0)
+    run = descent_sweep.run_descent(plant, plant.platform.forward_kinematics(np.array(_OFFSET_DUMP_LENGTHS_M)).pose)
+    lengths = np.array(run.end_lengths_m)
+    assert not run.level
+    assert lengths[0] - cfg.geometry.length_min_m > 0.1 and lengths[3] - cfg.geometry.length_min_m > 0.1
+    assert run.min_load_pressure_pa < -50e5
+    assert run.end_tilt_deg > 5.0
+    assert run.worst_speed_mps > cfg.safety.settle_velocity_mps

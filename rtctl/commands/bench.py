@@ -19,6 +19,7 @@ BENCH_MODULES = [
     "rtctl.commands.bench_hosts",
     "rtctl.commands.bench_mda",
     "rtctl.commands.bench_tracking",
+    "rtctl.commands.bench_descent",
 ]
 
 

@@ -470,7 +470,8 @@ class SimPowerUnitConfig:
             "a pressure-compensated flow, the same at any load, so that the platform comes down level")
     descent_knee_pa: float = num(
         1e3, 1e8, unit="Pa",
-        doc="below this load pressure the regulator's flow falls toward 0 (q = q_set·p/√(p² + p_knee²))")
+        doc="below this load pressure the regulator's flow falls toward 0 (q = q_set·p/√(p² + p_knee²)); "
+            "a leg that an offset descent unloads lags above ~2 bar, tilting the platform onto the others")
     oil_heat_capacity_j_per_k: float = num(1e2, 1e9, unit="J/K", doc="oil in the tank times its specific heat")
     cooler_w_per_k: float = num(0.0, 1e7, unit="W/K", doc="cooler: heat removed per kelvin above ambient")
     ambient_temperature_c: float = num(-40.0, 80.0, unit="°C", doc="cooling water / air temperature, and the oil's at the start")

@@ -187,7 +187,8 @@ sim:
     pilot_min_pa: 3.0e6
     descent_flow_m3ps: 3.0e-5  # the descent flow regulators: 20 mm/s down at any load (sized for the
                                # landing: a leg reaching its cushion jolts the others ~20 mm/s above it)
-    descent_knee_pa: 5.0e5
+    descent_knee_pa: 1.0e5     # they regulate down to ~1 bar: a leg the descent unloads must keep up (at 5 bar
+                               # the light legs lagged, the platform tilted onto the others and hung on them)
     oil_heat_capacity_j_per_k: 3.3e5   # 175 kg of oil
     cooler_w_per_k: 2000.0
     ambient_temperature_c: 40.0
