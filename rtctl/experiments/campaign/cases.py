@@ -186,7 +186,10 @@ def _cases() -> list[Case]:
         Case("bridge-killed", p, br, "bridge-sim SIGKILLed", lambda h: h.kill_bridge(), WIRE_LOST,
              note="no bridge: the amplifiers are the bridge's; the daemon faults and stops commanding"),
         Case("bridge-watchdog", p, br, "the daemon is stopped (SIGSTOP) for 0.6 s: the bridge watchdog trips",
-             lambda h: h.pause_daemon(0.6), ("BRIDGE",) + WIRE + ("OVERRUN",)),
+             lambda h: h.pause_daemon(0.6), ("BRIDGE",) + WIRE + ("OVERRUN",),
+             note="the bridge's dump is a category-0 stop: the legs come down on their descent regulators, "
+                  "level from the campaign's poses; from over 0.1 m of offset with 4-9° on all three angles "
+                  "a passive descent can hang tilted on legs in tension (docs/power-unit.md, rtctl bench descent)"),
         Case("daemon-sigkill", p, br, "rtctl serve SIGKILLed", lambda h: h.signal_daemon(signal.SIGKILL), (),
              "bridge_null"),
         Case("sigterm", p, all_b, "SIGTERM to rtctl serve mid-motion", lambda h: h.signal_daemon(signal.SIGTERM), (),
